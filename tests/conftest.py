@@ -1,0 +1,39 @@
+"""Test configuration: where the shared reference data live, and how their absence is handled.
+
+The reference datasets are read in place from ``../shared`` (relative to the project root). On a
+user's machine without them the tests that need them are skipped with a reason; with
+``MUSCLESOLVE_REQUIRE_SHARED=1`` (set by ``.ci/run``) their absence is a failure instead.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+SHARED = (PROJECT_ROOT / ".." / "shared").resolve()
+DATA = SHARED / "data"
+REFERENCE = SHARED / "reference" / "opensim-4.6"
+REQUIRE_SHARED = os.environ.get("MUSCLESOLVE_REQUIRE_SHARED", "") not in ("", "0", "false", "no")
+
+
+def shared_path(*parts: str) -> Path:
+    """A path inside ../shared; skips the test (or fails it, when required) if it is missing."""
+    p = SHARED.joinpath(*parts)
+    if not p.exists():
+        msg = (
+            f"reference data {p} not found: these tests read the public datasets in ../shared "
+            "(see ../shared/data/README.md)"
+        )
+        if REQUIRE_SHARED:
+            pytest.fail(msg + " and MUSCLESOLVE_REQUIRE_SHARED=1 makes them required")
+        pytest.skip(msg)
+    return p
+
+
+@pytest.fixture
+def shared():
+    """The function :func:`shared_path`, as a fixture."""
+    return shared_path
