@@ -1,0 +1,344 @@
+"""Muscle strength and passive force for static optimisation, for every frame of a trial.
+
+Inputs are the musculotendon length L and lengthening speed L̇ (n_frames, n_muscles) from the
+geometry, and the muscles' :class:`~musclesolve.muscles.parameters.MuscleParameters`.
+
+Rigid tendon (:func:`rigid_tendon_state`)
+    l = sqrt(h² + (L − l_ts)²) (clamped at the class's minimum fibre length), sin α = h / l,
+    v = L̇ · cos α, l̃ = l / l_opt, ṽ = v / (v_max · l_opt), and the curve multipliers f_L(l̃),
+    f_V(ṽ), f_PE(l̃) of the muscle's class (:mod:`musclesolve.muscles.curves`).
+
+Modes (:func:`muscle_strength`) — the muscle force in the static-optimisation problem is
+F_i = a_i · F_i^max + F_i^passive, a_i the activation:
+
+``ideal``
+    F^max = F0, F^passive = 0 (OpenSim's ``use_muscle_physiology = false``).
+``rigid_tendon``
+    F^max = F0 · f_L(l̃) · f_V(ṽ) · cos α, F^passive = 0: what OpenSim's StaticOptimization does
+    with physiology on (``calcInextensibleTendonActiveFiberForce(s, 1)``), passive force excluded.
+``rigid_tendon_passive``
+    F^max as above and the passive force along the tendon as a known term,
+    F^passive = F0 · max(0, f_PE(l̃) + β·ṽ) · cos α, β the fibre damping (Millard2012's damped
+    model, β = 0.1 by default; 0 for Thelen2003). The damping part is OpenSim's
+    non-conservative passive force; it is clamped so the passive force never pushes.
+``compliant_tendon``
+    Fibre and tendon in equilibrium; strength then depends on the activation, so it is not a
+    known per-frame number: use :func:`musclesolve.muscles.compliant.solve_compliant_tendon`.
+
+Projection angle (``projection``)
+    ``"true"`` (default) projects the fibre force with the true pennation angle α — physically
+    correct, and what OpenSim itself uses for Thelen2003Muscle. ``"opensim46"`` reproduces
+    OpenSim 4.6's Millard2012EquilibriumMuscle exactly: its ``calcActiveFiberForceAlongTendon``
+    computes the angle from the *normalised* fibre length used as a length in metres,
+    sin α′ = l_opt·sin α_opt / l̃ (clamped at α_max); this reproduces ``so_optimal_force_N.csv``
+    and OpenSim's SO activations, but misses the true strength by up to 0.15·F0 on pennated
+    muscles (reference/opensim-4.6/g10/README.md). Strength is zero when the fibre is at (or
+    below) its minimum length, as in OpenSim.
+
+Fibres at their minimum length (OpenSim's "clamped" fibre state): the fibre cannot shorten, so
+ṽ = 0 and f_V = 1 when it would shorten, and the passive force is 0, as in OpenSim.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from musclesolve.errors import InputError
+from musclesolve.muscles.curves import curves_for
+from musclesolve.muscles.parameters import MuscleParameters, stack_parameters
+from musclesolve.muscles.pennation import minimum_fiber_length, pennation_angle
+
+__all__ = [
+    "MODES",
+    "MuscleStrength",
+    "RigidTendonState",
+    "check_muscle_inputs",
+    "muscle_strength",
+    "rigid_tendon_state",
+]
+
+Array = NDArray[np.float64]
+Mode = Literal["ideal", "rigid_tendon", "rigid_tendon_passive", "compliant_tendon"]
+MODES: tuple[str, ...] = ("ideal", "rigid_tendon", "rigid_tendon_passive", "compliant_tendon")
+_SIGNIFICANT_REAL = float(np.finfo(float).eps ** (7.0 / 8.0))
+
+
+@dataclass(frozen=True)
+class RigidTendonState:
+    """Muscle state with a rigid tendon, every array (n_frames, n_muscles).
+
+    Attributes
+    ----------
+    muscle_names
+        Column names.
+    fiber_length [m], pennation_angle [rad], fiber_velocity [m/s] (lengthening positive),
+    norm_fiber_length, norm_fiber_velocity
+        Kinematics (OpenSim's rigid-tendon muscle: fibre length clamped at its minimum,
+        velocity zero when the fibre is clamped and would shorten).
+    active_force_length, force_velocity, passive_force_length
+        Curve multipliers f_L, f_V (at full activation), f_PE.
+    passive_fiber_force
+        Passive fibre force along the fibre [N]: F0·(f_PE + β·ṽ), damping saturated so that the
+        total fibre force at full activation is not negative (OpenSim's
+        ``getPassiveFiberForce`` with a rigid tendon).
+    strength
+        F0·f_L·f_V·cos α' [N], the maximum active force along the tendon (α' per ``projection``).
+    clamped
+        True where the fibre is at its minimum length.
+    """
+
+    muscle_names: tuple[str, ...]
+    fiber_length: Array
+    pennation_angle: Array
+    fiber_velocity: Array
+    norm_fiber_length: Array
+    norm_fiber_velocity: Array
+    active_force_length: Array
+    force_velocity: Array
+    passive_force_length: Array
+    passive_fiber_force: Array
+    strength: Array
+    clamped: NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class MuscleStrength:
+    """Strength and passive force for static optimisation, (n_frames, n_muscles) each [N].
+
+    Unpacks as ``strength, passive_force = muscle_strength(...)``.
+    """
+
+    mode: str
+    muscle_names: tuple[str, ...]
+    strength: Array
+    passive_force: Array
+
+    def __iter__(self) -> Iterator[Array]:
+        yield self.strength
+        yield self.passive_force
+
+
+def _as2d(x: ArrayLike, n_muscles: int, what: str) -> Array:
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 1 and n_muscles == a.shape[0]:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != n_muscles:
+        raise InputError(
+            f"{what} must have shape (n_frames, n_muscles={n_muscles}), got {np.shape(x)}"
+        )
+    return a
+
+
+def check_muscle_inputs(
+    params: Sequence[MuscleParameters], mtu_length: ArrayLike, mtu_speed: ArrayLike | None = None
+) -> tuple[Array, Array]:
+    """Check parameters and inputs; return L and L̇ as float arrays (n_frames, n_muscles).
+
+    Raises
+    ------
+    InputError
+        Naming the muscle, the parameter and the frame, for: a non-finite or non-positive
+        optimal fibre length, max isometric force or max contraction velocity; a pennation angle
+        at optimal outside [0°, 90°); a tendon slack length longer than the musculotendon length
+        at some frame (a negative rigid-tendon fibre length); non-finite lengths or speeds.
+    """
+    n = len(params)
+    L = _as2d(mtu_length, n, "mtu_length")
+    Ld = np.zeros_like(L) if mtu_speed is None else _as2d(mtu_speed, n, "mtu_speed")
+    if Ld.shape != L.shape:
+        raise InputError(f"mtu_speed has shape {Ld.shape}, mtu_length {L.shape}: they must match")
+    for j, p in enumerate(params):
+        for attr in ("optimal_fiber_length", "max_isometric_force", "max_contraction_velocity"):
+            val = getattr(p, attr)
+            if not np.isfinite(val) or val <= 0:
+                raise InputError(f"muscle {p.name!r}: {attr} must be positive, got {val}")
+        a = p.pennation_angle_at_optimal
+        if not np.isfinite(a) or a < 0 or a >= np.pi / 2:
+            raise InputError(
+                f"muscle {p.name!r}: pennation_angle_at_optimal must be in [0, 90°), got {a} rad "
+                f"({np.degrees(a):.6g}°)"
+            )
+        if not np.isfinite(p.tendon_slack_length) or p.tendon_slack_length < 0:
+            raise InputError(
+                f"muscle {p.name!r}: tendon_slack_length must be non-negative, "
+                f"got {p.tendon_slack_length}"
+            )
+        col = L[:, j]
+        bad = np.flatnonzero(~np.isfinite(col))
+        if bad.size:
+            raise InputError(f"muscle {p.name!r}: mtu_length is not finite at frame {bad[0]}")
+        bad = np.flatnonzero(~np.isfinite(Ld[:, j]))
+        if bad.size:
+            raise InputError(f"muscle {p.name!r}: mtu_speed is not finite at frame {bad[0]}")
+        short = np.flatnonzero(col - p.tendon_slack_length < 0)
+        if short.size:
+            k = int(short[0])
+            raise InputError(
+                f"muscle {p.name!r}: tendon_slack_length {p.tendon_slack_length:.6g} m is longer "
+                f"than the musculotendon length {col[k]:.6g} m at frame {k} (rigid-tendon fibre "
+                f"length would be negative; {short.size} frame(s) affected)"
+            )
+    return L, Ld
+
+
+def rigid_tendon_state(
+    params: Sequence[MuscleParameters],
+    mtu_length: ArrayLike,
+    mtu_speed: ArrayLike,
+    *,
+    projection: Literal["true", "opensim46"] = "true",
+) -> RigidTendonState:
+    """Rigid-tendon fibre kinematics, multipliers, passive force and strength per frame.
+
+    Parameters
+    ----------
+    params
+        One per column.
+    mtu_length, mtu_speed
+        Musculotendon length [m] and lengthening speed [m/s], (n_frames, n_muscles).
+    projection
+        ``"true"`` or ``"opensim46"`` (see the module docstring).
+    """
+    if projection not in ("true", "opensim46"):
+        raise InputError(f"projection must be 'true' or 'opensim46', got {projection!r}")
+    ps = list(params)
+    L, Ld = check_muscle_inputs(ps, mtu_length, mtu_speed)
+    P = stack_parameters(ps)
+    curves = curves_for(ps)
+    lopt = P.optimal_fiber_length
+    lts = P.tendon_slack_length
+    aopt = P.pennation_angle_at_optimal
+    amax = P.maximum_pennation_angle
+    h = P.parallelogram_height
+    lmin_pen = minimum_fiber_length(lopt, aopt, amax)
+    lmin = P.minimum_fiber_length  # class minimum (Millard also: shortest active length)
+    beta = P.fiber_damping
+    vmax = P.max_contraction_velocity
+    f0 = P.max_isometric_force
+    is_millard = np.array([c == "Millard2012EquilibriumMuscle" for c in P.class_names])
+
+    # Pennation-model fibre length (OpenSim calcFiberLength), then the class clamp.
+    l_at = L - lts
+    l_raw = np.where(l_at >= lmin_pen * np.cos(amax), np.sqrt(h * h + l_at * l_at), lmin_pen)
+    l = np.maximum(l_raw, lmin)
+    phi = pennation_angle(l, lopt, aopt, amax)
+    cphi = np.cos(phi)
+    ln = l / lopt
+    v = Ld * cphi
+    # Millard: a tendon shorter than slack (only when clamped) buckles, fibre velocity 0.
+    buckled = is_millard & (L - l * cphi < lts - _SIGNIFICANT_REAL)
+    v = np.where(buckled, 0.0, v)
+    clamped = ((l <= lmin) & (v <= 0)) | (l < lmin)
+    v = np.where(clamped, 0.0, v)
+    vn = v / (lopt * vmax)
+    fal = curves.active_force_length(ln)
+    fv = curves.force_velocity(vn)
+    fv = np.where(clamped | buckled, 1.0, fv)
+    fpe = curves.passive_force_length(ln)
+    passive = f0 * (fpe + beta * vn)
+    passive = np.where(f0 * (fal * fv) + passive < 0, -f0 * fal * fv, passive)
+    passive = np.where(clamped, 0.0, passive)
+
+    # Strength as calcInextensibleTendonActiveFiberForce(s, 1) computes it.
+    phi_s = pennation_angle(l_raw, lopt, aopt, amax)
+    v_s = Ld * np.cos(phi_s)
+    ln_s = np.maximum(l_raw, lmin_pen) / lopt
+    fal_s = curves.active_force_length(ln_s)
+    fv_s = curves.force_velocity(v_s / (lopt * vmax))
+    if projection == "opensim46":
+        phi_proj = np.where(is_millard, pennation_angle(l_raw / lopt, lopt, aopt, amax), phi_s)
+    else:
+        phi_proj = phi_s
+    zero = np.where(is_millard, l_raw <= lmin, l_raw <= lmin_pen)
+    strength = np.where(zero, 0.0, f0 * fal_s * fv_s * np.cos(phi_proj))
+
+    out = RigidTendonState(
+        muscle_names=P.names,
+        fiber_length=l,
+        pennation_angle=phi,
+        fiber_velocity=v,
+        norm_fiber_length=ln,
+        norm_fiber_velocity=vn,
+        active_force_length=fal,
+        force_velocity=fv,
+        passive_force_length=fpe,
+        passive_fiber_force=passive,
+        strength=strength,
+        clamped=clamped,
+    )
+    for name in out.__dataclass_fields__:
+        arr = getattr(out, name)
+        if isinstance(arr, np.ndarray):
+            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+                bad = np.argwhere(~np.isfinite(arr))[0]
+                raise InputError(  # pragma: no cover - guarded by the checks above
+                    f"muscle {P.names[bad[1]]!r}: {name} is not finite at frame {bad[0]}"
+                )
+            arr.setflags(write=False)
+    return out
+
+
+def muscle_strength(
+    mode: str,
+    params: Sequence[MuscleParameters],
+    mtu_length: ArrayLike,
+    mtu_speed: ArrayLike | None = None,
+    *,
+    projection: Literal["true", "opensim46"] = "true",
+) -> MuscleStrength:
+    """Strength F^max and passive force F^passive [N] per frame for a static-optimisation mode.
+
+    Parameters
+    ----------
+    mode
+        ``"ideal"``, ``"rigid_tendon"`` or ``"rigid_tendon_passive"`` (see the module
+        docstring for the equations). ``"compliant_tendon"`` has no activation-independent
+        strength: use :func:`musclesolve.muscles.compliant.solve_compliant_tendon`.
+    params
+        One :class:`MuscleParameters` per column.
+    mtu_length, mtu_speed
+        Musculotendon length [m] and lengthening speed [m/s], (n_frames, n_muscles); the speed
+        may be omitted for ``ideal`` (and is then zero).
+    projection
+        Angle used to project the fibre force on the tendon: ``"true"`` (default) or
+        ``"opensim46"`` (OpenSim 4.6's Millard quirk; reproduces its SO strength).
+
+    Returns
+    -------
+    MuscleStrength
+        ``strength`` and ``passive_force``, (n_frames, n_muscles) [N].
+    """
+    if mode not in MODES:
+        raise InputError(f"unknown muscle mode {mode!r}; available: {', '.join(MODES)}")
+    ps = list(params)
+    if mode == "compliant_tendon":
+        raise InputError(
+            "mode 'compliant_tendon' has no activation-independent strength: solve it with "
+            "musclesolve.muscles.compliant.solve_compliant_tendon(moment_arms, moments, "
+            "mtu_length, mtu_speed, params)"
+        )
+    if mode == "ideal":
+        L, _ = check_muscle_inputs(ps, mtu_length, mtu_speed)
+        P = stack_parameters(ps)
+        strength = np.broadcast_to(P.max_isometric_force, L.shape).copy()
+        passive = np.zeros(L.shape)
+    else:
+        if mtu_speed is None:
+            raise InputError(f"mode {mode!r} needs mtu_speed (the lengthening speed, m/s)")
+        st = rigid_tendon_state(ps, mtu_length, mtu_speed, projection=projection)
+        strength = np.array(st.strength)
+        if mode == "rigid_tendon":
+            passive = np.zeros(strength.shape)
+        else:
+            f0 = stack_parameters(ps).max_isometric_force
+            beta = stack_parameters(ps).fiber_damping
+            fp = f0 * np.maximum(0.0, st.passive_force_length + beta * st.norm_fiber_velocity)
+            passive = np.where(st.clamped, 0.0, fp * np.cos(st.pennation_angle))
+    strength.setflags(write=False)
+    passive.setflags(write=False)
+    return MuscleStrength(mode, tuple(p.name for p in ps), strength, passive)

@@ -1,0 +1,138 @@
+"""Rigid-tendon strength against OpenSim 4.6's per-frame muscle quantities (g10, g2392, arm26)."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from musclesolve.errors import InputError
+from musclesolve.muscles.parameters import muscle_parameters_from_element
+from musclesolve.muscles.strength import muscle_strength, rigid_tendon_state
+from tests.conftest import shared_path
+
+TAGS = ("Millard2012EquilibriumMuscle", "Thelen2003Muscle")
+FILES = {
+    "fiber_length_rigid_tendon_m": "fiber_length",
+    "pennation_angle_rad": "pennation_angle",
+    "active_fl_multiplier": "active_force_length",
+    "fv_multiplier": "force_velocity",
+    "passive_fiber_force_N": "passive_fiber_force",
+    "passive_force_length_multiplier": "passive_force_length",
+    "so_optimal_force_N": "strength",
+}
+_CACHE: dict[str, tuple] = {}
+
+
+def _case(case: str):
+    if case not in _CACHE:
+        ref = lambda f: shared_path("reference", "opensim-4.6", case, f)  # noqa: E731
+        root = ET.parse(ref("model.osim")).getroot()
+        els = {e.get("name"): e for e in root.iter() if e.tag in TAGS}
+        L = pd.read_csv(ref("mtu_length_m.csv"))
+        names = list(L.columns[1:])
+        Ld = pd.read_csv(ref("mtu_lengthening_speed_mps.csv"))[names].to_numpy()
+        params = [muscle_parameters_from_element(els[n]) for n in names]
+        _CACHE[case] = (params, L[names].to_numpy(), Ld, names, ref)
+    return _CACHE[case]
+
+
+@pytest.mark.parametrize("case", ["g10", "g2392", "arm26"])
+@pytest.mark.parametrize("file", list(FILES))
+def test_rigid_tendon_quantities_match_opensim(case, file):
+    params, L, Ld, names, ref = _case(case)
+    st = rigid_tendon_state(params, L, Ld, projection="opensim46")
+    expected = pd.read_csv(ref(f"{file}.csv"))[names].to_numpy()
+    got = getattr(st, FILES[file])
+    scale = np.max(np.abs(expected))
+    # The issue asks for 1e-6 relative. Measured (relative to the file's largest value): g10
+    # ≤ 9e-14 everywhere; Thelen files ≤ 7e-11, from f_V, which OpenSim obtains by a Newton solve
+    # (calcfvInv, tolerance 1e-6 + one more step) and we in closed form. 1e-9 keeps a margin of
+    # ten over the Newton-solve difference while still catching any modelling error.
+    assert np.max(np.abs(got - expected)) <= 1e-9 * scale, file
+
+
+def test_true_projection_differs_from_opensim46_only_for_pennated_millard():
+    params, L, Ld, names, ref = _case("g10")
+    true = rigid_tendon_state(params, L, Ld, projection="true").strength
+    quirk = rigid_tendon_state(params, L, Ld, projection="opensim46").strength
+    f0 = np.array([p.max_isometric_force for p in params])
+    pennated = np.array([p.pennation_angle_at_optimal > 0 for p in params])
+    np.testing.assert_array_equal(true[:, ~pennated], quirk[:, ~pennated])
+    diff = np.max(np.abs(true - quirk) / f0, axis=0)
+    # The g10 README: using the true angle misses so_optimal_force_N by up to 0.153·F0.
+    assert diff[pennated].max() == pytest.approx(0.153, abs=0.001)
+    # The true-angle strength is F0·f_L·f_V·cos α with the file's α, f_L, f_V (no clamped fibres).
+    e = {f: pd.read_csv(ref(f"{f}.csv"))[names].to_numpy() for f in FILES}
+    expect = f0 * e["active_fl_multiplier"] * e["fv_multiplier"] * np.cos(e["pennation_angle_rad"])
+    assert np.max(np.abs(true - expect)) < 1e-9 * f0.max()
+
+
+def test_modes():
+    params, L, Ld, names, ref = _case("arm26")
+    f0 = np.array([p.max_isometric_force for p in params])
+    s, p = muscle_strength("ideal", params, L)
+    np.testing.assert_array_equal(s, np.broadcast_to(f0, L.shape))
+    assert not p.any()
+    s, p = muscle_strength("rigid_tendon", params, L, Ld)
+    expected = pd.read_csv(ref("so_optimal_force_N.csv"))[names].to_numpy()
+    assert np.max(np.abs(s - expected)) < 1e-9 * expected.max()  # Thelen: φ′ = φ
+    assert not p.any()
+    st = rigid_tendon_state(params, L, Ld)
+    s2, p2 = muscle_strength("rigid_tendon_passive", params, L, Ld)
+    np.testing.assert_array_equal(s2, s)
+    # Thelen has no damping: passive along the tendon = F0·f_PE·cos α.
+    np.testing.assert_allclose(
+        p2, f0 * st.passive_force_length * np.cos(st.pennation_angle), rtol=0, atol=1e-12
+    )
+    with pytest.raises(InputError, match="solve_compliant_tendon"):
+        muscle_strength("compliant_tendon", params, L, Ld)
+    with pytest.raises(InputError, match="available"):
+        muscle_strength("stiff", params, L, Ld)
+
+
+def test_millard_passive_includes_damping_clamped_at_zero():
+    params, L, Ld, _names, _ref = _case("g10")
+    st = rigid_tendon_state(params, L, Ld)
+    _, p = muscle_strength("rigid_tendon_passive", params, L, Ld)
+    assert np.all(p >= 0)
+    beta = np.array([q.fiber_damping for q in params])
+    f0 = np.array([q.max_isometric_force for q in params])
+    expect = f0 * np.maximum(0, st.passive_force_length + beta * st.norm_fiber_velocity)
+    np.testing.assert_allclose(p, expect * np.cos(st.pennation_angle), rtol=1e-14, atol=1e-12)
+    # The damping term is what makes passive_fiber_force_N differ from F0·f_PE (issue #4390):
+    elastic = f0 * st.passive_force_length
+    assert np.max(np.abs(st.passive_fiber_force - elastic)) > 1.0  # newtons
+
+
+def test_bad_inputs_name_muscle_parameter_and_frame():
+    params, L, Ld, names, _ref = _case("arm26")
+    bad = [replace(params[0], optimal_fiber_length=0.0), *params[1:]]
+    with pytest.raises(InputError, match=rf"{names[0]}.*optimal_fiber_length"):
+        rigid_tendon_state(bad, L, Ld)
+    bad = [*params[:2], replace(params[2], pennation_angle_at_optimal=np.pi / 2), *params[3:]]
+    with pytest.raises(InputError, match=rf"{names[2]}.*pennation_angle_at_optimal"):
+        muscle_strength("rigid_tendon", bad, L, Ld)
+    lts = float(L[7, 1]) + 1e-3  # longer than the MTU at frame 7 (and maybe others)
+    bad = [params[0], replace(params[1], tendon_slack_length=lts), *params[2:]]
+    first = int(np.flatnonzero(L[:, 1] < lts)[0])
+    with pytest.raises(InputError, match=rf"{names[1]}.*tendon_slack_length.*frame {first}\b"):
+        muscle_strength("rigid_tendon_passive", bad, L, Ld)
+    Ln = L.copy()
+    Ln[3, 4] = np.nan
+    with pytest.raises(InputError, match=rf"{names[4]}.*frame 3"):
+        muscle_strength("rigid_tendon", params, Ln, Ld)
+    with pytest.raises(InputError, match="shape"):
+        muscle_strength("rigid_tendon", params, L[:, :3], Ld)
+
+
+def test_short_fibre_is_clamped_not_nan():
+    params, _L, _Ld, _names, _ref = _case("g10")
+    # Musculotendon barely longer than the tendon: fibre at its minimum length → zero strength.
+    Ls = np.broadcast_to([p.tendon_slack_length + 1e-4 for p in params], (3, len(params)))
+    st = rigid_tendon_state(params, Ls, -np.ones_like(Ls))
+    assert np.all(np.isfinite(st.strength)) and np.all(st.strength == 0)
+    assert np.all(st.clamped) and np.all(st.force_velocity == 1.0)
