@@ -1,0 +1,31 @@
+"""C3D reader (ezc3d) on Gait.c3d."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from musclesolve.errors import InputError
+from musclesolve.io.c3d import read_c3d
+from tests.conftest import shared_path
+
+
+def test_read_gait_c3d():
+    c = read_c3d(shared_path("data", "c3d", "Gait.c3d"))
+    m = c.markers
+    assert m.positions.shape == (487, 33, 3) and m.rate == 100.0 and m.units == "mm"
+    assert m.labels[0] == "RSHO"
+    np.testing.assert_allclose(np.diff(m.time), 0.01, atol=1e-12)
+    # Metres: a gait lab's markers lie within a few metres of the origin.
+    assert np.nanmax(np.abs(m.positions)) < 10.0
+    a = c.analogs
+    assert a.values.shape == (4870, 28) and a.rate == 1000.0
+    assert a.labels[:3] == ("F1X", "F1Y", "F1Z") and a.units[0] == "N"
+    assert a.time[-1] == pytest.approx(m.time[-1] + 9 / 1000.0)
+    with pytest.raises(InputError, match="not found"):
+        a.channel("F9X")
+
+
+def test_missing_file():
+    with pytest.raises(InputError, match="does not exist"):
+        read_c3d("/nonexistent/file.c3d")
