@@ -1,0 +1,146 @@
+"""The command line: ``musclesolve demo | run SETUP | batch MANIFEST``.
+
+Exit codes: 0 success; 1 solver failure or frames not solved under ``--strict``; 2 bad input
+(a file, a setup, a model element); 3 an unexpected internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from musclesolve.errors import InputError, ModelError, MuscleSolveError, SolverError
+
+__all__ = ["EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_OK", "EXIT_SOLVER", "main"]
+
+EXIT_OK = 0
+EXIT_SOLVER = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3
+
+log = logging.getLogger("musclesolve")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="musclesolve",
+        description=(
+            "Individual muscle forces from human motion: inverse dynamics, muscle geometry, "
+            "static optimisation and joint contact forces."
+        ),
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+    p.add_argument("-v", "--verbose", action="store_true", help="print debug logging")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    d = sub.add_parser(
+        "demo",
+        help="run the bundled demonstration (worked examples, muscle forces, a gait cycle)",
+        description=(
+            "The bundled demonstration, on bundled data only: the three worked examples of the "
+            "link-segment method; the swing-phase ankle and knee moments distributed over the "
+            "muscles of the bundled 2D leg model; a whole gait cycle on the bundled generated "
+            "trial, writing tables and figures."
+        ),
+    )
+    d.add_argument("--output", "-o", type=Path, default=Path("musclesolve-demo"),
+                   help="folder for the demo's tables and figures (default ./musclesolve-demo)")
+
+    r = sub.add_parser(
+        "run",
+        help="run one trial from a setup file (musclesolve TOML or an OpenSim setup XML)",
+        description=(
+            "Run one trial. SETUP is a musclesolve setup (TOML, see the README) or an OpenSim "
+            "setup XML (AnalyzeTool with StaticOptimization, InverseDynamicsTool, JointReaction); "
+            "paths are relative to the setup file."
+        ),
+    )
+    r.add_argument("setup", type=Path, help="the setup file")
+    r.add_argument("--output", "-o", type=Path, default=None,
+                   help="output folder (default: the setup's [output] folder)")
+    r.add_argument("--strict", action="store_true",
+                   help="fail (exit 1) when a frame cannot be solved instead of warning")
+
+    b = sub.add_parser(
+        "batch",
+        help="run many trials (a manifest or a folder of setups) on Dask",
+        description=(
+            "Run many trials on a Dask cluster (a LocalCluster by default). MANIFEST is a CSV or "
+            "TOML manifest, or a folder of setup files. Needs the 'batch' extra."
+        ),
+    )
+    b.add_argument("manifest", type=Path)
+    b.add_argument("--output", "-o", type=Path, default=None, help="output root folder")
+    b.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
+    b.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: cores)")
+    b.add_argument("--force", action="store_true", help="rerun trials whose results are current")
+    return p
+
+
+def _configure_logging(quiet: bool, verbose: bool) -> None:
+    level = logging.ERROR if quiet else (logging.DEBUG if verbose else logging.INFO)
+    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
+    log.setLevel(level)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from musclesolve.pipeline import read_any_setup, run
+
+    setup = read_any_setup(args.setup)
+    if args.strict:
+        setup = dataclasses.replace(setup, strict=True)
+    results = run(setup, output_dir=args.output)
+    if not args.quiet:
+        print(results.summary_text())
+    bad = int((~results.solution.ok).sum())
+    return EXIT_SOLVER if bad and args.strict else EXIT_OK
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from musclesolve.demo import run_demo
+
+    return run_demo(args.output, quiet=args.quiet)
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    try:
+        from musclesolve.batch import run_many_cli
+    except ImportError as exc:
+        raise InputError(
+            f"musclesolve batch needs Dask: pip install 'musclesolve[batch]' ({exc})"
+        ) from exc
+    return run_many_cli(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``musclesolve`` command; returns the exit code."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    _configure_logging(args.quiet, args.verbose)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    handlers = {"run": _cmd_run, "demo": _cmd_demo, "batch": _cmd_batch}
+    try:
+        return handlers[args.command](args)
+    except (InputError, ModelError) as exc:
+        print(f"musclesolve: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SolverError as exc:
+        print(f"musclesolve: solver error: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
+    except MuscleSolveError as exc:
+        print(f"musclesolve: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("musclesolve: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""Write a trial's results: OpenSim-compatible .sto, CSV, Parquet, a summary and figures.
+
+Everything is written into a temporary folder beside the destination and moved into place only
+when all of it succeeded, so a failure never leaves a half-written set of outputs behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+
+import pandas as pd
+
+from musclesolve.errors import InputError
+from musclesolve.io.storage import write_storage
+from musclesolve.results import TrialResults
+
+__all__ = ["FORMATS", "write_results"]
+
+FORMATS = ("sto", "csv", "parquet", "summary", "figures")
+
+
+def _write_table_sto(path: Path, df: pd.DataFrame, name: str) -> None:
+    write_storage(path, df.index.to_numpy(), [str(c) for c in df.columns], df.to_numpy(float),
+                  name=name)
+
+
+def write_results(
+    results: TrialResults,
+    output_dir: str | os.PathLike[str],
+    *,
+    formats: Iterable[str] = FORMATS,
+) -> list[Path]:
+    """Write ``results`` into ``output_dir`` (created if needed) and return the files written.
+
+    Files (``<name>`` is ``results.name``):
+
+    - ``<name>_StaticOptimization_force.sto`` and ``<name>_StaticOptimization_activation.sto``
+      (OpenSim's layout: muscles, then the other actuators), ``<name>_InverseDynamics.sto`` when
+      inverse dynamics were computed, ``<name>_JointReaction_<joint>.sto`` for contact tables;
+    - ``<name>_<table>.csv`` and ``.parquet`` for every table of :meth:`TrialResults.tables`;
+    - ``<name>_summary.md``;
+    - PNG figures (``<name>_muscle_forces.png``, ``_activation_heatmap.png``, ``_moments.png``,
+      ``_reserve_share.png``).
+    """
+    fmts = set(formats)
+    unknown = fmts - set(FORMATS)
+    if unknown:
+        raise InputError(f"unknown output format(s) {sorted(unknown)}; known: {', '.join(FORMATS)}")
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{results.name}.", dir=out))
+    name = results.name
+    try:
+        if "sto" in fmts:
+            _write_table_sto(stage / f"{name}_StaticOptimization_force.sto", results.forces,
+                             "Static Optimization")
+            _write_table_sto(stage / f"{name}_StaticOptimization_activation.sto",
+                             results.activations, "Static Optimization")
+            if results.inverse_dynamics is not None:
+                _write_table_sto(stage / f"{name}_InverseDynamics.sto", results.inverse_dynamics,
+                                 "Inverse Dynamics Generalized Forces")
+            for joint, df in results.contact.items():
+                _write_table_sto(stage / f"{name}_JointReaction_{joint}.sto", df,
+                                 "Joint Reaction")
+        tables = results.tables()
+        if "csv" in fmts:
+            for key, df in tables.items():
+                df.to_csv(stage / f"{name}_{key}.csv")
+        if "parquet" in fmts:
+            try:
+                import pyarrow  # noqa: F401
+            except ImportError as exc:
+                raise InputError(
+                    "Parquet output needs pyarrow: pip install 'musclesolve[parquet]' "
+                    "(or drop 'parquet' from the output formats)"
+                ) from exc
+            for key, df in tables.items():
+                df.to_parquet(stage / f"{name}_{key}.parquet")
+        if "summary" in fmts:
+            (stage / f"{name}_summary.md").write_text(results.summary_text(), encoding="utf-8")
+        if "figures" in fmts:
+            from musclesolve.report import write_figures
+
+            write_figures(results, stage)
+        written = []
+        for f in sorted(stage.iterdir()):
+            dest = out / f.name
+            os.replace(f, dest)
+            written.append(dest)
+        return written
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            shutil.rmtree(stage)

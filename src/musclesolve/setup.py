@@ -1,0 +1,268 @@
+"""The project's own setup file (TOML): what one trial runs on and how.
+
+A setup names its inputs (paths relative to the setup file) and its settings. Two kinds of trial:
+
+``[inputs]`` with ``moments`` (+ ``moment_arms`` and ``strengths``)
+    The "after net-moment analysis" call: net joint moments (.sto/.mot/.csv, one column per dof),
+    moment arms (.csv, one column ``<muscle>@<dof>`` per pair) and strengths (.csv: one row per
+    muscle with columns ``muscle,strength_N``, or a per-frame table with one column per muscle).
+
+``[model]`` with ``file`` and ``[inputs]`` with ``coordinates`` (+ ``external_loads``)
+    An OpenSim model (.osim) or a musclesolve model file, joint coordinates (.mot/.sto) and
+    OpenSim ExternalLoads (.xml): inverse dynamics, muscle geometry, strength, static
+    optimisation, joint contact forces.
+
+Example::
+
+    [trial]
+    name = "walk1"
+
+    [model]
+    file = "subject01.osim"
+
+    [inputs]
+    coordinates = "walk1_ik.mot"
+    external_loads = "walk1_grf.xml"
+    time_range = [0.5, 2.0]          # [s]
+
+    [processing]
+    lowpass_hz = 6.0                 # coordinate low-pass cutoff [Hz]; omit for none
+    method = "opensim"               # "opensim" (pad, IIR, GCV splines) or "butterworth"
+
+    [optimization]
+    criterion = "sum_squares"        # or {name = "power", p = 3}, "minmax", …
+    muscle_mode = "rigid_tendon"     # ideal | rigid_tendon | rigid_tendon_passive | compliant_tendon
+    solver = "auto"
+    reserves = 1.0                   # optimal moment [N·m] of a reserve on every dof; 0: none
+    actuators = "reserve_actuators.xml"   # OpenSim force set with reserve/residual actuators
+
+    [output]
+    folder = "results"
+    formats = ["sto", "csv", "parquet", "summary", "figures"]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from musclesolve.errors import InputError
+
+__all__ = ["CRITERIA", "MUSCLE_MODES", "Setup", "make_criterion", "read_setup"]
+
+MUSCLE_MODES = ("ideal", "rigid_tendon", "rigid_tendon_passive", "compliant_tendon")
+CRITERIA = ("sum_squares", "power", "stress", "volume", "minmax", "linear", "composite")
+
+_SECTIONS = {
+    "trial": {"name"},
+    "model": {"file", "ignore_wrapping"},
+    "inputs": {
+        "coordinates",
+        "external_loads",
+        "moments",
+        "moment_arms",
+        "strengths",
+        "passive_force",
+        "time_range",
+    },
+    "processing": {"lowpass_hz", "method"},
+    "optimization": {
+        "criterion",
+        "muscle_mode",
+        "solver",
+        "reserves",
+        "actuators",
+        "activation_bounds",
+        "strict",
+        "solver_settings",
+    },
+    "contact": {"joints", "on", "in_frame"},
+    "output": {"folder", "formats"},
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """A trial's setup, paths resolved (absolute)."""
+
+    name: str
+    source: Path | None = None
+    model: Path | None = None
+    ignore_wrapping: bool = False
+    coordinates: Path | None = None
+    external_loads: Path | None = None
+    moments: Path | None = None
+    moment_arms: Path | None = None
+    strengths: Path | None = None
+    passive_force: Path | None = None
+    time_range: tuple[float, float] | None = None
+    lowpass_hz: float | None = None
+    processing_method: str = "opensim"
+    criterion: Any = "sum_squares"
+    muscle_mode: str = "rigid_tendon"
+    solver: str = "auto"
+    reserves: float | Mapping[str, float] | None = None
+    actuators: Path | None = None
+    activation_bounds: tuple[float, float] = (0.0, 1.0)
+    strict: bool = False
+    solver_settings: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    contact_joints: tuple[str, ...] = ()
+    contact_on: str = "child"
+    contact_in_frame: str = "child"
+    output_folder: Path | None = None
+    output_formats: tuple[str, ...] = ("sto", "csv", "parquet", "summary", "figures")
+
+    @property
+    def kind(self) -> str:
+        """``"moments"`` (net moments given) or ``"model"`` (model + coordinates)."""
+        return "moments" if self.moments is not None else "model"
+
+
+def _path(base: Path, value: Any, where: str) -> Path:
+    if not isinstance(value, str) or not value:
+        raise InputError(f"{where}: expected a file path (a string), got {value!r}")
+    p = Path(value)
+    return p if p.is_absolute() else (base / p).resolve()
+
+
+def read_setup(path: str | os.PathLike[str]) -> Setup:
+    """Read a musclesolve TOML setup file; relative paths are relative to the file."""
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read setup file {p}: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"setup file {p} is not valid TOML: {exc}") from exc
+    return setup_from_dict(raw, base=p.parent.resolve(), source=p.resolve())
+
+
+def setup_from_dict(raw: Mapping[str, Any], *, base: Path, source: Path | None = None) -> Setup:
+    """Build a :class:`Setup` from the parsed TOML tables (unknown keys are errors)."""
+    where = str(source) if source else "setup"
+    for sec, body in raw.items():
+        if sec not in _SECTIONS:
+            raise InputError(f"{where}: unknown section [{sec}]; known: {', '.join(_SECTIONS)}")
+        if not isinstance(body, Mapping):
+            raise InputError(f"{where}: [{sec}] must be a table")
+        for key in body:
+            if key not in _SECTIONS[sec]:
+                raise InputError(
+                    f"{where}: unknown key {key!r} in [{sec}]; known: {', '.join(sorted(_SECTIONS[sec]))}"
+                )
+    trial = raw.get("trial", {})
+    model = raw.get("model", {})
+    inputs = raw.get("inputs", {})
+    proc = raw.get("processing", {})
+    opt = raw.get("optimization", {})
+    contact = raw.get("contact", {})
+    out = raw.get("output", {})
+    kw: dict[str, Any] = {}
+    name = trial.get("name") or (source.stem if source else "trial")
+    kw["name"] = str(name)
+    kw["source"] = source
+    if "file" in model:
+        kw["model"] = _path(base, model["file"], f"{where} [model] file")
+    kw["ignore_wrapping"] = bool(model.get("ignore_wrapping", False))
+    for key in ("coordinates", "external_loads", "moments", "moment_arms", "strengths",
+                "passive_force"):
+        if key in inputs:
+            kw[key] = _path(base, inputs[key], f"{where} [inputs] {key}")
+    if "time_range" in inputs:
+        tr = inputs["time_range"]
+        if (not isinstance(tr, list) or len(tr) != 2
+                or not all(isinstance(v, int | float) for v in tr) or tr[0] >= tr[1]):
+            raise InputError(f"{where}: [inputs] time_range must be [start, end] in s, start < end")
+        kw["time_range"] = (float(tr[0]), float(tr[1]))
+    if "lowpass_hz" in proc:
+        v = proc["lowpass_hz"]
+        if not isinstance(v, int | float) or v <= 0:
+            raise InputError(f"{where}: [processing] lowpass_hz must be a positive number [Hz]")
+        kw["lowpass_hz"] = float(v)
+    if "method" in proc:
+        if proc["method"] not in ("opensim", "butterworth"):
+            raise InputError(f"{where}: [processing] method must be 'opensim' or 'butterworth'")
+        kw["processing_method"] = proc["method"]
+    if "criterion" in opt:
+        make_criterion(opt["criterion"])  # validate early
+        kw["criterion"] = opt["criterion"]
+    if "muscle_mode" in opt:
+        if opt["muscle_mode"] not in MUSCLE_MODES:
+            raise InputError(
+                f"{where}: [optimization] muscle_mode {opt['muscle_mode']!r} is not one of "
+                f"{', '.join(MUSCLE_MODES)}"
+            )
+        kw["muscle_mode"] = opt["muscle_mode"]
+    if "solver" in opt:
+        kw["solver"] = str(opt["solver"])
+    if "reserves" in opt:
+        r = opt["reserves"]
+        if isinstance(r, Mapping):
+            kw["reserves"] = {str(k): float(v) for k, v in r.items()}
+        elif isinstance(r, int | float):
+            kw["reserves"] = float(r)
+        else:
+            raise InputError(f"{where}: [optimization] reserves must be a number or a table")
+    if "actuators" in opt:
+        kw["actuators"] = _path(base, opt["actuators"], f"{where} [optimization] actuators")
+    if "activation_bounds" in opt:
+        b = opt["activation_bounds"]
+        if not isinstance(b, list) or len(b) != 2:
+            raise InputError(f"{where}: [optimization] activation_bounds must be [lower, upper]")
+        kw["activation_bounds"] = (float(b[0]), float(b[1]))
+    kw["strict"] = bool(opt.get("strict", False))
+    kw["solver_settings"] = dict(opt.get("solver_settings", {}))
+    if "joints" in contact:
+        kw["contact_joints"] = tuple(str(j) for j in contact["joints"])
+    kw["contact_on"] = str(contact.get("on", "child"))
+    kw["contact_in_frame"] = str(contact.get("in_frame", "child"))
+    kw["output_folder"] = _path(base, out.get("folder", "results"), f"{where} [output] folder")
+    if "formats" in out:
+        kw["output_formats"] = tuple(str(f) for f in out["formats"])
+    s = Setup(**kw)
+    if s.kind == "moments":
+        if s.moment_arms is None or s.strengths is None:
+            raise InputError(f"{where}: [inputs] moments needs moment_arms and strengths too")
+    elif s.model is None or s.coordinates is None:
+        raise InputError(
+            f"{where}: give either [inputs] moments (+ moment_arms, strengths) or "
+            "[model] file and [inputs] coordinates"
+        )
+    return s
+
+
+def make_criterion(spec: Any):
+    """A :class:`~musclesolve.staticopt.criteria.Criterion` from a setup's ``criterion`` entry.
+
+    ``"sum_squares"`` (Σa²), ``{name = "power", p = 3}`` (Σa^p), ``{name = "stress", pcsa = […],
+    p = 3}`` (Crowninshield & Brand 1981), ``{name = "volume", volumes = […]}``, ``"minmax"``,
+    ``"linear"`` (ΣF), ``{name = "composite", linear = …, quadratic = …, minmax = …}``;
+    ``weights = […]`` on any of them.
+    """
+    from musclesolve.staticopt import criteria as c
+
+    if isinstance(spec, str):
+        spec = {"name": spec}
+    if not isinstance(spec, Mapping) or "name" not in spec:
+        raise InputError(f"criterion must be a name or a table with a name, got {spec!r}")
+    name = spec["name"]
+    args = {k: v for k, v in spec.items() if k != "name"}
+    classes = {
+        "sum_squares": c.SumSquares,
+        "power": c.Power,
+        "stress": c.StressPower,
+        "volume": c.VolumeWeighted,
+        "minmax": c.MinMax,
+        "linear": c.LinearForce,
+        "composite": c.Composite,
+    }
+    if name not in classes:
+        raise InputError(f"unknown criterion {name!r}; known: {', '.join(CRITERIA)}")
+    try:
+        return classes[name](**args)
+    except TypeError as exc:
+        raise InputError(f"criterion {name!r}: bad parameters {args}: {exc}") from exc
