@@ -1,0 +1,366 @@
+"""Inverse dynamics of an OpenSim model from a coordinates file and external loads (the ID tool).
+
+``inverse_dynamics(model, coordinates, external_loads, lowpass_cutoff=6)`` gives the same numbers
+as OpenSim 4.6's InverseDynamicsTool: the coordinates are processed as the tool does
+(:func:`musclesolve.signal.opensim.opensim_coordinates`: pad, re-sample, 3rd-order Butterworth
+forward–backward, quintic GCV splines → q, u, udot), the external loads are sampled at the same
+times (cubic GCV splines, :mod:`musclesolve.io.external_loads`) and the generalized forces come
+from :class:`musclesolve.model.dynamics.InverseDynamics` (constraints ignored, gravity from the
+model, muscles excluded). ``method="butterworth"`` uses the library's own 4th-order zero-lag
+Butterworth and finite differences instead.
+
+:func:`read_id_setup` / :func:`run_id_setup` read and run an OpenSim ``InverseDynamicsTool`` setup
+(.xml; paths relative to it); :func:`write_generalized_forces` writes OpenSim's .sto layout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from musclesolve.errors import InputError
+from musclesolve.io.external_loads import (
+    ExternalLoads,
+    read_external_loads,
+    sample_external_loads,
+)
+from musclesolve.io.storage import Storage, read_storage, write_storage
+from musclesolve.model.dynamics import (
+    BodyLoad,
+    InverseDynamics,
+    generalized_force_labels,
+    tree_order,
+)
+from musclesolve.signal.opensim import (
+    ProcessedCoordinates,
+    butterworth_coordinates,
+    opensim_coordinates,
+)
+
+__all__ = [
+    "InverseDynamicsResult",
+    "InverseDynamicsSetup",
+    "inverse_dynamics",
+    "read_id_setup",
+    "run_id_setup",
+    "write_generalized_forces",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+STO_NAME = "Inverse Dynamics Generalized Forces"
+
+
+@dataclasses.dataclass(frozen=True)
+class InverseDynamicsResult:
+    """Generalized forces of a trial.
+
+    Attributes
+    ----------
+    time
+        (n_frames,) [s].
+    coordinate_names
+        Coordinates in multibody-tree order (OpenSim's output order).
+    labels
+        OpenSim's column names (``<coord>_moment`` / ``<coord>_force``), same order.
+    generalized_forces
+        (n_frames, n_coords) [N·m for rotational coordinates, N otherwise], same order.
+    kinematics
+        The q, u, udot used (columns in ``model.coordinate_names`` order).
+    """
+
+    time: FloatArray
+    coordinate_names: tuple[str, ...]
+    labels: tuple[str, ...]
+    generalized_forces: FloatArray
+    kinematics: ProcessedCoordinates
+
+    def to_dataframe(self) -> Any:  # pandas at the edge
+        """The generalized forces as a :class:`pandas.DataFrame` (time index, OpenSim's names)."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            self.generalized_forces,
+            columns=list(self.labels),
+            index=pd.Index(self.time, name="time"),
+        )
+
+    def column(self, label: str) -> FloatArray:
+        """One column by OpenSim name (``knee_angle_r_moment``) or coordinate name."""
+        if label in self.labels:
+            return self.generalized_forces[:, self.labels.index(label)]
+        if label in self.coordinate_names:
+            return self.generalized_forces[:, self.coordinate_names.index(label)]
+        raise InputError(f"no generalized force {label!r}; columns are {', '.join(self.labels)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class InverseDynamicsSetup:
+    """The settings of an OpenSim ``InverseDynamicsTool`` setup file (paths resolved).
+
+    Attributes
+    ----------
+    path
+        The setup file.
+    model_file, coordinates_file, external_loads_file
+        Resolved paths (external loads None when absent).
+    lowpass_cutoff
+        ``lowpass_cutoff_frequency_for_coordinates`` [Hz] (negative: no filtering).
+    time_range
+        (t0, t1) [s] or None.
+    forces_to_exclude
+        As listed.
+    output_file
+        Where OpenSim would write the generalized forces (results_directory/output_gen_force_file,
+        ``.sto`` appended when it has no extension).
+    """
+
+    path: Path
+    model_file: Path
+    coordinates_file: Path
+    external_loads_file: Path | None
+    lowpass_cutoff: float
+    time_range: tuple[float, float] | None
+    forces_to_exclude: tuple[str, ...]
+    output_file: Path
+    coordinates_in_degrees: bool | None = None
+
+
+def read_id_setup(path: str | os.PathLike[str]) -> InverseDynamicsSetup:
+    """Read an InverseDynamicsTool setup (.xml, OpenSim 2.x–4.x); paths relative to its folder.
+
+    Raises
+    ------
+    InputError
+        Missing file, no ``<InverseDynamicsTool>``, no model or coordinates file, a bad number.
+    """
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise InputError(f"cannot read setup file {p}: {exc}") from exc
+    el = root if root.tag == "InverseDynamicsTool" else root.find("InverseDynamicsTool")
+    if el is None:
+        raise InputError(f"{p}: no <InverseDynamicsTool> element")
+
+    def text(tag: str) -> str:
+        c = el.find(tag)
+        return (c.text or "").strip() if c is not None else ""
+
+    base = p.parent
+    model = text("model_file")
+    coords = text("coordinates_file")
+    if not model:
+        raise InputError(f"{p}: <model_file> is empty")
+    if not coords:
+        raise InputError(f"{p}: <coordinates_file> is empty")
+    ext = text("external_loads_file")
+    try:
+        cutoff = float(text("lowpass_cutoff_frequency_for_coordinates") or -1.0)
+        tr = [float(v) for v in text("time_range").split()]
+    except ValueError as exc:
+        raise InputError(f"{p}: a number could not be read: {exc}") from exc
+    if tr and len(tr) != 2:
+        raise InputError(f"{p}: <time_range> needs two numbers, got {tr}")
+    out_name = text("output_gen_force_file") or "inverse_dynamics.sto"
+    if not Path(out_name).suffix:
+        out_name += ".sto"
+    results = text("results_directory") or "."
+    deg = text("coordinates_in_degrees").lower()
+    return InverseDynamicsSetup(
+        path=p,
+        model_file=base / model,
+        coordinates_file=base / coords,
+        external_loads_file=(base / ext) if ext and ext.lower() != "unassigned" else None,
+        lowpass_cutoff=cutoff,
+        time_range=(tr[0], tr[1]) if tr else None,
+        forces_to_exclude=tuple(text("forces_to_exclude").split()),
+        output_file=base / results / Path(out_name).name,
+        coordinates_in_degrees=(deg in ("true", "1", "yes")) if deg else None,
+    )
+
+
+def _as_model(model: Any) -> Any:
+    if isinstance(model, (str, os.PathLike)):
+        from musclesolve.io.osim import read_osim
+
+        return read_osim(Path(model))
+    return model
+
+
+def _as_storage(coordinates: Any) -> Storage:
+    if isinstance(coordinates, Storage):
+        return coordinates
+    return read_storage(coordinates)
+
+
+def _check_columns(model: Any, st: Storage, ignore_extra: bool = False) -> None:
+    names = list(model.coordinate_names)
+    where = f" {st.path}" if st.path else ""
+    missing = [c for c in names if c not in st.labels]
+    extra = [] if ignore_extra else [c for c in st.labels if c not in names]
+    if missing or extra:
+        parts = []
+        if missing:
+            parts.append(f"coordinates of the model missing from the file: {', '.join(missing)}")
+        if extra:
+            parts.append(f"columns that are not coordinates of the model: {', '.join(extra)}")
+        raise InputError(
+            f"coordinates file{where} does not match model {model.name!r}: " + "; ".join(parts)
+        )
+
+
+def inverse_dynamics(
+    model: Any,
+    coordinates: Any,
+    external_loads: ExternalLoads | str | os.PathLike[str] | None = None,
+    *,
+    lowpass_cutoff: float = -1.0,
+    time_range: Sequence[float] | None = None,
+    method: str = "opensim",
+    dynamics: InverseDynamics | None = None,
+    in_degrees: bool | None = None,
+    ignore_extra_columns: bool = False,
+) -> InverseDynamicsResult:
+    """Generalized forces of a trial, as OpenSim's InverseDynamicsTool computes them.
+
+    Parameters
+    ----------
+    model
+        A :class:`musclesolve.model.Model` or an .osim path.
+    coordinates
+        A :class:`musclesolve.io.storage.Storage` or a .mot/.sto path: one column per coordinate
+        of the model (degrees for rotational coordinates when the header says ``inDegrees=yes``).
+    external_loads
+        An :class:`~musclesolve.io.external_loads.ExternalLoads`, an ExternalLoads .xml path, or
+        None.
+    lowpass_cutoff
+        [Hz]; negative = no filtering (OpenSim's default). With ``method="butterworth"`` it must
+        be positive.
+    time_range
+        (t0, t1) [s]; None = the whole file.
+    method
+        "opensim" (OpenSim's processing, default) or "butterworth" (the library's 4th-order
+        zero-lag Butterworth and finite differences on the file's own time stamps).
+    dynamics
+        A prebuilt :class:`InverseDynamics` for ``model`` (saves building it again).
+    in_degrees
+        Whether rotational columns are in degrees, for files whose header has no ``inDegrees``
+        line (old files: their setup's ``coordinates_in_degrees``); the header wins otherwise.
+    ignore_extra_columns
+        Accept file columns that are not coordinates of the model (OpenSim ignores them; by
+        default they are an error, since they usually mean the wrong model or file).
+
+    Raises
+    ------
+    InputError
+        Coordinates missing from the file or extra columns, external-load columns missing, a time
+        range outside the data, an external load on a body the model lacks.
+    """
+    mdl = _as_model(model)
+    st = _as_storage(coordinates)
+    _check_columns(mdl, st, ignore_extra_columns)
+    names = tuple(mdl.coordinate_names)
+    data = st.columns(names)
+    rotational = {c.name for c in mdl.coordinates if c.motion_type == "rotational"}
+    degrees = st.in_degrees
+    if "inDegrees" not in st.header and in_degrees is not None:
+        degrees = bool(in_degrees)
+    if method == "opensim":
+        kin = opensim_coordinates(
+            st.time,
+            data,
+            names,
+            lowpass_cutoff=lowpass_cutoff,
+            in_degrees=degrees,
+            rotational=rotational,
+            time_range=time_range,
+        )
+    elif method == "butterworth":
+        if not lowpass_cutoff > 0:
+            raise InputError("method='butterworth' needs a positive lowpass_cutoff [Hz]")
+        kin = butterworth_coordinates(
+            st.time,
+            data,
+            names,
+            cutoff=lowpass_cutoff,
+            in_degrees=degrees,
+            rotational=rotational,
+            time_range=time_range,
+        )
+    else:
+        raise InputError(f"unknown method {method!r}; use 'opensim' or 'butterworth'")
+    loads: list[BodyLoad] = []
+    if external_loads is not None:
+        el = (
+            external_loads
+            if isinstance(external_loads, ExternalLoads)
+            else read_external_loads(external_loads)
+        )
+        for s in sample_external_loads(
+            el, kin.time, body_names=mdl.body_names, ground_name=mdl.ground_name
+        ):
+            loads.append(
+                BodyLoad(
+                    body=s.spec.applied_to_body,
+                    force=s.force,
+                    point=s.point,
+                    torque=s.torque,
+                    force_frame=s.spec.force_expressed_in_body,
+                    point_frame=s.spec.point_expressed_in_body,
+                    name=s.spec.name,
+                )
+            )
+    idyn = dynamics if dynamics is not None else InverseDynamics(mdl)
+    tau = idyn.generalized_forces(kin.q, kin.u, kin.udot, loads)
+    order = tree_order(mdl)
+    idx = [names.index(c) for c in order]
+    return InverseDynamicsResult(
+        time=kin.time,
+        coordinate_names=order,
+        labels=generalized_force_labels(mdl),
+        generalized_forces=np.ascontiguousarray(tau[:, idx]),
+        kinematics=kin,
+    )
+
+
+def write_generalized_forces(path: str | os.PathLike[str], result: InverseDynamicsResult) -> Path:
+    """Write the generalized forces as OpenSim does (``Inverse Dynamics Generalized Forces``)."""
+    return write_storage(path, result.time, result.labels, result.generalized_forces, name=STO_NAME)
+
+
+def run_id_setup(
+    path: str | os.PathLike[str],
+    *,
+    output: str | os.PathLike[str] | None = None,
+    write: bool = True,
+) -> InverseDynamicsResult:
+    """Run an OpenSim InverseDynamicsTool setup file.
+
+    ``forces_to_exclude`` containing ``All`` also drops the external loads (as OpenSim); muscles
+    and other model forces never act in this computation (only gravity and external loads).
+    The result is written to ``output`` (default: the setup's results_directory/
+    output_gen_force_file) when ``write``.
+    """
+    setup = read_id_setup(path)
+    ext = setup.external_loads_file
+    if any(f.lower() == "all" for f in setup.forces_to_exclude):
+        ext = None
+    res = inverse_dynamics(
+        setup.model_file,
+        setup.coordinates_file,
+        ext,
+        lowpass_cutoff=setup.lowpass_cutoff,
+        time_range=setup.time_range,
+        in_degrees=setup.coordinates_in_degrees,
+    )
+    if write:
+        write_generalized_forces(output if output is not None else setup.output_file, res)
+    return res

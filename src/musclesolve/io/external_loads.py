@@ -1,0 +1,319 @@
+"""OpenSim ExternalLoads (.xml) with their data file (.mot): read and sample at given times.
+
+An ``<ExternalLoads>`` document lists ``<ExternalForce>`` objects; each names the body the load is
+applied to (``applied_to_body``), the frames its force and point are expressed in
+(``force_expressed_in_body``, ``point_expressed_in_body``; "ground" by default), and the column
+identifiers of the force, point and torque in the data file: an identifier selects the columns whose
+label *starts with* it (``ground_force_v`` → ``ground_force_vx``, ``…vy``, ``…vz``), exactly three
+(OpenSim's ``Storage::getDataForIdentifier``). ``<datafile>`` is relative to the .xml file.
+Both the 3.x (``isDisabled``) and 4.x (``appliesForce``) switches are understood; the 3.x
+``external_loads_model_kinematics_file`` options are ignored (OpenSim 4 ignores them too).
+
+Sampling follows ``ExternalForce::extendConnectToModel``: each data column becomes a cubic GCVSPL
+spline with error variance 0 — the interpolating natural cubic spline through all samples — (a
+linear interpolant with 2 or 3 samples, a constant with 1), evaluated at the requested times.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Collection, Sequence
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from musclesolve.errors import InputError
+from musclesolve.io.storage import Storage, read_storage
+from musclesolve.signal.gcvspline import gcvspl
+
+__all__ = [
+    "ExternalForceSpec",
+    "ExternalLoads",
+    "SampledExternalForce",
+    "identifier_columns",
+    "read_external_loads",
+    "sample_external_loads",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclasses.dataclass(frozen=True)
+class ExternalForceSpec:
+    """One ``<ExternalForce>``: where it acts and which data columns hold it.
+
+    Attributes
+    ----------
+    name
+        The ExternalForce's name.
+    applied_to_body
+        Body the load acts on.
+    force_expressed_in_body, point_expressed_in_body
+        Frames ("ground" or a body name) the force/torque and the point are expressed in.
+    force_identifier, point_identifier, torque_identifier
+        Column-label prefixes in the data file ("" = not applied).
+    data_source_name
+        As in the file (informative; the ExternalLoads ``datafile`` supplies the data).
+    applies
+        False when the force is switched off (``appliesForce`` false or 3.x ``isDisabled`` true).
+    """
+
+    name: str
+    applied_to_body: str
+    force_expressed_in_body: str = "ground"
+    point_expressed_in_body: str = "ground"
+    force_identifier: str = ""
+    point_identifier: str = ""
+    torque_identifier: str = ""
+    data_source_name: str = ""
+    applies: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class ExternalLoads:
+    """An ExternalLoads document and its data.
+
+    Attributes
+    ----------
+    name
+        The ExternalLoads' name.
+    forces
+        The ExternalForce specifications, in file order.
+    datafile
+        Resolved path of the data file (None if the document names none).
+    data
+        The data file's table (None when ``datafile`` is None).
+    path
+        The .xml file.
+    """
+
+    name: str
+    forces: tuple[ExternalForceSpec, ...]
+    datafile: Path | None
+    data: Storage | None
+    path: Path | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class SampledExternalForce:
+    """One external load sampled at the kinematics' time stamps.
+
+    Attributes
+    ----------
+    spec
+        Its specification.
+    time
+        (n_frames,) [s].
+    force
+        (n_frames, 3) force [N] in ``spec.force_expressed_in_body`` (None if no force).
+    point
+        (n_frames, 3) point of application [m] in ``spec.point_expressed_in_body`` (None: the
+        applied body's origin).
+    torque
+        (n_frames, 3) free torque [N·m] in ``spec.force_expressed_in_body`` (None if none).
+    """
+
+    spec: ExternalForceSpec
+    time: FloatArray
+    force: FloatArray | None
+    point: FloatArray | None
+    torque: FloatArray | None
+
+
+def _text(el: ET.Element, tag: str, default: str = "") -> str:
+    child = el.find(tag)
+    if child is None or child.text is None:
+        return default
+    return child.text.strip()
+
+
+def _bool_text(value: str, default: bool) -> bool:
+    v = value.strip().lower()
+    if not v:
+        return default
+    return v in ("true", "1", "yes")
+
+
+def read_external_loads(
+    path: str | os.PathLike[str], *, datafile: str | os.PathLike[str] | None = None
+) -> ExternalLoads:
+    """Read an OpenSim ExternalLoads .xml and its data file.
+
+    Parameters
+    ----------
+    path
+        The .xml file.
+    datafile
+        Overrides the document's ``<datafile>`` (relative paths are taken relative to the
+        current directory, as given).
+
+    Raises
+    ------
+    InputError
+        Missing/unparsable file, no ``<ExternalLoads>``, an ExternalForce without a body or without
+        a force or torque identifier, a point without a force, a missing data file.
+    """
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise InputError(f"cannot read external loads file {p}: {exc}") from exc
+    el = root if root.tag == "ExternalLoads" else root.find("ExternalLoads")
+    if el is None:
+        raise InputError(f"{p}: no <ExternalLoads> element")
+    forces = []
+    for f in el.iter("ExternalForce"):
+        name = f.get("name", "")
+        body = _text(f, "applied_to_body")
+        if not body:
+            raise InputError(f"{p}: ExternalForce {name!r} has no <applied_to_body>")
+        applies = _bool_text(_text(f, "appliesForce"), True)
+        if _bool_text(_text(f, "isDisabled"), False):
+            applies = False
+        spec = ExternalForceSpec(
+            name=name,
+            applied_to_body=body,
+            force_expressed_in_body=_text(f, "force_expressed_in_body") or "ground",
+            point_expressed_in_body=_text(f, "point_expressed_in_body") or "ground",
+            force_identifier=_text(f, "force_identifier"),
+            point_identifier=_text(f, "point_identifier"),
+            torque_identifier=_text(f, "torque_identifier"),
+            data_source_name=_text(f, "data_source_name"),
+            applies=applies,
+        )
+        if not spec.force_identifier and not spec.torque_identifier:
+            raise InputError(f"{p}: ExternalForce {name!r} identifies neither a force nor a torque")
+        if spec.point_identifier and not spec.force_identifier:
+            raise InputError(f"{p}: ExternalForce {name!r} has a point but no force identifier")
+        forces.append(spec)
+    df_text = str(datafile) if datafile is not None else _text(el, "datafile")
+    dpath: Path | None = None
+    data: Storage | None = None
+    if df_text and df_text.lower() != "unassigned":
+        dpath = Path(df_text) if datafile is not None else p.parent / df_text
+        if not dpath.exists():
+            raise InputError(f"{p}: data file {dpath} (from <datafile>) not found")
+        data = read_storage(dpath)
+    return ExternalLoads(el.get("name", ""), tuple(forces), dpath, data, p)
+
+
+def identifier_columns(data: Storage, identifier: str, *, what: str = "") -> tuple[str, str, str]:
+    """The three column labels that start with ``identifier`` (OpenSim's getDataForIdentifier).
+
+    Raises
+    ------
+    InputError
+        Not exactly three such columns; the message lists the data file's columns.
+    """
+    found = tuple(lab for lab in data.labels if lab.startswith(identifier))
+    if len(found) != 3:
+        where = f" in {data.path}" if data.path else ""
+        raise InputError(
+            f"{what}identifier {identifier!r}: {len(found)} column(s) start with it{where} "
+            f"({', '.join(found) or 'none'}), exactly 3 are needed; columns are: "
+            f"{', '.join(data.labels)}"
+        )
+    return (found[0], found[1], found[2])
+
+
+def _interpolant(t: FloatArray, y: FloatArray, tq: FloatArray) -> FloatArray:
+    """OpenSim's ExternalForce function for a column: cubic GCV spline, linear, or constant."""
+    n = t.size
+    if n == 1:
+        return np.repeat(y[:1], tq.size, axis=0)
+    if n < 4:
+        return np.stack([np.interp(tq, t, y[:, j]) for j in range(y.shape[1])], axis=1)
+    return gcvspl(t, y, half_order=2)(tq, 0)
+
+
+def sample_external_loads(
+    loads: ExternalLoads,
+    time: npt.ArrayLike,
+    *,
+    body_names: Collection[str] | None = None,
+    ground_name: str = "ground",
+) -> tuple[SampledExternalForce, ...]:
+    """Sample every applied ExternalForce at ``time`` (the kinematics' time stamps).
+
+    Parameters
+    ----------
+    loads
+        From :func:`read_external_loads`.
+    time
+        (n_frames,) [s].
+    body_names
+        The model's bodies; when given, every body an ExternalForce names must be one of them
+        (or the ground).
+    ground_name
+        Name of the ground frame.
+
+    Raises
+    ------
+    InputError
+        No data file; identifier columns missing or ambiguous; a body not in the model; times
+        outside the data's time span.
+    """
+    tq = np.asarray(time, dtype=np.float64).reshape(-1)
+    active = [f for f in loads.forces if f.applies]
+    if not active:
+        return ()
+    data = loads.data
+    if data is None:
+        raise InputError(f"{loads.path}: the external loads name no <datafile>")
+    if body_names is not None:
+        allowed = set(body_names) | {ground_name}
+        for f in active:
+            for role, b in (
+                ("applied_to_body", f.applied_to_body),
+                ("force_expressed_in_body", f.force_expressed_in_body),
+                ("point_expressed_in_body", f.point_expressed_in_body),
+            ):
+                if b not in allowed:
+                    raise InputError(
+                        f"{loads.path}: ExternalForce {f.name!r}: {role} {b!r} is not a body of "
+                        f"the model; bodies are: {', '.join(sorted(allowed))}"
+                    )
+    t = np.asarray(data.time, dtype=np.float64)
+    # OpenSim's splines extrapolate silently; allow half a sample beyond the ends (the tools'
+    # padding and re-sampling shift the kinematics' time stamps by ~1e-6 s), refuse more.
+    tol = 0.5 * float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    if tq.size and (tq.min() < t[0] - tol or tq.max() > t[-1] + tol):
+        raise InputError(
+            f"external loads data {data.path} span {t[0]}–{t[-1]} s but are needed on "
+            f"{tq.min()}–{tq.max()} s"
+        )
+    # Fit every needed column once (all columns share the time stamps).
+    needed: list[str] = []
+    Cols = tuple[str, ...] | None
+    groups: list[tuple[ExternalForceSpec, Cols, Cols, Cols]] = []
+    for f in active:
+        cols: list[tuple[str, ...] | None] = []
+        for ident, kind in (
+            (f.force_identifier, "force"),
+            (f.point_identifier, "point"),
+            (f.torque_identifier, "torque"),
+        ):
+            if ident:
+                c = identifier_columns(data, ident, what=f"ExternalForce {f.name!r} {kind} ")
+                cols.append(c)
+                needed.extend(lab for lab in c if lab not in needed)
+            else:
+                cols.append(None)
+        groups.append((f, cols[0], cols[1], cols[2]))
+    values = _interpolant(t, data.columns(needed), tq)
+    index = {lab: i for i, lab in enumerate(needed)}
+
+    def pick(c: Sequence[str] | None) -> FloatArray | None:
+        if c is None:
+            return None
+        return np.ascontiguousarray(values[:, [index[lab] for lab in c]])
+
+    return tuple(
+        SampledExternalForce(
+            spec=g[0], time=tq.copy(), force=pick(g[1]), point=pick(g[2]), torque=pick(g[3])
+        )
+        for g in groups
+    )

@@ -1,0 +1,140 @@
+"""musclesolve.inverse_dynamics: the whole ID tool against OpenSim's results."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from musclesolve.errors import InputError
+from musclesolve.inverse_dynamics import (
+    inverse_dynamics,
+    read_id_setup,
+    run_id_setup,
+)
+from musclesolve.io.storage import read_storage
+from tests.conftest import shared_path
+
+G10 = ("data", "opensim-models", "Pipelines", "Gait10dof18musc")
+TESTS = ("data", "opensim-core-tests", "Applications", "ID", "tests", "resources")
+
+
+def _max_diff(res, ref_path):
+    """Largest |difference| per column, reference interpolated to our times inside its span."""
+    ref = read_storage(ref_path)
+    ok = (res.time >= ref.time[0] - 1e-6) & (res.time <= ref.time[-1] + 1e-6)
+    assert ok.sum() > 50
+    out = {}
+    for lab in ref.labels:
+        y = np.interp(res.time[ok], ref.time, ref.column(lab))
+        out[lab] = float(np.max(np.abs(res.column(lab)[ok] - y)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def g10(tmp_path_factory):
+    out = tmp_path_factory.mktemp("id") / "g10_id.sto"
+    res = run_id_setup(shared_path("reference", "opensim-4.6", "g10", "setup_id.xml"), output=out)
+    return res, out
+
+
+def test_g10_matches_both_references(g10):
+    res, _ = g10
+    assert res.time.size == 151
+    d46 = _max_diff(res, shared_path("reference", "opensim-4.6", "g10", "inverse_dynamics.sto"))
+    # issue bar 0.5 N·m / N; measured 6e-10 (the .sto's 15 digits): same algorithm
+    assert max(d46.values()) < 1e-6, d46
+    dref = _max_diff(
+        res, shared_path(*G10, "OutputReference", "ID", "Results", "subject01_walk_ID.sto")
+    )
+    # an older OpenSim, 8 decimals; measured 1.0e-4 (pelvis_tilt_moment)
+    assert max(dref.values()) < 0.5, dref
+
+
+def test_sto_reads_back_in_opensim_layout(g10):
+    res, path = g10
+    st = read_storage(path)
+    assert st.name == "Inverse Dynamics Generalized Forces"
+    assert st.labels == res.labels and st.labels[0] == "pelvis_tilt_moment"
+    assert "pelvis_tx_force" in st.labels and not st.in_degrees
+    assert np.allclose(st.data, res.generalized_forces, rtol=1e-14, atol=1e-12)
+    assert np.array_equal(st.time, res.time) or np.allclose(st.time, res.time, atol=1e-15)
+
+
+def test_pipeline_setup_file_paths():
+    s = read_id_setup(shared_path(*G10, "ID", "walk_Setup_ID.xml"))
+    assert s.lowpass_cutoff == 6.0 and s.time_range == (0.0, 2.5)
+    assert s.coordinates_file.name == "subject01_walk_IK.mot"
+    assert (
+        s.external_loads_file is not None and s.external_loads_file.name == "subject01_walk_grf.xml"
+    )
+    assert s.forces_to_exclude == ("Muscles",)
+
+
+def test_gait2392_within_opensim_bar():
+    ref_dir = shared_path("reference", "opensim-4.6", "g2392")
+    res = run_id_setup(ref_dir / "setup_id.xml", write=False)
+    d46 = _max_diff(res, ref_dir / "inverse_dynamics.sto")
+    assert max(d46.values()) < 1e-6, d46  # measured 5e-10
+    res2 = run_id_setup(shared_path(*TESTS, "subject01_Setup_InverseDynamics.xml"), write=False)
+    dstd = _max_diff(res2, shared_path(*TESTS, "std_subject01_InverseDynamics.sto"))
+    # OpenSim's own test bar for this standard (written by an older OpenSim): ±2 N·m;
+    # measured 1.99 (pelvis_tilt_moment)
+    assert max(dstd.values()) < 2.0, dstd
+
+
+def test_arm26():
+    ref_dir = shared_path("reference", "opensim-4.6", "arm26")
+    res = run_id_setup(ref_dir / "setup_id.xml", write=False)
+    assert max(_max_diff(res, ref_dir / "inverse_dynamics.sto").values()) < 1e-8  # meas. 4e-12
+    res2 = inverse_dynamics(
+        ref_dir / "model.osim",
+        shared_path(*TESTS, "arm26_InverseKinematics.mot"),
+        lowpass_cutoff=6.0,
+        time_range=(0, 1),
+        in_degrees=True,
+        ignore_extra_columns=True,
+    )
+    # OpenSim's bar ±0.01 for std_arm26; measured 1.4e-3
+    assert (
+        max(_max_diff(res2, shared_path(*TESTS, "std_arm26_InverseDynamics.sto")).values()) < 0.01
+    )
+
+
+def test_butterworth_method_differs_by_a_few_percent(g10):
+    res, _ = g10
+    d = shared_path("reference", "opensim-4.6", "g10")
+    ours = inverse_dynamics(
+        d / "model.osim",
+        d / "motion.mot",
+        d / "external_loads.xml",
+        lowpass_cutoff=6.0,
+        time_range=(0, 2.5),
+        method="butterworth",
+    )
+    diff = np.abs(ours.generalized_forces - res.generalized_forces).max(axis=0)
+    peak = np.abs(res.generalized_forces).max(axis=0)
+    assert np.all(diff < 0.5 * peak) and np.any(diff > 1e-3 * peak)
+
+
+def test_bad_input(tmp_path):
+    d = shared_path("reference", "opensim-4.6", "g10")
+    st = read_storage(d / "motion.mot")
+    lines = (d / "motion.mot").read_text().splitlines()
+    k = next(i for i, s in enumerate(lines) if s.startswith("time"))
+    cut = ["\t".join(s.split("\t")[:-1]) if i >= k else s for i, s in enumerate(lines)]
+    bad = tmp_path / "missing.mot"
+    bad.write_text("\n".join(cut).replace("nColumns=11", "nColumns=10") + "\n")
+    with pytest.raises(InputError, match="missing from the file: lumbar_extension"):
+        inverse_dynamics(d / "model.osim", bad)
+    with pytest.raises(InputError, match="outside"):
+        inverse_dynamics(d / "model.osim", d / "motion.mot", time_range=(5.0, 6.0))
+    with pytest.raises(InputError, match="not a body"):
+        text = (
+            (d / "external_loads.xml")
+            .read_text()
+            .replace("<applied_to_body>calcn_l", "<applied_to_body>foot_l")
+            .replace("<datafile>grf.mot", f"<datafile>{d / 'grf.mot'}")
+        )
+        (tmp_path / "el.xml").write_text(text)
+        inverse_dynamics(d / "model.osim", d / "motion.mot", tmp_path / "el.xml")
+    assert st.labels[-1] == "lumbar_extension"
