@@ -1,0 +1,1751 @@
+"""Muscle wrapping surfaces, computed as OpenSim 4.6 computes them.
+
+OpenSim's wrapping (``OpenSim/Simulation/Wrap/*.cpp``, originally SIMM code by Peter Loan) is not
+an exact shortest-path (geodesic) solver; it is a set of geometric constructions with heuristics,
+and its muscle-tendon lengths are what this module reproduces:
+
+* :class:`WrapCylinder` (``WrapCylinder::wrapLine``): tangent points in the cross-section planes of
+  the two path points, slid along the axis onto the plane through the two points and an "apex" on
+  the surface; the surface part is the helix ``sqrt((r*theta)**2 + dz**2)``. When the path has a
+  single wrap object (OpenSim's ``singleWrap``, visualisation off) that is the whole algorithm and
+  it is closed form, so it is written once over a small backend (numpy arrays vectorised over
+  frames, or CasADi ``SX`` scalars with ``if_else``): see :func:`cylinder_wrap` and
+  :func:`cylinder_wrap_casadi`. With several wrap objects OpenSim also iterates the tangent points
+  axially until the straight parts are tangent to the helix within 0.1 degree
+  (``_make_spiral_path`` / ``_adjust_tangent_point``); that iteration is reproduced per frame.
+* :class:`WrapSphere` (``WrapSphere::wrapLine``): exact tangent points in the plane through the two
+  points and the centre, great-circle arc, closed form (numpy and CasADi).
+* :class:`WrapEllipsoid` (``WrapEllipsoid::wrapLine``): wraps only when the straight line crosses
+  the ellipsoid; the wrapping plane is found by the "hybrid" blend of the Frans axis technique and
+  a 300-sample "fan" of closest surface points (Graphics Gems IV point-to-ellipsoid Newton
+  iteration), the tangent points by OpenSim's damped Gauss-Newton iteration
+  (``calcTangentPoint``: ``ssq < 1e-8``, step ``/16`` and doubling line search), and the surface
+  length is the length of a polyline of ``int(chord / 1 mm)`` segments on the plane section. All
+  of that is reproduced step by step (numpy, per frame), so lengths agree with OpenSim to
+  round-off, not only to the accuracy of the method.
+* :class:`WrapTorus`: not implemented (OpenSim uses MINPACK ``lmdif``); raises
+  :class:`~musclesolve.errors.ModelError`.
+
+The path-level logic (``GeometryPath::applyWrapObjects``) -- the range of path points, the first
+``mandatoryWrap`` segment or else the ``wrapped`` segment with the smallest length change, up to 8
+passes over several wrap objects until the length changes by less than 0.5 mm, and the swap of
+the first two objects when the second starts ``insideRadius`` -- is :func:`wrapped_path_length`.
+
+Derivatives: the single-wrap cylinder and the sphere are smooth closed-form functions of the two
+points where the wrap is active and are available as CasADi expressions, so moment arms can be
+exact derivatives of the length OpenSim computes (not of a geodesic, and not OpenSim's
+``computeMomentArm``, which treats the tangent points as fixed on the body; see
+``reference/opensim-4.6/arm26/README.md``). The ellipsoid and the multi-object iteration are
+iterative with discrete steps; differentiate them numerically (e.g. central differences with
+``h = 1e-6``, as OpenSim's reference ``moment_arms_fd_m.csv``).
+
+Frames and units: every function here takes points in metres; per-object functions take them in
+the wrap object's own frame (the cylinder axis is local z, centred at the origin), and
+:func:`wrapped_path_length` takes them in ground, with the pose of each wrap object's body.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from musclesolve.errors import InputError, ModelError
+
+__all__ = [
+    "INSIDE_RADIUS",
+    "MANDATORY_WRAP",
+    "NO_WRAP",
+    "WRAPPED",
+    "PathWrap",
+    "SegmentWrap",
+    "WrapCylinder",
+    "WrapEllipsoid",
+    "WrapObject",
+    "WrapSphere",
+    "WrapTorus",
+    "WrappedPath",
+    "body_fixed_xyz",
+    "casadi_wrap_segment",
+    "cylinder_wrap",
+    "cylinder_wrap_casadi",
+    "ellipsoid_wrap",
+    "from_model_wrap_object",
+    "parse_quadrant",
+    "sphere_wrap",
+    "sphere_wrap_casadi",
+    "wrap_segment",
+    "wrapped_path_length",
+]
+
+FloatArray = NDArray[np.float64]
+
+# OpenSim's WrapObject::WrapAction codes.
+NO_WRAP = 0  # the segment misses the object
+INSIDE_RADIUS = 1  # one or both points inside the object
+WRAPPED = 2  # wrapped, but another segment may be better
+MANDATORY_WRAP = 3  # the straight segment intersects the object: this segment must wrap
+
+_ROUNDOFF_ERROR = 2e-13  # SimmMacros.h ROUNDOFF_ERROR (EQUAL_WITHIN_ERROR)
+_LINE_EPSILON = 1e-5  # WrapMath.cpp LINE_EPSILON
+_DBL_EPS = float(np.finfo(np.float64).eps)  # SimTK::Eps in NormalizeOrZero
+
+
+# ---------------------------------------------------------------------------------------------
+# Model elements
+# ---------------------------------------------------------------------------------------------
+
+
+def parse_quadrant(quadrant: str, name: str = "") -> tuple[int, int]:
+    """Return ``(wrap_axis, wrap_sign)`` for an OpenSim quadrant string.
+
+    As ``WrapObject::extendFinalizeFromProperties``: ``"x"``, ``"+x"``, ``"X"``, ``"+X"`` give
+    ``(0, +1)``, ``"-y"`` gives ``(1, -1)``, ``"all"`` (or ``"Unassigned"``/empty) gives
+    ``(0, 0)`` (unconstrained; the axis is then unused).
+    """
+    q = quadrant.strip()
+    if q in ("all", "ALL", "All", "Unassigned", ""):
+        return 0, 0
+    sign = -1 if q.startswith("-") else 1
+    letter = q.lstrip("+-")
+    axes = {"x": 0, "y": 1, "z": 2}
+    if len(letter) != 1 or letter.lower() not in axes or (q[0] not in "+-xyzXYZ"):
+        raise ModelError(
+            f"wrap object {name!r}: quadrant {quadrant!r} is not one of "
+            "'all', 'x', '+x', '-x', 'y', '+y', '-y', 'z', '+z', '-z'"
+        )
+    return axes[letter.lower()], sign
+
+
+def body_fixed_xyz(angles: Sequence[float]) -> FloatArray:
+    """Rotation matrix of a body-fixed X-Y-Z sequence, ``R = Rx(a0) @ Ry(a1) @ Rz(a2)``.
+
+    As SimTK ``Rotation::setRotationToBodyFixedXYZ`` (used for ``xyz_body_rotation``):
+    ``v_body = R @ v_wrap`` [rad].
+    """
+    a, b, c = (float(x) for x in angles)
+    ca, sa, cb, sb, cc, sc = (
+        math.cos(a),
+        math.sin(a),
+        math.cos(b),
+        math.sin(b),
+        math.cos(c),
+        math.sin(c),
+    )
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
+    rz = np.array([[cc, -sc, 0.0], [sc, cc, 0.0], [0.0, 0.0, 1.0]])
+    return rx @ ry @ rz
+
+
+@dataclass(frozen=True)
+class WrapObject:
+    """Common part of a wrap object fixed to a body (``OpenSim::WrapObject``).
+
+    Parameters
+    ----------
+    name : str
+        Name of the wrap object (unique in the model).
+    body : str
+        Name of the body (frame) the object is fixed to.
+    xyz_body_rotation : tuple of float
+        Body-fixed X-Y-Z Euler angles of the object's frame in the body [rad].
+    translation : tuple of float
+        Origin of the object's frame in the body [m].
+    quadrant : str
+        OpenSim quadrant (``"all"``, ``"+x"``, ``"-y"``, ...).
+    active : bool
+        Inactive objects are skipped, as in OpenSim.
+    """
+
+    name: str
+    body: str
+    xyz_body_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    translation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quadrant: str = "all"
+    active: bool = True
+
+    @property
+    def wrap_axis(self) -> int:
+        """Axis index of the quadrant constraint (0, 1, 2)."""
+        return parse_quadrant(self.quadrant, self.name)[0]
+
+    @property
+    def wrap_sign(self) -> int:
+        """Sign of the quadrant constraint: +1, -1, or 0 (unconstrained)."""
+        return parse_quadrant(self.quadrant, self.name)[1]
+
+    @property
+    def rotation(self) -> FloatArray:
+        """Rotation of the object's frame in its body: ``v_body = R @ v_object``."""
+        return body_fixed_xyz(self.xyz_body_rotation)
+
+
+@dataclass(frozen=True)
+class WrapCylinder(WrapObject):
+    """Cylinder along the local z axis, centred at the origin (``OpenSim::WrapCylinder``).
+
+    ``radius`` [m]; ``length`` [m] (tangent points both beyond ``length/2`` mean no wrap).
+    """
+
+    radius: float = 1.0
+    length: float = 1.0
+
+
+@dataclass(frozen=True)
+class WrapSphere(WrapObject):
+    """Sphere centred at the origin of its frame (``OpenSim::WrapSphere``); ``radius`` [m]."""
+
+    radius: float = 1.0
+
+
+@dataclass(frozen=True)
+class WrapEllipsoid(WrapObject):
+    """Ellipsoid with semi-axes ``dimensions`` [m] along local x, y, z (``WrapEllipsoid``)."""
+
+    dimensions: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class WrapTorus(WrapObject):
+    """Torus (``OpenSim::WrapTorus``); ``inner_radius``, ``outer_radius`` [m]. Not supported."""
+
+    inner_radius: float = 0.0
+    outer_radius: float = 0.0
+
+
+_METHODS = ("hybrid", "midpoint", "axial")
+
+
+@dataclass(frozen=True)
+class PathWrap:
+    """One entry of a path's ``PathWrapSet`` (``OpenSim::PathWrap``).
+
+    Parameters
+    ----------
+    wrap_object : WrapObject
+        The object (already looked up by name).
+    method : str
+        ``"hybrid"``, ``"midpoint"`` or ``"axial"`` (only the ellipsoid uses it).
+    range : tuple of int
+        1-based first and last path point to consider; values < 1 mean the first / last point
+        (OpenSim's ``-1 -1``).
+    """
+
+    wrap_object: WrapObject
+    method: str = "hybrid"
+    range: tuple[int, int] = (-1, -1)
+
+    def __post_init__(self) -> None:
+        if self.method not in _METHODS:
+            raise ModelError(
+                f"PathWrap over {self.wrap_object.name!r}: method {self.method!r} is not one of "
+                f"{', '.join(_METHODS)}"
+            )
+
+
+# ---------------------------------------------------------------------------------------------
+# Small backend so the closed-form geometry serves numpy (vectorised) and CasADi (SX)
+# ---------------------------------------------------------------------------------------------
+
+
+class _Ops:
+    """Elementwise operations of one backend; vectors are 3-tuples of scalars/arrays."""
+
+    def __init__(
+        self,
+        where: Callable[[Any, Any, Any], Any],
+        sqrt: Callable[[Any], Any],
+        acos: Callable[[Any], Any],
+        atan2: Callable[[Any, Any], Any],
+        fabs: Callable[[Any], Any],
+        logical_and: Callable[[Any, Any], Any],
+        logical_or: Callable[[Any, Any], Any],
+        logical_not: Callable[[Any], Any],
+    ) -> None:
+        self.where = where
+        self.sqrt = sqrt
+        self.acos = acos
+        self.atan2 = atan2
+        self.fabs = fabs
+        self.land = logical_and
+        self.lor = logical_or
+        self.lnot = logical_not
+
+    # vector helpers -----------------------------------------------------------------------
+    def dot(self, a: Any, b: Any) -> Any:
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+    def cross(self, a: Any, b: Any) -> Any:
+        return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+    def add(self, a: Any, b: Any) -> Any:
+        return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+    def sub(self, a: Any, b: Any) -> Any:
+        return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+    def scale(self, s: Any, a: Any) -> Any:
+        return (s * a[0], s * a[1], s * a[2])
+
+    def norm(self, a: Any) -> Any:
+        return self.sqrt(self.dot(a, a))
+
+    def normalize_or_zero(self, a: Any) -> tuple[Any, Any]:
+        """WrapMath::NormalizeOrZero: unit vector, or zero when the norm is below eps."""
+        mag = self.norm(a)
+        ok = mag >= _DBL_EPS
+        safe = self.where(ok, mag, 1.0)
+        inv = self.where(ok, 1.0 / safe, 0.0)
+        return self.scale(inv, a), mag
+
+    def normalize(self, a: Any) -> Any:
+        """Plain normalisation (``UnitVec3`` / ``Mtx::Normalize``), guarded against 0."""
+        mag = self.norm(a)
+        safe = self.where(mag > 0.0, mag, 1.0)
+        return self.scale(1.0 / safe, a)
+
+    def vwhere(self, cond: Any, a: Any, b: Any) -> Any:
+        return (
+            self.where(cond, a[0], b[0]),
+            self.where(cond, a[1], b[1]),
+            self.where(cond, a[2], b[2]),
+        )
+
+    def dsign(self, x: Any) -> Any:
+        """SimmMacros DSIGN: +1 for x >= 0, else -1."""
+        return self.where(x >= 0.0, 1.0, -1.0)
+
+    def safe_acos(self, x: Any) -> Any:
+        # acos of a cosine that round-off may push just outside [-1, 1]; OpenSim would return NaN
+        # there (and only in degenerate cases), clipping keeps the length finite.
+        return self.acos(self.where(x > 1.0, 1.0, self.where(x < -1.0, -1.0, x)))
+
+
+def _np_ops() -> _Ops:
+    return _Ops(
+        where=np.where,
+        sqrt=np.sqrt,
+        acos=np.arccos,
+        atan2=np.arctan2,
+        fabs=np.abs,
+        logical_and=np.logical_and,
+        logical_or=np.logical_or,
+        logical_not=np.logical_not,
+    )
+
+
+def _ca_ops() -> _Ops:
+    import casadi as ca
+
+    def where(c: Any, a: Any, b: Any) -> Any:
+        return ca.if_else(c, a, b)
+
+    return _Ops(
+        where=where,
+        sqrt=ca.sqrt,
+        acos=ca.acos,
+        atan2=ca.atan2,
+        fabs=ca.fabs,
+        logical_and=ca.logic_and,
+        logical_or=ca.logic_or,
+        logical_not=ca.logic_not,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Results
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SegmentWrap:
+    """Wrap of one straight segment P->S over one object, all frames (object frame).
+
+    Attributes
+    ----------
+    status : ndarray of int, (n_frames,)
+        ``NO_WRAP``, ``INSIDE_RADIUS``, ``WRAPPED`` or ``MANDATORY_WRAP``.
+    r1, r2 : ndarray, (n_frames, 3)
+        Tangent points [m] (first and last contact, on the P and S side); where not wrapped,
+        ``r1 = P`` and ``r2 = S``.
+    surface_length : ndarray, (n_frames,)
+        Length on the surface between r1 and r2 [m] (0 where not wrapped).
+    length : ndarray, (n_frames,)
+        ``|P - r1| + surface_length + |r2 - S|`` where wrapped, else ``|P - S|`` [m].
+    """
+
+    status: NDArray[np.int64]
+    r1: FloatArray
+    r2: FloatArray
+    surface_length: FloatArray
+    length: FloatArray
+
+    @property
+    def active(self) -> NDArray[np.bool_]:
+        """Frames where the segment wraps (``WRAPPED`` or ``MANDATORY_WRAP``)."""
+        return self.status >= WRAPPED
+
+
+def _as_points(x: Any, what: str) -> FloatArray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim == 1:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise InputError(f"{what}: expected an array of shape (n_frames, 3), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        bad = int(np.argwhere(~np.isfinite(a))[0][0])
+        raise InputError(f"{what}: non-finite coordinates at frame {bad}")
+    return a
+
+
+def _finish(status: Any, r1: Any, r2: Any, surf: Any, p: FloatArray, s: FloatArray) -> SegmentWrap:
+    status = np.asarray(status, dtype=np.int64)
+    act = status >= WRAPPED
+    r1a = np.where(act[:, None], np.stack(r1, axis=-1) if isinstance(r1, tuple) else r1, p)
+    r2a = np.where(act[:, None], np.stack(r2, axis=-1) if isinstance(r2, tuple) else r2, s)
+    surf = np.where(act, np.asarray(surf, dtype=np.float64), 0.0)
+    straight = np.linalg.norm(p - s, axis=1)
+    wrapped = np.linalg.norm(p - r1a, axis=1) + surf + np.linalg.norm(r2a - s, axis=1)
+    length = np.where(act, wrapped, straight)
+    if not np.all(np.isfinite(length)):
+        bad = int(np.argwhere(~np.isfinite(length))[0][0])
+        raise ModelError(f"wrapping produced a non-finite length at frame {bad}")
+    return SegmentWrap(status, r1a, r2a, surf, length)
+
+
+# ---------------------------------------------------------------------------------------------
+# Cylinder
+# ---------------------------------------------------------------------------------------------
+
+
+def _intersect_lines(o: _Ops, p1: Any, p2: Any, p3: Any, p4: Any) -> tuple[Any, Any, Any, Any]:
+    """WrapMath::IntersectLines: closest points of lines p1p2 and p3p4 (params s, t)."""
+    vec1, mag1 = o.normalize_or_zero(o.sub(p2, p1))
+    vec2, _ = o.normalize_or_zero(o.sub(p4, p3))
+    cp = o.cross(vec1, vec2)
+    denom = o.dot(cp, cp)
+    parallel = o.fabs(denom) <= _ROUNDOFF_ERROR
+    dsafe = o.where(parallel, 1.0, denom)
+    d0 = o.sub(p3, p1)
+    t = o.dot(d0, o.cross(vec1, cp)) / dsafe
+    s = o.dot(d0, o.cross(vec2, cp)) / dsafe
+    pint2 = o.add(p3, o.scale(t, vec2))
+    pint1 = o.add(p1, o.scale(s, vec1))
+    s = s / o.where(mag1 > 0.0, mag1, 1.0)
+    # parallel lines: OpenSim returns s = t = NaN, which fails every later test (no wrap)
+    s = o.where(parallel, -1.0, s)
+    return pint1, s, pint2, parallel
+
+
+def _cylinder_core(o: _Ops, p: Any, s: Any, radius: float, length: float, axis: int, sign: int):
+    """WrapCylinder::wrapLine up to the tangent points (single-wrap), any backend.
+
+    Returns ``(status, r1, r2, long_wrap, surface_length)``; surface_length is the singleWrap
+    helix length ``sqrt((r*theta)**2 + dz**2)``.
+    """
+    r = float(radius)
+    r2_ = r * r
+    zero = 0.0 * p[0]
+    constrained = sign != 0
+    # abort if either point is inside the (infinite) cylinder
+    inside = o.lor(p[0] * p[0] + p[1] * p[1] < r2_, s[0] * s[0] + s[1] * s[1] < r2_)
+    cyl0 = (zero, zero, zero - 0.5 * length)
+    cyl1 = (zero, zero, zero + 0.5 * length)
+    near12, t12, near00, _ = _intersect_lines(o, p, s, cyl0, cyl1)
+    dn12 = o.sub(near12, near00)
+    hits = o.land(o.dot(dn12, dn12) < r2_, o.land(t12 > 0.0, t12 < 1.0))
+
+    # points on the axis closest to p and s
+    p11 = (zero, zero, p[2])
+    p22 = (zero, zero, s[2])
+
+    def tangent_candidates(pt: Any, pax: Any) -> tuple[Any, Any, Any]:
+        vv, dist_ax = o.normalize_or_zero(o.sub(pt, pax))
+        dsafe = o.where(dist_ax > 0.0, dist_ax, 1.0)
+        d = r * (r / dsafe)
+        pp = o.add(pax, o.scale(d, vv))
+        h = o.sqrt(o.where(r2_ - d * d > 0.0, r2_ - d * d, 0.0))
+        uu = o.cross((zero, zero, zero + 1.0), vv)
+        return o.add(pp, o.scale(h, uu)), o.sub(pp, o.scale(h, uu)), dist_ax
+
+    r1a, r1b, p11_dist = tangent_candidates(p, p11)
+    r2a, r2b, p22_dist = tangent_candidates(s, p22)
+
+    far_side = zero > 1.0  # False
+    long_wrap = zero > 1.0
+    if not constrained:
+        status = o.where(inside, INSIDE_RADIUS, o.where(hits, MANDATORY_WRAP, NO_WRAP))
+        n1a = o.normalize_or_zero(o.sub(r1a, p11))[0]
+        n1b = o.normalize_or_zero(o.sub(r1b, p11))[0]
+        n2a = o.normalize_or_zero(o.sub(r2a, p22))[0]
+        n2b = o.normalize_or_zero(o.sub(r2b, p22))[0]
+        d1, d2, d3, d4 = o.dot(n1a, n2a), o.dot(n1a, n2b), o.dot(n1b, n2a), o.dot(n1b, n2b)
+        c1 = o.land(d1 > d2, o.land(d1 > d3, d1 > d4))
+        c2 = o.land(d2 > d3, d2 > d4)
+        c3 = d3 > d4
+        r1 = o.vwhere(c1, r1a, o.vwhere(c2, r1a, o.vwhere(c3, r1b, r1b)))
+        r2 = o.vwhere(c1, r2a, o.vwhere(c2, r2b, o.vwhere(c3, r2a, r2b)))
+    else:
+        sp, ss = o.dsign(p[axis]), o.dsign(s[axis])
+        either = o.lor(sp == sign, ss == sign)
+        crosses = o.land(sp != ss, o.dsign(near12[axis]) != sign)
+        # either point on the active side: mandatory if the line hits the cylinder, else
+        # 'wrapped' if the points straddle the plane and the closest line point is inactive,
+        # else no wrap. Both points on the inactive side: 'wrapped' (OpenSim's initial code).
+        st = o.where(hits, MANDATORY_WRAP, o.where(crosses, WRAPPED, NO_WRAP))
+        status = o.where(inside, INSIDE_RADIUS, o.where(either, st, WRAPPED))
+        r1am, r1bm = o.sub(r1a, p11), o.sub(r1b, p11)
+        r2am, r2bm = o.sub(r2a, p22), o.sub(r2b, p22)
+
+        def ang(u: Any, v: Any) -> Any:
+            den = o.norm(u) * o.norm(v)
+            return o.safe_acos(o.dot(u, v) / o.where(den > 0.0, den, 1.0))
+
+        alpha = ang(r1am, r2bm)
+        beta = ang(r1bm, r2am)
+        a_gt_b = alpha > beta
+        s1a = o.dsign(r1a[axis]) == sign
+        s1b = o.dsign(r1b[axis]) == sign
+        s2a = o.dsign(r2a[axis]) == sign
+        s2b = o.dsign(r2b[axis]) == sign
+        # choice "B": r1 = r1b, r2 = r2a, far = not (alpha > beta)
+        # choice "A": r1 = r1a, r2 = r2b, far = alpha > beta
+        both1 = o.land(s1a, s1b)
+        only1a = o.land(s1a, o.lnot(s1b))
+        only1b = o.land(o.lnot(s1a), s1b)
+        # neither r1 candidate active:
+        none_b = s2a
+        none_a = o.land(o.lnot(s2a), s2b)
+        choose_b = o.where(
+            both1,
+            s2a,
+            o.where(
+                only1a,
+                zero > 1.0,
+                o.where(
+                    only1b,
+                    zero < 1.0,
+                    o.where(none_b, zero < 1.0, o.where(none_a, zero > 1.0, o.lnot(a_gt_b))),
+                ),
+            ),
+        )
+        far_a = a_gt_b
+        far_b = o.lnot(a_gt_b)
+        none_any = o.land(o.lnot(o.lor(s1a, s1b)), o.lnot(o.lor(s2a, s2b)))
+        far_side = o.where(none_any, zero < 1.0, o.where(choose_b, far_b, far_a))
+        r1 = o.vwhere(choose_b, r1b, r1a)
+        r2 = o.vwhere(choose_b, r2a, r2b)
+        sum_musc = o.add(o.sub(r1, p), o.sub(r2, s))
+        sum_r = o.add(o.sub(r1, p11), o.sub(r2, p22))
+        long_wrap = o.dot(sum_r, sum_musc) < 0.0
+
+    # apex edge of the cylinder
+    denom = p11_dist + p22_dist
+    tt = p11_dist / o.where(denom > 0.0, denom, 1.0)
+    mpt = o.add(p, o.scale(tt, o.sub(s, p)))
+    axispt = (zero, zero, mpt[2])
+    l1 = o.normalize_or_zero(o.sub(p, axispt))[0]
+    l2 = o.normalize_or_zero(o.sub(s, axispt))[0]
+    pn = o.normalize(o.cross(l1, l2))
+    pn = o.normalize_or_zero(pn)[0]
+    dnv = (zero, zero, zero + 1.0)
+    vert1 = o.normalize_or_zero(o.cross(dnv, pn))[0]
+    vert2 = o.normalize_or_zero(o.cross(pn, dnv))[0]
+    apex1 = o.add(axispt, o.scale(r, vert1))
+    apex2 = o.add(axispt, o.scale(r, vert2))
+    e1, e2 = o.sub(mpt, apex1), o.sub(mpt, apex2)
+    nearer1 = o.dot(e1, e1) < o.dot(e2, e2)
+    pick1 = o.where(far_side, o.lnot(nearer1), nearer1)
+    apex = o.vwhere(pick1, apex1, apex2)
+
+    # slide r1/r2 along the axis onto the plane (p, s, apex)
+    uu = o.normalize_or_zero(o.sub(p, apex))[0]
+    vv = o.normalize_or_zero(o.sub(s, apex))[0]
+    pn = o.normalize(o.cross(uu, vv))
+    dpl = -o.dot(p, pn)
+
+    def slide(rr: Any) -> tuple[Any, Any]:
+        # IntersectLineSegPlane(rr - 10 dn, rr + 10 dn, pn, dpl)
+        a0 = (rr[0], rr[1], rr[2] - 10.0)
+        dotprod = 20.0 * pn[2]
+        ok = o.fabs(dotprod) >= _LINE_EPSILON
+        dps = o.where(ok, dotprod, 1.0)
+        tl = (-dpl - o.dot(pn, a0)) / dps
+        ok = o.land(ok, o.land(tl >= -_LINE_EPSILON, tl <= 1.0 + _LINE_EPSILON))
+        inter = (rr[0], rr[1], a0[2] + tl * 20.0)
+        return inter, ok
+
+    r1p, ok1 = slide(r1)
+    r2p, ok2 = slide(r2)
+    # OpenSim: GetClosestPointOnLineToPoint(r1p, p11, p22, ...) uses p22 as the line
+    # *direction* (the z axis, unless p22.z == 0); the point on the axis is (0, 0, r1p.z).
+    dz12 = s[2] - p[2]
+    ok1 = o.land(ok1, (r1p[2] - s[2]) * (r1p[2] - s[2]) < dz12 * dz12)
+    ok2 = o.land(ok2, (r2p[2] - p[2]) * (r2p[2] - p[2]) < dz12 * dz12)
+    r1 = o.vwhere(ok1, r1p, r1)
+    r2 = o.vwhere(ok2, r2p, r2)
+
+    half = 0.5 * length
+    out1 = o.lor(r1[2] < -half, r1[2] > half)
+    out2 = o.lor(r2[2] < -half, r2[2] > half)
+    status = o.where(o.land(status >= WRAPPED, o.land(out1, out2)), NO_WRAP, status)
+
+    # single-wrap spiral length
+    surf = _spiral_length(o, r1, r2, r, long_wrap)
+    return status, r1, r2, long_wrap, surf
+
+
+def _spiral_length(o: _Ops, r1: Any, r2: Any, r: float, long_wrap: Any) -> Any:
+    """WrapCylinder::_make_spiral_path length: ``sqrt((r*theta)**2 + dz**2)``."""
+    # OpenSim 4.6: theta = atan2((u x v) . z, u . v), signed; 2 pi - theta for a long wrap
+    theta = o.atan2(r1[0] * r2[1] - r1[1] * r2[0], r1[0] * r2[0] + r1[1] * r2[1])
+    theta = o.where(long_wrap, 2.0 * math.pi - theta, theta)
+    x = r * theta
+    y = r2[2] - r1[2]
+    return o.sqrt(x * x + y * y)
+
+
+def cylinder_wrap(cyl: WrapCylinder, p: Any, s: Any, *, single_wrap: bool = True) -> SegmentWrap:
+    """Wrap segment P->S over a cylinder, as ``WrapCylinder::wrapLine``, all frames at once.
+
+    Parameters
+    ----------
+    cyl : WrapCylinder
+    p, s : array_like, (n_frames, 3)
+        Segment end points in the cylinder's frame [m].
+    single_wrap : bool
+        True when the path has only this wrap object (OpenSim then uses the closed-form helix
+        through the tangent points); False reproduces the axial tangency iteration OpenSim runs
+        when a path has several wrap objects (per frame).
+
+    Returns
+    -------
+    SegmentWrap
+    """
+    pa, sa = _as_points(p, "cylinder_wrap p"), _as_points(s, "cylinder_wrap s")
+    o = _np_ops()
+    pt = (pa[:, 0], pa[:, 1], pa[:, 2])
+    st = (sa[:, 0], sa[:, 1], sa[:, 2])
+    with np.errstate(all="ignore"):
+        status, r1, r2, long_wrap, surf = _cylinder_core(
+            o, pt, st, cyl.radius, cyl.length, cyl.wrap_axis, cyl.wrap_sign
+        )
+    r1a = np.stack(np.broadcast_arrays(*r1), axis=-1).astype(np.float64)
+    r2a = np.stack(np.broadcast_arrays(*r2), axis=-1).astype(np.float64)
+    surf = np.asarray(surf, dtype=np.float64)
+    status = np.asarray(status, dtype=np.int64)
+    if not single_wrap:
+        long_wrap = np.broadcast_to(np.asarray(long_wrap, dtype=bool), status.shape)
+        for k in np.flatnonzero(status >= WRAPPED):
+            r1a[k], r2a[k], surf[k] = _spiral_adjust(
+                pa[k], sa[k], r1a[k].copy(), r2a[k].copy(), cyl.radius, bool(long_wrap[k])
+            )
+    return _finish(status, r1a, r2a, surf, pa, sa)
+
+
+def cylinder_wrap_casadi(cyl: WrapCylinder, p: Any, s: Any) -> tuple[Any, Any]:
+    """Single-wrap cylinder segment length as a CasADi expression.
+
+    Parameters
+    ----------
+    cyl : WrapCylinder
+    p, s : casadi.SX or casadi.MX (3x1)
+        Segment end points in the cylinder's frame [m].
+
+    Returns
+    -------
+    length : casadi expression
+        Wrapped length ``|p - r1| + helix + |r2 - s|`` where the wrap is active, else
+        ``|p - s|`` [m]; the same function as :func:`cylinder_wrap` (``single_wrap=True``).
+    active : casadi expression
+        1 where the segment wraps (``status >= WRAPPED``), else 0.
+    """
+    o = _ca_ops()
+    pt = (p[0], p[1], p[2])
+    st = (s[0], s[1], s[2])
+    status, r1, r2, _, surf = _cylinder_core(
+        o, pt, st, cyl.radius, cyl.length, cyl.wrap_axis, cyl.wrap_sign
+    )
+    return _assemble_casadi(o, pt, st, status, r1, r2, surf)
+
+
+def _assemble_casadi(o: _Ops, pt: Any, st: Any, status: Any, r1: Any, r2: Any, surf: Any):
+    active = status >= WRAPPED
+    wrapped = o.norm(o.sub(pt, r1)) + surf + o.norm(o.sub(r2, st))
+    straight = o.norm(o.sub(pt, st))
+    return o.where(active, wrapped, straight), o.where(active, 1.0, 0.0)
+
+
+def _rotate_about(v: FloatArray, axis: FloatArray, angle: float) -> FloatArray:
+    """Rodrigues rotation of v about a unit axis by angle [rad]."""
+    c, sn = math.cos(angle), math.sin(angle)
+    return v * c + np.cross(axis, v) * sn + axis * float(axis @ v) * (1.0 - c)
+
+
+def _closest_on_line(pt: FloatArray, line_pt: FloatArray, line: FloatArray) -> FloatArray:
+    """WrapMath::GetClosestPointOnLineToPoint (``line`` need not be unit)."""
+    v2 = line / np.linalg.norm(line)
+    return line_pt + float((pt - line_pt) @ v2) * v2
+
+
+def _intersect_lines_np(p1, p2, p3, p4) -> FloatArray | None:
+    vec1 = p2 - p1
+    vec1 = vec1 / np.linalg.norm(vec1)
+    vec2 = p4 - p3
+    n2 = np.linalg.norm(vec2)
+    if n2 == 0.0:
+        return None
+    vec2 = vec2 / n2
+    cp = np.cross(vec1, vec2)
+    denom = float(cp @ cp)
+    if abs(denom) <= _ROUNDOFF_ERROR:
+        return None
+    t = float((p3 - p1) @ np.cross(vec1, cp)) / denom
+    return p3 + t * vec2
+
+
+def _spiral_adjust(
+    p: FloatArray, s: FloatArray, r1: FloatArray, r2: FloatArray, radius: float, long_wrap: bool
+) -> tuple[FloatArray, FloatArray, float]:
+    """``_make_spiral_path`` with tangent adjustment (multi-object paths), one frame."""
+    dn = np.array([0.0, 0.0, 1.0])
+    sense = -1.0 if long_wrap else 1.0
+    threshold = 0.1 * math.pi / 180.0  # TANGENCY_THRESHOLD
+    length = 0.0
+    for iterations in range(101):  # MAX_ITERATIONS = 100 adjustments
+        axial_dist = float(r2[2] - r1[2])
+        uu = np.array([r1[0], r1[1], 0.0])
+        vv = np.array([r2[0], r2[1], 0.0])
+        theta = math.atan2(float(np.cross(uu, vv)[2]), float(uu @ vv))
+        if long_wrap:
+            theta = 2.0 * math.pi - theta
+        length = math.sqrt((radius * theta) ** 2 + axial_dist**2)
+        n_seg = max(int(length / 0.002), 1)
+        if n_seg < 2 or iterations >= 100:
+            break
+        t = 1.0 / n_seg
+
+        # OpenSim 4.6 (CalcSpiralWrapPoint): rotate the *current* r1 about the axis and
+        # translate along it; its lambda reads r1 by reference, so the point used to adjust r2
+        # is built from the r1 that was just adjusted (reproduced here).
+        w1 = _rotate_about(r1, dn, sense * t * theta) + dn * (t * axial_dist)
+        adj1 = _adjust_tangent_point(p, dn, r1, w1, threshold)
+        w2 = _rotate_about(r1, dn, sense * (1.0 - t) * theta) + dn * ((1.0 - t) * axial_dist)
+        adj2 = _adjust_tangent_point(s, dn, r2, w2, threshold)
+        if not (adj1 or adj2):
+            break
+    return r1, r2, length
+
+
+def _adjust_tangent_point(
+    pt1: FloatArray, dn: FloatArray, r1: FloatArray, w1: FloatArray, threshold: float
+) -> bool:
+    """WrapCylinder::_adjust_tangent_point: slide r1 axially (in place) if not tangent."""
+    pr = r1 - pt1
+    rw = w1 - r1
+    npr, nrw = np.linalg.norm(pr), np.linalg.norm(rw)
+    pr = pr / npr if npr >= _DBL_EPS else np.zeros(3)
+    rw = rw / nrw if nrw >= _DBL_EPS else np.zeros(3)
+    alpha = math.acos(min(1.0, max(-1.0, float(pr @ dn))))
+    omega = math.acos(min(1.0, max(-1.0, float(rw @ dn))))
+    if abs(alpha - omega) <= threshold:
+        return False
+    p1a = _closest_on_line(pt1, r1, dn)
+    w1a = _closest_on_line(w1, r1, dn)
+    inter = _intersect_lines_np(pt1, w1, p1a, w1a)
+    if inter is None:
+        return False
+    r1 += 1.5 * (inter - r1)
+    return True
+
+
+# ---------------------------------------------------------------------------------------------
+# Sphere
+# ---------------------------------------------------------------------------------------------
+
+
+def _sphere_core(o: _Ops, p: Any, s: Any, radius: float, axis: int, sign: int):
+    """WrapSphere::wrapLine, any backend. Returns (status, r1, r2, surface_length)."""
+    r = float(radius)
+    zero = 0.0 * p[0]
+    origin = (zero, zero, zero)
+    p1m = p
+    p2m = s
+    ri = o.sub(p, s)
+    mp = o.sub(origin, s)
+    inside = o.lor(o.norm(p1m) < r, o.norm(p2m) < r)
+    a = o.dot(ri, ri)
+    b = -2.0 * o.dot(mp, ri)
+    c = o.dot(mp, mp) - r * r
+    disc = b * b - 4.0 * a * c
+    sd = o.sqrt(o.where(disc > 0.0, disc, 0.0))
+    asafe = o.where(a > 0.0, a, 1.0)
+    l1 = (-b + sd) / (2.0 * asafe)
+    l2 = (-b - sd) / (2.0 * asafe)
+    hit = o.land(disc >= 0.0, o.land(o.land(l1 > 0.0, l1 < 1.0), o.land(l2 > 0.0, l2 < 1.0)))
+    hit = o.land(hit, o.lnot(l1 < l2))
+    p1p2 = o.normalize(ri)
+    np2 = o.normalize(p2m)
+    hp2 = o.cross(p1p2, np2)
+    degenerate = o.norm(hp2) < 0.00001
+    n = o.normalize(hp2)
+
+    def candidates(pt: Any) -> tuple[Any, Any]:
+        y = o.normalize(o.sub(origin, pt))
+        z = o.cross(n, y)
+        dist = o.norm(pt)
+        sin_a = r / o.where(dist > 0.0, dist, 1.0)
+        cos_a = o.sqrt(o.where(1.0 - sin_a * sin_a > 0.0, 1.0 - sin_a * sin_a, 0.0))
+        # aa[:,1] = ra @ Rx(angle)[:,1] = y*cos(angle) - z*sin(angle)   (Make3x3DirCosMatrix)
+        ya = o.sub(o.scale(cos_a, y), o.scale(sin_a, z))
+        yb = o.add(o.scale(cos_a, y), o.scale(sin_a, z))
+        lt = dist * cos_a
+        return o.add(pt, o.scale(lt, ya)), o.add(pt, o.scale(lt, yb))
+
+    r1a, r1b = candidates(p)
+    r2a, r2b = candidates(s)
+    n1a, n1b = o.normalize(r1a), o.normalize(r1b)
+    n2a, n2b = o.normalize(r2a), o.normalize(r2b)
+    j1, j2, j3, j4 = o.dot(n1a, n2a), o.dot(n1a, n2b), o.dot(n1b, n2a), o.dot(n1b, n2b)
+    c1 = o.land(j1 > j2, o.land(j1 > j3, j1 > j4))
+    c2 = o.land(j2 > j3, j2 > j4)
+    c3 = j3 > j4
+    r1 = o.vwhere(c1, r1a, o.vwhere(c2, r1a, o.vwhere(c3, r1b, r1b)))
+    r2 = o.vwhere(c1, r2a, o.vwhere(c2, r2b, o.vwhere(c3, r2a, r2b)))
+    r11 = o.vwhere(c1, r1b, o.vwhere(c2, r1b, o.vwhere(c3, r1a, r1a)))
+    r22 = o.vwhere(c1, r2b, o.vwhere(c2, r2a, o.vwhere(c3, r2b, r2a)))
+    status = o.where(inside, INSIDE_RADIUS, o.where(hit, WRAPPED, NO_WRAP))
+    far_side = zero > 1.0
+    if sign != 0:
+        sp, ss = o.dsign(p[axis]), o.dsign(s[axis])
+        either = o.lor(sp == sign, ss == sign)
+        # closest point of the line to the centre (GetClosestPointOnLineToPoint(origin, p, p1p2))
+        tt = o.dot(o.sub(origin, p), p1p2)
+        mm = o.add(p, o.scale(tt, p1p2))
+        seg_len = o.norm(ri)
+        tt = -tt / o.where(seg_len > 0.0, seg_len, 1.0)
+        mand = o.land(o.dot(mm, mm) < r * r, o.land(tt > 0.0, tt < 1.0))
+        pot = o.land(sp != ss, o.dsign(mm[axis]) != sign)
+        st_c = o.where(mand, MANDATORY_WRAP, o.where(pot, WRAPPED, NO_WRAP))
+        status = o.where(o.land(status >= WRAPPED, either), st_c, status)
+        not_both = o.lor(sp != sign, ss != sign)
+        wrapaxis = tuple((zero + float(sign)) if i == axis else zero for i in range(3))
+        sum_m = o.normalize(o.add(o.sub(origin, p), o.sub(origin, s)))
+        pick1a = o.dot(n1a, sum_m) > o.dot(n1b, sum_m)
+        cr1 = o.vwhere(pick1a, r1a, r1b)
+        cr11 = o.vwhere(pick1a, r1b, r1a)
+        pick2a = o.dot(n2a, sum_m) > o.dot(n2b, sum_m)
+        cr2 = o.vwhere(pick2a, r2a, r2b)
+        cr22 = o.vwhere(pick2a, r2b, r2a)
+        sm = o.normalize(o.add(o.sub(cr1, p), o.sub(cr2, s)))
+        flip = o.dot(sm, wrapaxis) < 0.0
+        fr1 = o.vwhere(flip, cr11, cr1)
+        fr2 = o.vwhere(flip, cr22, cr2)
+        sum_musc = o.add(o.sub(fr1, p), o.sub(fr2, s))
+        sum_r = o.add(fr1, fr2)
+        far_c = o.dot(sum_r, sum_musc) < 0.0
+        r1 = o.vwhere(not_both, fr1, r1)
+        r2 = o.vwhere(not_both, fr2, r2)
+        far_side = o.land(not_both, far_c)
+        del r11, r22
+    # a line through the centre: OpenSim keeps the previous wrap's points (history dependent);
+    # not reproduced -- reported as no wrap here.
+    status = o.where(o.land(status >= WRAPPED, degenerate), NO_WRAP, status)
+    cang = o.dot(o.normalize(r1), o.normalize(r2))
+    angle = o.safe_acos(cang)
+    # OpenSim: angle = -(2 pi - angle) for a far-side wrap; the length r*angle is then negative
+    # (a known OpenSim quirk); the magnitude is the far-side arc, used here.
+    angle = o.where(far_side, 2.0 * math.pi - angle, angle)
+    return status, r1, r2, r * angle
+
+
+def sphere_wrap(sph: WrapSphere, p: Any, s: Any) -> SegmentWrap:
+    """Wrap segment P->S over a sphere (``WrapSphere::wrapLine``), all frames at once.
+
+    ``p``, ``s`` (n_frames, 3) in the sphere's frame [m]. The surface part is the great-circle
+    arc ``r * angle(r1, r2)`` between the exact tangent points in the plane (P, S, centre).
+    """
+    pa, sa = _as_points(p, "sphere_wrap p"), _as_points(s, "sphere_wrap s")
+    o = _np_ops()
+    with np.errstate(all="ignore"):
+        status, r1, r2, surf = _sphere_core(
+            o,
+            (pa[:, 0], pa[:, 1], pa[:, 2]),
+            (sa[:, 0], sa[:, 1], sa[:, 2]),
+            sph.radius,
+            sph.wrap_axis,
+            sph.wrap_sign,
+        )
+    r1a = np.stack(np.broadcast_arrays(*r1), axis=-1).astype(np.float64)
+    r2a = np.stack(np.broadcast_arrays(*r2), axis=-1).astype(np.float64)
+    return _finish(status, r1a, r2a, surf, pa, sa)
+
+
+def sphere_wrap_casadi(sph: WrapSphere, p: Any, s: Any) -> tuple[Any, Any]:
+    """Sphere segment length as a CasADi expression: ``(length [m], active 0/1)``."""
+    o = _ca_ops()
+    pt = (p[0], p[1], p[2])
+    st = (s[0], s[1], s[2])
+    status, r1, r2, surf = _sphere_core(o, pt, st, sph.radius, sph.wrap_axis, sph.wrap_sign)
+    return _assemble_casadi(o, pt, st, status, r1, r2, surf)
+
+
+# ---------------------------------------------------------------------------------------------
+# Ellipsoid (per frame; a faithful port of WrapEllipsoid.cpp's numerical method)
+# ---------------------------------------------------------------------------------------------
+
+_MU_BLEND_MIN = 0.7073
+_MU_BLEND_MAX = 0.9
+_NUM_FAN_SAMPLES = 300
+_SV_BOUNDARY_BLEND = 0.3
+_ELLIPSOID_TINY = 1e-8
+
+
+def _closest_point_to_ellipse(a: float, b: float, u: float, v: float) -> tuple[float, float]:
+    """Graphics Gems IV point-to-ellipse (``WrapEllipsoid::closestPointToEllipse``)."""
+    a2, b2 = a * a, b * b
+    a2u2, b2v2 = a2 * u * u, b2 * v * v
+    near_x = abs(u) <= _ROUNDOFF_ERROR
+    near_y = abs(v) <= _ROUNDOFF_ERROR
+    if near_x and near_y:
+        if a < b:
+            return (-a if u < 0.0 else a), v
+        return u, (-b if v < 0.0 else b)
+    if near_x:
+        if a >= b or abs(v) >= b - a2 / b:
+            return u, (b if v >= 0 else -b)
+        y = b2 * v / (b2 - a2)
+        ydb = y / b
+        return a * math.sqrt(abs(1 - ydb * ydb)), y
+    if near_y:
+        if b >= a or abs(u) >= a - b2 / a:
+            return (a if u >= 0 else -a), v
+        x = a2 * u / (a2 - b2)
+        xda = x / a
+        return x, b * math.sqrt(abs(1 - xda * xda))
+    if (u / a) ** 2 + (v / b) ** 2 < 1.0:
+        t = 0.0
+    else:
+        t = max(a, b) * math.sqrt(u * u + v * v)
+    pp = qq = 0.0
+    for _ in range(64):
+        pp = t + a2
+        qq = t + b2
+        p2, q2 = pp * pp, qq * qq
+        f = p2 * q2 - a2u2 * q2 - b2v2 * p2
+        if abs(f) < 1e-09:
+            break
+        fp = 2.0 * (pp * qq * (pp + qq) - a2u2 * qq - b2v2 * pp)
+        if fp == 0.0:
+            break
+        t -= f / fp
+    return a2 * u / pp, b2 * v / qq
+
+
+def _closest_point_general(a: FloatArray, uvw: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """General case of ``WrapEllipsoid::findClosestPoint``, vectorised over rows of uvw.
+
+    Returns ``(points, converged)``; rows that do not converge in 64 Newton steps keep NaN (in
+    OpenSim they keep stale values; never seen in practice).
+    """
+    a2 = a * a
+    u, v, w = uvw[:, 0], uvw[:, 1], uvw[:, 2]
+    a2u2, b2v2, c2w2 = a2[0] * u * u, a2[1] * v * v, a2[2] * w * w
+    inside = (u / a[0]) ** 2 + (v / a[1]) ** 2 + (w / a[2]) ** 2 < 1.0
+    t = np.where(inside, 0.0, a.max() * np.sqrt(u * u + v * v + w * w))
+    out = np.full_like(uvw, np.nan)
+    done = np.zeros(len(u), dtype=bool)
+    for _ in range(64):
+        P, Q, R = t + a2[0], t + a2[1], t + a2[2]
+        P2, Q2, R2 = P * P, Q * Q, R * R
+        f = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2
+        conv = (np.abs(f) < 1e-09) & ~done
+        if np.any(conv):
+            out[conv, 0] = a2[0] * u[conv] / P[conv]
+            out[conv, 1] = a2[1] * v[conv] / Q[conv]
+            out[conv, 2] = a2[2] * w[conv] / R[conv]
+            done |= conv
+        if np.all(done):
+            break
+        PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
+        fp = 2.0 * (
+            PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q)
+        )
+        with np.errstate(all="ignore"):
+            t = np.where(done, t, t - f / fp)
+    return out, done
+
+
+def _find_closest_point(
+    a: FloatArray, dims: FloatArray, uvw: FloatArray, special_axis: int = -1
+) -> FloatArray:
+    """``WrapEllipsoid::findClosestPoint`` for one point (normalised units)."""
+    if special_axis < 0:
+        best = math.inf
+        for i in range(3):
+            if abs(uvw[i]) <= _ROUNDOFF_ERROR:
+                rs = float(sum(dims[j] for j in range(3) if j != i))
+                if best > rs:
+                    special_axis, best = i, rs
+    if special_axis == 0:
+        y, z = _closest_point_to_ellipse(a[1], a[2], uvw[1], uvw[2])
+        return np.array([uvw[0], y, z])
+    if special_axis == 1:
+        z, x = _closest_point_to_ellipse(a[2], a[0], uvw[2], uvw[0])
+        return np.array([x, uvw[1], z])
+    if special_axis == 2:
+        x, y = _closest_point_to_ellipse(a[0], a[1], uvw[0], uvw[1])
+        return np.array([x, y, uvw[2]])
+    pts, _ = _closest_point_general(a, uvw[None, :])
+    return pts[0]
+
+
+def _find_closest_points_fan(a: FloatArray, dims: FloatArray, pts: FloatArray) -> FloatArray:
+    """findClosestPoint (specialCaseAxis = -1) for many points; general case vectorised."""
+    near = np.abs(pts) <= _ROUNDOFF_ERROR
+    out, _ = _closest_point_general(a, pts)
+    for k in np.flatnonzero(near.any(axis=1)):
+        out[k] = _find_closest_point(a, dims, pts[k])
+    return out
+
+
+def _normalize3(v: FloatArray) -> FloatArray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 0.0 else v * 0.0
+
+
+def _tangent_residuals(r1, d1, p1, m, a, vs, vs4) -> tuple[FloatArray, FloatArray]:
+    nr1 = 2.0 * (r1 - m) / (a * a)
+    ee = np.array(
+        [
+            float(vs @ r1) + vs4,
+            float(np.sum(((r1 - m) / a) ** 2)) - 1.0,
+            float(nr1 @ r1) + d1,
+            float(nr1 @ p1) + d1,
+        ]
+    )
+    return ee, nr1
+
+
+def _calc_tangent_point(
+    p1e: float, r1: FloatArray, p1: FloatArray, m: FloatArray, a: FloatArray, vs, vs4: float
+) -> FloatArray:
+    """``WrapEllipsoid::calcTangentPoint``: damped Gauss-Newton for the tangent point."""
+    if abs(p1e) < 0.0001:
+        return p1.copy()
+    r1 = r1.copy()
+    alpha = 0.01
+    nr1 = 2.0 * (r1 - m) / (a * a)
+    d1 = -float(nr1 @ r1)
+    ee, _ = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
+    ssqo = ssq = float(ee @ ee)
+    nit = 0
+    a2 = a * a
+    p1m = _normalize3(p1 - m)
+    while ssq > _ELLIPSOID_TINY and nit < 50:
+        nit += 1
+        dedth = np.zeros((4, 4))
+        dedth[:3, 0] = vs
+        dedth[:3, 1] = 2.0 * (r1 - m) / a2
+        dedth[:3, 2] = 2.0 * (2.0 * r1 - m) / a2
+        dedth[:3, 3] = 2.0 * p1 / a2
+        dedth[3] = (0.0, 0.0, 1.0, 1.0)
+        pcos = float(_normalize3(p1 - r1) @ p1m)
+        dd = 1.0 - pcos**100 if pcos > 0.1 else 1.0
+        v = -(dedth @ ee)
+        dedth2 = dedth @ dedth.T
+        diag = np.diag(dedth2).copy()
+        vt = np.zeros(4)
+        nit2 = 0
+        while ssq >= ssqo and nit2 < 1000:
+            np.fill_diagonal(dedth2, diag * (1.0 + alpha))
+            vt = dd * (np.linalg.inv(dedth2) @ v) / 16.0
+            r1 += vt[:3]
+            d1 += vt[3]
+            ee, _ = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
+            ssqo = ssq
+            ssq = float(ee @ ee)
+            alpha *= 4.0
+            nit2 += 1
+        alpha /= 8.0
+        fakt = 0.5
+        nit2 = 0
+        while ssq <= ssqo and nit2 < 1000:
+            fakt *= 2.0
+            r1 += vt[:3] * fakt
+            d1 += vt[3] * fakt
+            ee, _ = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
+            ssqo = ssq
+            ssq = float(ee @ ee)
+            nit2 += 1
+        r1 -= vt[:3] * fakt
+        d1 -= vt[3] * fakt
+        ee, _ = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
+        ssq = ssqo = float(ee @ ee)
+    return r1
+
+
+def _distance_on_ellipsoid(
+    r1: FloatArray,
+    r2: FloatArray,
+    m: FloatArray,
+    a: FloatArray,
+    vs,
+    vs4: float,
+    far_side: bool,
+    factor: float,
+) -> tuple[float, int, FloatArray, FloatArray]:
+    """``WrapEllipsoid::CalcDistanceOnEllipsoid``: polyline on the plane section (normalised).
+
+    Returns ``(length, n_points, second point, second-to-last point)``.
+    """
+    desired = 0.001
+    chord = float(np.linalg.norm(r1 - r2)) / factor
+    if chord < desired:
+        return chord * factor, 2, r2, r1
+    n_seg = int(chord / desired)
+    n_seg = min(n_seg, 499)
+    imax = int(np.argmax(np.abs(vs)))  # first index of the largest |vs| (strict >)
+    u = np.zeros(3)
+    u[imax] = 1.0
+    mu = (-float(vs @ m) - vs4) / float(vs @ u)
+    a0 = m + mu * u
+    ar1 = _normalize3(r1 - a0)
+    ar2 = _normalize3(r2 - a0)
+    phi0 = math.acos(min(1.0, max(-1.0, float(ar1 @ ar2))))
+    dphi = -(2 * math.pi - phi0) / n_seg if far_side else phi0 / n_seg
+    vsz = _normalize3(np.cross(ar1, ar2))
+    vsy = np.cross(vsz, ar1)
+    phi = np.arange(1, n_seg) * dphi
+    rr = np.cos(phi)[:, None] * ar1 + np.sin(phi)[:, None] * vsy
+    f1 = rr / a
+    f2 = (a0 - m) / a
+    aa = np.sum(f1 * f1, axis=1)
+    bb = 2.0 * (f1 @ f2)
+    cc = float(f2 @ f2) - 1.0
+    mu3 = (-bb + np.sqrt(bb * bb - 4.0 * aa * cc)) / (2.0 * aa)
+    interior = a0 + mu3[:, None] * rr
+    pts = np.vstack([r1[None, :], interior, r2[None, :]])
+    length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+    return length, len(pts), pts[1], pts[-2]
+
+
+def _ellipsoid_one(
+    ell: WrapEllipsoid, method: str, point1: FloatArray, point2: FloatArray
+) -> tuple[int, FloatArray, FloatArray, float]:
+    """``WrapEllipsoid::wrapLine`` for one frame. Returns (status, r1, r2, surface length)."""
+    dims = np.asarray(ell.dimensions, dtype=np.float64)
+    axis, sign = ell.wrap_axis, ell.wrap_sign
+    factor = 3.0 / float(dims.sum())
+    p1 = point1 * factor
+    p2 = point2 * factor
+    m = np.zeros(3)
+    a = dims * factor
+    p1e = float(np.sum(((p1 - m) / a) ** 2)) - 1.0
+    p2e = float(np.sum(((p2 - m) / a) ** 2)) - 1.0
+    if p1e < -0.0001 or p2e < -0.0001:
+        return INSIDE_RADIUS, point1, point2, 0.0
+    p1p2 = p1 - p2
+    ppm = float(_normalize3(p1 - m) @ _normalize3(p2 - m)) - 1.0
+    if abs(ppm) < 0.0001:
+        return NO_WRAP, point1, point2, 0.0
+    f1 = p1p2 / a
+    f2 = (p2 - m) / a
+    aa = float(f1 @ f1)
+    bb = 2.0 * float(f1 @ f2)
+    cc = float(f2 @ f2) - 1.0
+    disc = bb * bb - 4.0 * aa * cc
+    if disc < 0.0:
+        return NO_WRAP, point1, point2, 0.0
+    l1 = (-bb + math.sqrt(disc)) / (2.0 * aa)
+    l2 = (-bb - math.sqrt(disc)) / (2.0 * aa)
+    if not (0.0 < l1 < 1.0) or not (0.0 < l2 < 1.0):
+        return NO_WRAP, point1, point2, 0.0
+    r1 = p2 + l1 * p1p2
+    r2 = p2 + l2 * p1p2
+    r1r2 = r2 - r1
+
+    # ---- wrapping plane: Frans technique and fan ----
+    mu = np.abs(_normalize3(p1p2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tpar = (m - r1) / r1r2
+    t_sv = [r1 + tpar[i] * r1r2 for i in range(3)]
+    t_c1 = [_find_closest_point(a, dims, t_sv[i], i) for i in range(3)]
+    best = 0
+    for i in (1, 2):
+        if mu[i] > mu[best]:
+            best = i
+    c1 = np.zeros(3)
+    sv = np.zeros(3)
+    fan_weight = -math.inf
+    mub = float(mu[best])
+    if method in ("hybrid", "axial"):
+        if method == "hybrid" and mub > _MU_BLEND_MIN:
+            tb = float(tpar[best])
+            s_ = 1.0
+            if tb < 0.0 or tb > 1.0:
+                s_ = 0.0
+            elif tb < _SV_BOUNDARY_BLEND:
+                s_ = tb / _SV_BOUNDARY_BLEND
+            elif tb > 1.0 - _SV_BOUNDARY_BLEND:
+                s_ = (1.0 - tb) / _SV_BOUNDARY_BLEND
+            if s_ < 1.0:
+                mub = _MU_BLEND_MIN + s_ * (mub - _MU_BLEND_MIN)
+        if method == "axial" or mub > _MU_BLEND_MIN:
+            c1 = t_c1[best].copy()
+            sv = t_sv[best].copy()
+        if method == "hybrid" and mub < _MU_BLEND_MAX:
+            mid = r1 + 0.5 * r1r2
+            tt = np.arange(1, _NUM_FAN_SAMPLES - 1) / _NUM_FAN_SAMPLES
+            svs = r1[None, :] + tt[:, None] * r1r2[None, :]
+            cps = _find_closest_points_fan(a, dims, svs)
+            blades = cps - svs
+            nb = np.linalg.norm(blades, axis=1, keepdims=True)
+            blades = np.where(nb > 0.0, blades / np.where(nb > 0.0, nb, 1.0), 0.0)
+            v_sum = np.zeros(3)
+            for bl in blades:  # sequential sum, as OpenSim
+                v_sum += bl
+            v_sum = _normalize3(v_sum)
+            fan_c1 = mid + v_sum
+            if mub <= _MU_BLEND_MIN:
+                c1 = _find_closest_point(a, dims, fan_c1)
+                sv = mid
+                fan_weight = 1.0
+            else:
+                tb = (mub - _MU_BLEND_MIN) / (_MU_BLEND_MAX - _MU_BLEND_MIN)
+                c1_fan = _find_closest_point(a, dims, fan_c1)
+                c1_mix = tb * c1 + (1.0 - tb) * c1_fan
+                sv = tb * sv + (1.0 - tb) * mid
+                c1 = _find_closest_point(a, dims, c1_mix)
+                fan_weight = 1.0 - tb
+    else:  # midpoint
+        sv = r1 + 0.5 * (r2 - r1)
+        c1 = _find_closest_point(a, dims, sv)
+
+    use_c1 = True
+    if method == "axial":
+        use_c1 = bool(0.0 < float(tpar[best]) < 1.0)
+    if use_c1:
+        r1 = c1.copy()
+        r2 = c1.copy()
+
+    if sign != 0:
+        dist = c1[axis] - m[axis]
+        if (1 if dist >= 0.0 else -1) != sign:
+            orig = c1.copy()
+            c1[axis] = -c1[axis]
+            r1 = c1.copy()
+            r2 = c1.copy()
+            # OpenSim tests EQUAL_WITHIN_ERROR(fanWeight, -Infinity) here to fill in a fan
+            # weight for the pure-Frans case; |-inf - -inf| is NaN, so that test is never true
+            # and the weight stays -inf (no blending). Reproduced as is.
+            fan_weight = min(fan_weight, 1.0)
+            if fan_weight > 0.0:
+                bis = (orig[axis] + c1[axis]) / 2.0
+                c1[axis] = c1[axis] + fan_weight * (bis - c1[axis])
+                c1 = _find_closest_point(a, dims, c1.copy())
+
+    p1c1 = p1 - c1
+    vs = _normalize3(np.cross(p1p2, p1c1))
+    vs4 = -float(vs @ c1)
+    r1 = _calc_tangent_point(p1e, r1, p1, m, a, vs, vs4)
+    r2 = _calc_tangent_point(p2e, r2, p2, m, a, vs, vs4)
+
+    far_side = False
+    length, n_pts, w1, w2 = _distance_on_ellipsoid(r1, r2, m, a, vs, vs4, far_side, factor)
+    if sign != 0 and n_pts > 2:
+        r1p1 = _normalize3(p1 - r1)
+        r1w1 = _normalize3(w1 - r1)
+        r2p2 = _normalize3(p2 - r2)
+        r2w2 = _normalize3(w2 - r2)
+        if float(r1p1 @ r1w1) > 0.0 or float(r2p2 @ r2w2) > 0.0:
+            far_side = True
+            length = _distance_on_ellipsoid(r1, r2, m, a, vs, vs4, far_side, factor)[0]
+    return MANDATORY_WRAP, r1 / factor, r2 / factor, length / factor
+
+
+def ellipsoid_wrap(ell: WrapEllipsoid, p: Any, s: Any, method: str = "hybrid") -> SegmentWrap:
+    """Wrap segment P->S over an ellipsoid (``WrapEllipsoid::wrapLine``), frame by frame.
+
+    Parameters
+    ----------
+    ell : WrapEllipsoid
+    p, s : array_like, (n_frames, 3)
+        Segment end points in the ellipsoid's frame [m].
+    method : str
+        PathWrap method: ``"hybrid"`` (default), ``"midpoint"`` or ``"axial"``.
+
+    Notes
+    -----
+    Wraps (``MANDATORY_WRAP``) only when the straight segment crosses the ellipsoid. The plane of
+    the wrap contains P, S and a surface point c1 from OpenSim's Frans/fan blend (``method``);
+    quadrant constraints flip c1 to the active side. The tangent points solve, in that plane,
+    "on the surface and the line to P (S) tangent to it" by OpenSim's damped Gauss-Newton
+    iteration (stopping at a squared residual of 1e-8 in units scaled by
+    ``3 / sum(dimensions)``); the surface length is the polyline of ``int(|r1 - r2| / 1 mm)``
+    (<= 499) segments of the plane section. This is not a geodesic; it is OpenSim's number.
+    """
+    pa, sa = _as_points(p, "ellipsoid_wrap p"), _as_points(s, "ellipsoid_wrap s")
+    if method not in _METHODS:
+        raise ModelError(f"ellipsoid {ell.name!r}: method {method!r} not one of {_METHODS}")
+    n = len(pa)
+    status = np.zeros(n, dtype=np.int64)
+    r1 = pa.copy()
+    r2 = sa.copy()
+    surf = np.zeros(n)
+    # vectorised pre-screen with the same tests as the start of wrapLine (inside, line misses
+    # the ellipsoid); only the remaining frames run the per-frame method
+    dims = np.asarray(ell.dimensions, dtype=np.float64)
+    inv_a = 1.0 / dims
+    pe = np.sum((pa * inv_a) ** 2, axis=1) - 1.0
+    se = np.sum((sa * inv_a) ** 2, axis=1) - 1.0
+    inside = (pe < -0.0001) | (se < -0.0001)
+    f1 = (pa - sa) * inv_a
+    f2 = sa * inv_a
+    aa = np.sum(f1 * f1, axis=1)
+    bb = 2.0 * np.sum(f1 * f2, axis=1)
+    cc = np.sum(f2 * f2, axis=1) - 1.0
+    disc = bb * bb - 4.0 * aa * cc
+    with np.errstate(all="ignore"):
+        sq = np.sqrt(np.where(disc >= 0.0, disc, 0.0))
+        l1 = (-bb + sq) / (2.0 * aa)
+        l2 = (-bb - sq) / (2.0 * aa)
+    # margins keep frames near the thresholds for the exact per-frame test
+    maybe = (disc > -1e-9) & (l1 > -1e-9) & (l1 < 1 + 1e-9) & (l2 > -1e-9) & (l2 < 1 + 1e-9)
+    status[inside] = INSIDE_RADIUS
+    for k in np.flatnonzero(~inside & maybe | (np.abs(pe) < 0.001) | (np.abs(se) < 0.001)):
+        st, a1, a2, ln = _ellipsoid_one(ell, method, pa[k], sa[k])
+        status[k], r1[k], r2[k], surf[k] = st, a1, a2, ln
+    return _finish(status, r1, r2, surf, pa, sa)
+
+
+def wrap_segment(
+    obj: WrapObject, p: Any, s: Any, *, method: str = "hybrid", single_wrap: bool = True
+) -> SegmentWrap:
+    """Wrap the segment P->S (object frame, (n_frames, 3) [m]) over any supported object."""
+    if isinstance(obj, WrapCylinder):
+        return cylinder_wrap(obj, p, s, single_wrap=single_wrap)
+    if isinstance(obj, WrapSphere):
+        return sphere_wrap(obj, p, s)
+    if isinstance(obj, WrapEllipsoid):
+        return ellipsoid_wrap(obj, p, s, method=method)
+    if isinstance(obj, WrapTorus):
+        raise ModelError(
+            f"wrap object {obj.name!r}: WrapTorus is not supported; supported wrap objects are "
+            "WrapCylinder, WrapSphere, WrapEllipsoid"
+        )
+    raise ModelError(
+        f"wrap object {getattr(obj, 'name', obj)!r} of type {type(obj).__name__} is not "
+        "supported; supported wrap objects are WrapCylinder, WrapSphere, WrapEllipsoid"
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Path level: GeometryPath::applyWrapObjects
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WrappedPath:
+    """Result of :func:`wrapped_path_length`.
+
+    Attributes
+    ----------
+    length : ndarray, (n_frames,)
+        Path length with wrapping [m].
+    wrap_active : ndarray of bool, (n_frames, n_wraps)
+        Whether each PathWrap is wrapped in the final path.
+    segment : ndarray of int, (n_frames, n_wraps)
+        Index of the path point after which the wrap's two tangent points are inserted, counted
+        in the original path points (-1 where not wrapped).
+    r1, r2 : ndarray, (n_frames, n_wraps, 3)
+        Tangent points in ground [m] (NaN where not wrapped).
+    """
+
+    length: FloatArray
+    wrap_active: NDArray[np.bool_]
+    segment: NDArray[np.int64]
+    r1: FloatArray
+    r2: FloatArray
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def _to_local(obj: WrapObject, rot: FloatArray, pos: FloatArray, x: FloatArray) -> FloatArray:
+    """Ground points x (n,3) -> object frame, given body pose rot (n,3,3), pos (n,3)."""
+    xb = np.einsum("nji,nj->ni", rot, x - pos)  # body frame: R^T (x - p)
+    rw = obj.rotation
+    return (xb - np.asarray(obj.translation)) @ rw  # R_w^T (xb - t)
+
+
+def _to_ground(obj: WrapObject, rot: FloatArray, pos: FloatArray, x: FloatArray) -> FloatArray:
+    xb = x @ obj.rotation.T + np.asarray(obj.translation)
+    return np.einsum("nij,nj->ni", rot, xb) + pos
+
+
+@dataclass
+class _PathPoint:
+    pos: FloatArray  # ground (3,)
+    index: int  # original index, or -1 for a wrap point
+    wrap: int = -1  # PathWrap index owning this wrap point
+    surface: float = 0.0  # for a second wrap point: the surface length before it
+
+
+def _path_len(path: list[_PathPoint]) -> float:
+    total = 0.0
+    for a, b in itertools.pairwise(path):
+        if a.wrap >= 0 and a.wrap == b.wrap:
+            total += b.surface
+        else:
+            total += float(np.linalg.norm(a.pos - b.pos))
+    return total
+
+
+def wrapped_path_length(
+    points: Any,
+    path_wraps: Sequence[PathWrap],
+    wrap_body_rotations: Sequence[Any],
+    wrap_body_positions: Sequence[Any],
+) -> WrappedPath:
+    """Length of a muscle path with wrap objects, as ``GeometryPath::applyWrapObjects``.
+
+    Parameters
+    ----------
+    points : array_like, (n_frames, n_points, 3)
+        The (active) path points in ground [m], in path order.
+    path_wraps : sequence of PathWrap
+        The path's PathWrapSet, in order.
+    wrap_body_rotations : sequence of array_like, each (n_frames, 3, 3)
+        For each PathWrap, the rotation of the wrap object's body in ground
+        (``v_ground = R @ v_body``).
+    wrap_body_positions : sequence of array_like, each (n_frames, 3)
+        For each PathWrap, the origin of the wrap object's body in ground [m].
+
+    Returns
+    -------
+    WrappedPath
+
+    Notes
+    -----
+    For each wrap object the segments between the range's first and last point are tried; the
+    first ``MANDATORY_WRAP`` segment is taken, else the ``WRAPPED`` segment that lengthens the
+    path least. With one object this is done once, all frames at once; with several, OpenSim's
+    passes (at most 8, stopping when the length changes by less than 0.5 mm, each object
+    re-wrapped on the path that includes the other objects' tangent points) are run per frame.
+    Conditional/moving path points must be resolved by the caller (pass the active points).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 3 or pts.shape[2] != 3:
+        raise InputError(f"points: expected shape (n_frames, n_points, 3), got {pts.shape}")
+    n_frames, n_points, _ = pts.shape
+    n_w = len(path_wraps)
+    if len(wrap_body_rotations) != n_w or len(wrap_body_positions) != n_w:
+        raise InputError(
+            f"wrapped_path_length: {n_w} path wraps but {len(wrap_body_rotations)} rotations and "
+            f"{len(wrap_body_positions)} positions"
+        )
+    rots = [
+        np.broadcast_to(np.asarray(r, dtype=np.float64), (n_frames, 3, 3))
+        for r in wrap_body_rotations
+    ]
+    poss = [
+        np.broadcast_to(np.asarray(p, dtype=np.float64), (n_frames, 3)) for p in wrap_body_positions
+    ]
+    for pw in path_wraps:
+        if isinstance(pw.wrap_object, WrapTorus) or not isinstance(
+            pw.wrap_object, (WrapCylinder, WrapSphere, WrapEllipsoid)
+        ):
+            wrap_segment(pw.wrap_object, np.zeros((1, 3)), np.ones((1, 3)))  # raises ModelError
+    straight = np.sum(np.linalg.norm(np.diff(pts, axis=1), axis=2), axis=1)
+    active_w = np.zeros((n_frames, n_w), dtype=bool)
+    seg = np.full((n_frames, n_w), -1, dtype=np.int64)
+    r1g = np.full((n_frames, n_w, 3), np.nan)
+    r2g = np.full((n_frames, n_w, 3), np.nan)
+    if n_w == 0 or n_points < 2:
+        return WrappedPath(straight, active_w, seg, r1g, r2g)
+    if n_w == 1:
+        return _single_wrap(pts, path_wraps[0], rots[0], poss[0], straight)
+    return _multi_wrap(
+        pts,
+        path_wraps,
+        [np.ascontiguousarray(r) for r in rots],
+        [np.ascontiguousarray(p) for p in poss],
+    )
+
+
+def _range_indices(pw: PathWrap, n_points: int) -> tuple[int, int]:
+    start = 0 if pw.range[0] < 1 else pw.range[0] - 1
+    end = n_points - 1 if pw.range[1] < 1 else pw.range[1] - 1
+    if not (0 <= start <= end < n_points):
+        raise ModelError(
+            f"PathWrap over {pw.wrap_object.name!r}: range {pw.range} is outside the path's "
+            f"{n_points} points"
+        )
+    return start, end
+
+
+def _single_wrap(
+    pts: FloatArray, pw: PathWrap, rot: FloatArray, pos: FloatArray, straight: FloatArray
+) -> WrappedPath:
+    n_frames = pts.shape[0]
+    obj = pw.wrap_object
+    empty = WrappedPath(
+        straight,
+        np.zeros((n_frames, 1), dtype=bool),
+        np.full((n_frames, 1), -1, dtype=np.int64),
+        np.full((n_frames, 1, 3), np.nan),
+        np.full((n_frames, 1, 3), np.nan),
+    )
+    if not obj.active:
+        return empty
+    start, end = _range_indices(pw, pts.shape[1])
+    best_seg = np.full(n_frames, -1, dtype=np.int64)
+    best_change = np.full(n_frames, np.inf)
+    best_len = np.zeros(n_frames)
+    best_r1 = np.full((n_frames, 3), np.nan)
+    best_r2 = np.full((n_frames, 3), np.nan)
+    mandatory_found = np.zeros(n_frames, dtype=bool)
+    for j in range(start, end):
+        pl = _to_local(obj, rot, pos, pts[:, j])
+        sl = _to_local(obj, rot, pos, pts[:, j + 1])
+        res = wrap_segment(obj, pl, sl, method=pw.method, single_wrap=True)
+        seg_straight = np.linalg.norm(pts[:, j] - pts[:, j + 1], axis=1)
+        change = res.length - seg_straight
+        take_m = (res.status == MANDATORY_WRAP) & ~mandatory_found
+        take_w = (res.status == WRAPPED) & ~mandatory_found & (change < best_change)
+        take = take_m | take_w
+        best_seg = np.where(take, j, best_seg)
+        best_change = np.where(take_w, change, best_change)
+        best_len = np.where(take, change, best_len)
+        best_r1 = np.where(take[:, None], res.r1, best_r1)
+        best_r2 = np.where(take[:, None], res.r2, best_r2)
+        mandatory_found |= take_m
+    act = best_seg >= 0
+    length = straight + np.where(act, best_len, 0.0)
+    r1g = np.where(act[:, None], _to_ground(obj, rot, pos, np.nan_to_num(best_r1)), np.nan)
+    r2g = np.where(act[:, None], _to_ground(obj, rot, pos, np.nan_to_num(best_r2)), np.nan)
+    return WrappedPath(length, act[:, None], best_seg[:, None], r1g[:, None], r2g[:, None])
+
+
+def _multi_wrap(
+    pts: FloatArray, path_wraps: Sequence[PathWrap], rots: list[FloatArray], poss: list[FloatArray]
+) -> WrappedPath:
+    """applyWrapObjects with several wrap objects: per-frame paths, batched geometry.
+
+    Each frame keeps its own list of path points (original points plus inserted tangent
+    points); in every pass and for every object, the candidate segments of all frames that are
+    still iterating are wrapped in one vectorised call.
+    """
+    n_frames, n_pts, _ = pts.shape
+    n_w = len(path_wraps)
+    paths: list[list[_PathPoint]] = [
+        [_PathPoint(pts[k, i].copy(), i) for i in range(n_pts)] for k in range(n_frames)
+    ]
+    orders = [list(range(n_w)) for _ in range(n_frames)]
+    results = np.zeros((n_frames, n_w), dtype=np.int64)
+    last_length = np.full(n_frames, np.inf)
+    running = np.ones(n_frames, dtype=bool)
+    ranges = [_range_indices(pw, n_pts) for pw in path_wraps]
+
+    def remove(path: list[_PathPoint], wi: int) -> None:
+        for j, pp in enumerate(path):
+            if pp.wrap == wi:
+                del path[j : j + 2]
+                return
+
+    for kk in range(8):
+        frames = [int(k) for k in np.flatnonzero(running)]
+        if len(frames) == 0:
+            break
+        for i in range(n_w):
+            # the object handled in slot i may differ per frame (order swap): group by object
+            for wi in range(n_w):
+                fr = [k for k in frames if orders[k][i] == wi]
+                if not fr:
+                    continue
+                pw = path_wraps[wi]
+                obj = pw.wrap_object
+                cand_k: list[int] = []
+                cand_j: list[int] = []
+                a_pos: list[FloatArray] = []
+                b_pos: list[FloatArray] = []
+                for k in fr:
+                    results[k, i] = NO_WRAP
+                    path = paths[k]
+                    remove(path, wi)
+                    if not obj.active:
+                        continue
+                    s_o, e_o = ranges[wi]
+                    start = next(j for j, pp in enumerate(path) if pp.index == s_o)
+                    end = next(j for j, pp in enumerate(path) if pp.index == e_o)
+                    for j in range(start, end):
+                        a, b = path[j], path[j + 1]
+                        if a.wrap >= 0 and a.wrap == b.wrap:
+                            continue
+                        cand_k.append(k)
+                        cand_j.append(j)
+                        a_pos.append(a.pos)
+                        b_pos.append(b.pos)
+                if not cand_k:
+                    continue
+                ck = np.asarray(cand_k)
+                pa = np.asarray(a_pos)
+                pb = np.asarray(b_pos)
+                res = wrap_segment(
+                    obj,
+                    _to_local(obj, rots[wi][ck], poss[wi][ck], pa),
+                    _to_local(obj, rots[wi][ck], poss[wi][ck], pb),
+                    method=pw.method,
+                    single_wrap=False,
+                )
+                change = res.length - np.linalg.norm(pa - pb, axis=1)
+                r1g = _to_ground(obj, rots[wi][ck], poss[wi][ck], res.r1)
+                r2g = _to_ground(obj, rots[wi][ck], poss[wi][ck], res.r2)
+                # per frame, in segment order: first mandatory wins, else least change
+                best: dict[int, int] = {}
+                best_change: dict[int, float] = {}
+                done: set[int] = set()
+                for c, k in enumerate(cand_k):
+                    if k in done:
+                        continue
+                    st = int(res.status[c])
+                    results[k, i] = st
+                    if st == MANDATORY_WRAP:
+                        best[k] = c
+                        done.add(k)
+                    elif st == WRAPPED and change[c] < best_change.get(k, math.inf):
+                        best[k] = c
+                        best_change[k] = float(change[c])
+                for k, c in best.items():
+                    j = cand_j[c]
+                    surf = float(res.surface_length[c])
+                    paths[k].insert(j + 1, _PathPoint(r1g[c], -1, wi, 0.0))
+                    paths[k].insert(j + 2, _PathPoint(r2g[c], -1, wi, surf))
+        for k in frames:
+            length = _path_len(paths[k])
+            if abs(length - last_length[k]) < 0.0005:
+                running[k] = False
+                continue
+            last_length[k] = length
+            if kk == 0 and n_w > 1 and results[k, 0] == NO_WRAP and results[k, 1] == INSIDE_RADIUS:
+                orders[k][0], orders[k][1] = 1, 0
+                remove(paths[k], 0)
+
+    length_out = np.array([_path_len(p) for p in paths])
+    act = np.zeros((n_frames, n_w), dtype=bool)
+    seg = np.full((n_frames, n_w), -1, dtype=np.int64)
+    r1o = np.full((n_frames, n_w, 3), np.nan)
+    r2o = np.full((n_frames, n_w, 3), np.nan)
+    for k, path in enumerate(paths):
+        last_orig = -1
+        for j, pp in enumerate(path):
+            if pp.index >= 0:
+                last_orig = pp.index
+            elif j + 1 < len(path) and path[j + 1].wrap == pp.wrap and not act[k, pp.wrap]:
+                act[k, pp.wrap] = True
+                seg[k, pp.wrap] = last_orig
+                r1o[k, pp.wrap] = pp.pos
+                r2o[k, pp.wrap] = path[j + 1].pos
+    return WrappedPath(length_out, act, seg, r1o, r2o)
+
+
+# ---------------------------------------------------------------------------------------------
+# Adapters for musclesolve.model.paths (issue 4)
+# ---------------------------------------------------------------------------------------------
+
+
+def _xyz_from_matrix(rot: FloatArray) -> tuple[float, float, float]:
+    """Body-fixed X-Y-Z angles of ``R = Rx(a) Ry(b) Rz(c)`` (inverse of body_fixed_xyz)."""
+    b = math.asin(max(-1.0, min(1.0, float(rot[0, 2]))))
+    a = math.atan2(-float(rot[1, 2]), float(rot[2, 2]))
+    c = math.atan2(-float(rot[0, 1]), float(rot[0, 0]))
+    return a, b, c
+
+
+def from_model_wrap_object(wo: Any) -> WrapObject:
+    """Convert a ``musclesolve.model.paths.WrapObject`` (the .osim reader's) to this module's.
+
+    Duck-typed on ``name``, ``body``, ``type`` ("WrapCylinder", "WrapSphere", "WrapEllipsoid",
+    "WrapTorus"), ``transform`` (``R`` (3,3), ``p`` (3,): wrap frame in the body frame),
+    ``quadrant``, ``active`` and ``parameters`` (``radius``, ``length``, ``dimensions``,
+    ``inner_radius``, ``outer_radius`` [m]). Raises ModelError for other types.
+    """
+    params = dict(getattr(wo, "parameters", {}) or {})
+    tr = getattr(wo, "transform", None)
+    rot = np.eye(3) if tr is None else np.asarray(tr.R, dtype=np.float64)
+    pos = np.zeros(3) if tr is None else np.asarray(tr.p, dtype=np.float64)
+    base: dict[str, Any] = dict(
+        name=str(wo.name),
+        body=str(wo.body),
+        xyz_body_rotation=_xyz_from_matrix(rot),
+        translation=(float(pos[0]), float(pos[1]), float(pos[2])),
+        quadrant=str(getattr(wo, "quadrant", "all") or "all"),
+        active=bool(getattr(wo, "active", True)),
+    )
+    kind = str(wo.type)
+    try:
+        if kind == "WrapCylinder":
+            return WrapCylinder(
+                **base, radius=float(params["radius"]), length=float(params["length"])
+            )
+        if kind == "WrapSphere":
+            return WrapSphere(**base, radius=float(params["radius"]))
+        if kind == "WrapEllipsoid":
+            d = np.asarray(params["dimensions"], dtype=np.float64).ravel()
+            return WrapEllipsoid(**base, dimensions=(float(d[0]), float(d[1]), float(d[2])))
+        if kind == "WrapTorus":
+            return WrapTorus(
+                **base,
+                inner_radius=float(params.get("inner_radius", 0.0)),
+                outer_radius=float(params.get("outer_radius", 0.0)),
+            )
+    except KeyError as exc:
+        raise ModelError(f"wrap object {wo.name!r} ({kind}): missing parameter {exc}") from exc
+    raise ModelError(
+        f"wrap object {wo.name!r}: type {kind!r} is not supported; supported: WrapCylinder, "
+        "WrapSphere, WrapEllipsoid"
+    )
+
+
+def casadi_wrap_segment(wo: Any, p1: Any, p2: Any) -> Any:
+    """``wrap_segment`` hook for ``musclesolve.model.paths.PathGeometry``.
+
+    Parameters
+    ----------
+    wo : musclesolve.model.paths.WrapObject or WrapObject
+        The wrap object.
+    p1, p2 : casadi.SX (3x1)
+        Consecutive path points in the wrap object's frame [m].
+
+    Returns
+    -------
+    casadi.SX
+        The segment length with the wrap applied, else the straight distance [m].
+
+    Notes
+    -----
+    Closed-form objects only: WrapCylinder (OpenSim's single-object algorithm) and WrapSphere.
+    Exact for a path with one wrap object where at most one segment of the range wraps (the
+    usual case; OpenSim takes the first mandatory segment, or the least-lengthening "wrapped"
+    one, which a per-segment hook cannot express). Ellipsoids, several objects on one path and
+    tori raise ModelError: use :func:`wrapped_path_length` (numpy) for those.
+    """
+    obj = wo if isinstance(wo, WrapObject) else from_model_wrap_object(wo)
+    if not obj.active:
+        d = p1 - p2
+        return (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) ** 0.5
+    if isinstance(obj, WrapCylinder):
+        return cylinder_wrap_casadi(obj, p1, p2)[0]
+    if isinstance(obj, WrapSphere):
+        return sphere_wrap_casadi(obj, p1, p2)[0]
+    raise ModelError(
+        f"wrap object {obj.name!r} ({type(obj).__name__}): no CasADi expression (OpenSim's "
+        "method is iterative); compute the path with musclesolve.model.wrapping."
+        "wrapped_path_length and differentiate numerically. CasADi hook supports: "
+        "WrapCylinder, WrapSphere"
+    )

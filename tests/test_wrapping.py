@@ -1,0 +1,350 @@
+"""Wrapping surfaces (musclesolve.model.wrapping): closed-form cases, quadrants, transitions, AD.
+
+The OpenSim comparison (arm26) is in ``test_wrapping_arm26.py``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from musclesolve.errors import InputError, ModelError
+from musclesolve.model import wrapping as W
+
+
+def _symmetric_points(d: float, phi: float, z1: float = 0.0, z2: float = 0.0):
+    """P and S at distance d from the origin (in the xy plane), at angles +phi and -phi."""
+    p = np.array([[d * math.cos(phi), d * math.sin(phi), z1]])
+    s = np.array([[d * math.cos(phi), -d * math.sin(phi), z2]])
+    return p, s
+
+
+def _arc_angle(d: float, r: float, phi: float) -> float:
+    """Arc angle of the short wrap for the symmetric planar case.
+
+    The chord is the line x = d cos(phi); it crosses the circle when |d cos(phi)| < r and the
+    short wrap goes round the side the chord passes (+x for phi < pi/2, -x beyond). With
+    psi = min(phi, pi - phi), the tangent point seen from P is at psi - acos(r/d) from that
+    side's axis, so theta = 2*(psi - acos(r/d)).
+    """
+    psi = min(phi, math.pi - phi)
+    return 2.0 * (psi - math.acos(r / d))
+
+
+def _planar_wrap_length(d: float, r: float, phi: float) -> float:
+    """Closed form: L = 2*sqrt(d^2 - r^2) + r*theta (two tangent lines and the arc)."""
+    return 2.0 * math.sqrt(d * d - r * r) + r * _arc_angle(d, r, phi)
+
+
+CYL = W.WrapCylinder(name="cyl", body="b", radius=0.02, length=0.2)
+SPH = W.WrapSphere(name="sph", body="b", radius=0.02)
+
+
+@pytest.mark.parametrize("phi", [1.25, 1.4, 1.5, 1.7, 1.85])
+def test_cylinder_planar_closed_form(phi):
+    d, r = 0.05, CYL.radius
+    p, s = _symmetric_points(d, phi)
+    res = W.cylinder_wrap(CYL, p, s)
+    assert res.status[0] == W.MANDATORY_WRAP
+    # tolerance 1e-14 m: closed form vs the same geometry, round-off only
+    assert abs(res.length[0] - _planar_wrap_length(d, r, phi)) < 1e-14
+    # tangent points lie on the surface, |P - r1| is the tangent length
+    assert abs(np.hypot(*res.r1[0, :2]) - r) < 1e-15
+    assert abs(np.linalg.norm(p[0] - res.r1[0]) - math.sqrt(d * d - r * r)) < 1e-14
+
+
+@pytest.mark.parametrize("phi", [1.25, 1.4, 1.5, 1.7, 1.85])
+def test_sphere_closed_form(phi):
+    d, r = 0.05, SPH.radius
+    p, s = _symmetric_points(d, phi)
+    # the same plane through the centre, tilted out of xy: the sphere result must not care
+    rot = W.body_fixed_xyz((0.3, -0.7, 0.2))
+    res = W.sphere_wrap(SPH, p @ rot.T, s @ rot.T)
+    assert res.status[0] == W.WRAPPED  # OpenSim's unconstrained sphere reports 'wrapped'
+    # tolerance 1e-14 m: exact tangent points and great-circle arc, round-off only
+    assert abs(res.length[0] - _planar_wrap_length(d, r, phi)) < 1e-14
+
+
+def test_cylinder_helix_is_symmetric_and_not_shorter_than_geodesic():
+    """Points at different heights: OpenSim's tangent points come from its apex-plane heuristic,
+    not the geodesic; they must still be symmetric here and the path can never be shorter than
+    the shortest (geodesic) path, sqrt(H^2 + dz^2) with H the unrolled planar length."""
+    d, r, phi, dz = 0.05, CYL.radius, 1.4, 0.03
+    p, s = _symmetric_points(d, phi, -dz / 2, dz / 2)
+    res = W.cylinder_wrap(CYL, p, s)
+    assert res.status[0] == W.MANDATORY_WRAP
+    assert abs(res.r1[0, 2] + res.r2[0, 2]) < 1e-14  # round-off of ~0.01 m coordinates
+    geodesic = math.hypot(_planar_wrap_length(d, r, phi), dz)
+    assert res.length[0] >= geodesic - 1e-15
+    # and it is close to it (the heuristic is good to a fraction of a millimetre here): 1e-4 m
+    assert res.length[0] - geodesic < 1e-4
+
+
+def test_inactive_when_line_misses():
+    d, phi = 0.05, 0.5  # line at x = d cos(phi) = 0.044 > r
+    p, s = _symmetric_points(d, phi)
+    for res in (W.cylinder_wrap(CYL, p, s), W.sphere_wrap(SPH, p, s)):
+        assert res.status[0] == W.NO_WRAP
+        assert res.length[0] == pytest.approx(np.linalg.norm(p - s), abs=1e-16)
+        assert res.surface_length[0] == 0.0
+
+
+def test_inside_radius():
+    p = np.array([[0.01, 0.0, 0.0]])
+    s = np.array([[0.0, 0.1, 0.0]])
+    assert W.cylinder_wrap(CYL, p, s).status[0] == W.INSIDE_RADIUS
+    assert W.sphere_wrap(SPH, p, s).status[0] == W.INSIDE_RADIUS
+
+
+def test_cylinder_segment_beyond_its_length_does_not_wrap():
+    d, phi = 0.05, 1.4
+    p, s = _symmetric_points(d, phi, 0.5, 0.5)  # both points far above the 0.2 m cylinder
+    assert W.cylinder_wrap(CYL, p, s).status[0] == W.NO_WRAP
+
+
+def test_quadrant_constraint():
+    d, r, phi = 0.05, CYL.radius, 1.4
+    # the chord (x = d cos(phi) = 0.0085) passes through the cylinder on its +x side
+    p, s = _symmetric_points(d, phi)
+
+    def cyl(q: str) -> W.WrapCylinder:
+        return W.WrapCylinder(name="c", body="b", radius=r, length=0.2, quadrant=q)
+
+    plus = W.cylinder_wrap(cyl("+x"), p, s)
+    minus = W.cylinder_wrap(cyl("-x"), p, s)
+    # +x: the short way round (tolerance 1e-14 m: round-off); tangent points on the +x half
+    assert plus.status[0] == W.MANDATORY_WRAP
+    assert abs(plus.length[0] - _planar_wrap_length(d, r, phi)) < 1e-14
+    assert plus.r1[0, 0] >= 0.0 and plus.r2[0, 0] >= 0.0
+    # -x: both points on the inactive side; OpenSim then wraps the far (active, -x) side, from
+    # the other tangent points (at psi + acos(r/d) from +x): arc 2*(pi - psi - acos(r/d))
+    far = 2.0 * (math.pi - phi - math.acos(r / d))
+    long_ = 2.0 * math.sqrt(d * d - r * r) + r * far
+    assert long_ > _planar_wrap_length(d, r, phi) + 0.01
+    assert minus.status[0] == W.WRAPPED
+    assert abs(minus.length[0] - long_) < 1e-14
+    assert minus.r1[0, 0] < 0.0 and minus.r2[0, 0] < 0.0
+    # both points on the active side and the chord misses the cylinder: no wrap
+    pm, sm = _symmetric_points(d, math.pi - 0.5)  # chord at x = -0.044, |x| > r
+    assert W.cylinder_wrap(cyl("-x"), pm, sm).status[0] == W.NO_WRAP
+    # a chord through the cylinder with both points on the active side: short wrap
+    pm, sm = _symmetric_points(d, math.pi - phi)
+    res = W.cylinder_wrap(cyl("-x"), pm, sm)
+    assert res.status[0] == W.MANDATORY_WRAP
+    assert abs(res.length[0] - _planar_wrap_length(d, r, phi)) < 1e-14
+
+
+def test_sphere_quadrant_far_side():
+    d, r, phi = 0.05, SPH.radius, 1.4
+    p, s = _symmetric_points(d, phi)
+    res = W.sphere_wrap(W.WrapSphere(name="s", body="b", radius=r, quadrant="-x"), p, s)
+    # the far (-x) side from the other tangent points, as for the cylinder; here the tangent
+    # points' arc through -x is the short arc between them, so OpenSim's far-side flag (which
+    # would make its length negative, -(2 pi - angle) r) is not raised
+    far = 2.0 * (math.pi - phi - math.acos(r / d))
+    long_ = 2.0 * math.sqrt(d * d - r * r) + r * far
+    assert abs(res.length[0] - long_) < 1e-14
+    assert res.r1[0, 0] < 0.0 and res.r2[0, 0] < 0.0
+
+
+@pytest.mark.parametrize("obj", [CYL, SPH], ids=["cylinder", "sphere"])
+def test_length_continuous_at_activation(obj):
+    """At d cos(phi) = r the line touches the surface: the wrapped and straight lengths meet."""
+    d, r = 0.05, 0.02
+    phi_c = math.acos(r / d)
+    eps = 1e-7
+    lens = []
+    for phi in (phi_c - eps, phi_c + eps):
+        p, s = _symmetric_points(d, phi)
+        lens.append(W.wrap_segment(obj, p, s).length[0])
+    # the length is C1 across the transition (the wrapped path leaves the line tangentially),
+    # so the jump over 2*eps in phi is ~ |dL/dphi| * 2 eps = 2 d sin(phi) * 2e-7 ~ 2e-8 m
+    assert abs(lens[1] - lens[0]) < 3e-8
+    # and just inside, the wrapped length exceeds the chord only by O(eps^1.5) ~ 1e-10 m
+    # (-1e-11: round-off of the near-cancelling 0.09 m lengths)
+    p, s = _symmetric_points(d, phi_c + eps)
+    assert -1e-11 <= lens[1] - np.linalg.norm(p - s) < 1e-9
+
+
+def test_vectorised_over_frames_matches_one_by_one():
+    rng = np.random.default_rng(4)
+    p = rng.normal(scale=0.05, size=(50, 3))
+    s = -p + rng.normal(scale=0.01, size=(50, 3))
+    allf = W.cylinder_wrap(CYL, p, s)
+    one = [W.cylinder_wrap(CYL, p[k], s[k]).length[0] for k in range(50)]
+    assert np.array_equal(allf.length, np.array(one))
+    assert np.any(allf.active) and not np.all(allf.active)
+
+
+def _casadi_vs_fd(obj, fun, p0, s0):
+    ps = ca.SX.sym("p", 3)
+    ss = ca.SX.sym("s", 3)
+    length, active = fun(obj, ps, ss)
+    f = ca.Function("f", [ps, ss], [length, active, ca.gradient(length, ca.vertcat(ps, ss))])
+    l_ad, act, g_ad = f(p0, s0)
+    assert float(act) == 1.0
+    # value identical to the numpy evaluation (same code path): 1e-15 m
+    assert abs(float(l_ad) - W.wrap_segment(obj, p0, s0).length[0]) < 1e-15
+    h = 1e-6
+    x0 = np.concatenate([p0, s0])
+    g_fd = np.zeros(6)
+    for i in range(6):
+        xp, xm = x0.copy(), x0.copy()
+        xp[i] += h
+        xm[i] -= h
+        g_fd[i] = (
+            W.wrap_segment(obj, xp[:3], xp[3:]).length[0]
+            - W.wrap_segment(obj, xm[:3], xm[3:]).length[0]
+        ) / (2 * h)
+    # central differences: truncation ~ h^2 L'''/6 ~ 1e-12/ r^2 ~ 1e-9, round-off ~ 1e-16/h =
+    # 1e-10; 1e-7 (dimensionless, dL/dx) leaves a margin and still catches a wrong derivative
+    assert np.max(np.abs(np.asarray(g_ad).ravel() - g_fd)) < 1e-7
+
+
+def test_cylinder_casadi_gradient_matches_central_differences():
+    p0 = np.array([0.01, 0.05, -0.02])
+    s0 = np.array([0.012, -0.05, 0.03])
+    _casadi_vs_fd(CYL, W.cylinder_wrap_casadi, p0, s0)
+    cq = W.WrapCylinder(name="c", body="b", radius=0.02, length=0.2, quadrant="+y")
+    _casadi_vs_fd(
+        cq, W.cylinder_wrap_casadi, np.array([0.05, 0.01, -0.01]), np.array([-0.05, 0.012, 0.02])
+    )
+
+
+def test_sphere_casadi_gradient_matches_central_differences():
+    _casadi_vs_fd(
+        SPH, W.sphere_wrap_casadi, np.array([0.01, 0.05, -0.02]), np.array([0.012, -0.05, 0.03])
+    )
+
+
+def test_ellipsoid_with_equal_axes_matches_sphere():
+    """OpenSim's ellipsoid method on a sphere: the wrapping plane contains the centre, so the
+    only differences are the polyline (1 mm segments) and the tangent-point iteration."""
+    r = 0.02
+    ell = W.WrapEllipsoid(name="e", body="b", dimensions=(r, r, r))
+    rot = W.body_fixed_xyz((0.3, -0.7, 0.2))
+    for phi in (1.25, 1.4, 1.85):
+        p, s = _symmetric_points(0.05, phi)
+        res = W.ellipsoid_wrap(ell, p @ rot.T, s @ rot.T)
+        assert res.status[0] == W.MANDATORY_WRAP
+        exact = _planar_wrap_length(0.05, r, phi)
+        theta = _arc_angle(0.05, r, phi)
+        n_seg = int(2 * r * math.sin(theta / 2) / 0.001)
+        # a polyline of n_seg equal chords under-estimates the arc r*theta by
+        # r*theta - 2 n r sin(theta/(2n)) ~ r theta^3 / (24 n^2); plus 1e-7 m for the tangent
+        # points (OpenSim stops its iteration at a squared residual of 1e-8)
+        bound = r * theta - 2 * n_seg * r * math.sin(theta / (2 * n_seg)) + 1e-7
+        assert exact - bound - 1e-12 <= res.length[0] <= exact + 1e-7
+
+
+def test_ellipsoid_no_wrap_when_line_misses_and_inside():
+    ell = W.WrapEllipsoid(name="e", body="b", dimensions=(0.03, 0.02, 0.02))
+    p, s = _symmetric_points(0.05, 0.3)
+    assert W.ellipsoid_wrap(ell, p, s).status[0] == W.NO_WRAP
+    assert W.ellipsoid_wrap(ell, [[0.0, 0.0, 0.0]], [[0.1, 0.1, 0.0]]).status[0] == (
+        W.INSIDE_RADIUS
+    )
+
+
+def test_path_with_one_cylinder_picks_the_wrapping_segment():
+    d, phi = 0.05, 1.4
+    p, s = _symmetric_points(d, phi)
+    a = p + np.array([[0.0, 0.05, 0.0]])  # a first point beyond P: segment a-P misses
+    pts = np.stack([a[0], p[0], s[0]])[None]
+    pw = W.PathWrap(CYL)
+    res = W.wrapped_path_length(pts, [pw], [np.eye(3)[None]], [np.zeros((1, 3))])
+    expected = 0.05 + _planar_wrap_length(d, CYL.radius, phi)
+    assert abs(res.length[0] - expected) < 1e-14
+    assert res.segment[0, 0] == 1 and res.wrap_active[0, 0]
+    # a range that excludes that segment: no wrap
+    pw2 = W.PathWrap(CYL, range=(1, 2))
+    res2 = W.wrapped_path_length(pts, [pw2], [np.eye(3)[None]], [np.zeros((1, 3))])
+    assert abs(res2.length[0] - (0.05 + 2 * d * math.sin(phi))) < 1e-14
+    # the object's pose: moving the body and the points together changes nothing
+    rot = W.body_fixed_xyz((0.4, 0.1, -1.0))
+    off = np.array([0.3, -0.2, 0.1])
+    res3 = W.wrapped_path_length(pts @ rot.T + off, [pw], [rot[None]], [off[None]])
+    assert abs(res3.length[0] - expected) < 1e-14
+
+
+def test_two_objects_iterate():
+    """Two cylinders on one path: the passes converge and both wraps are kept."""
+    c1 = W.WrapCylinder(name="c1", body="b", radius=0.01, length=0.2, translation=(0.0, 0.0, 0.0))
+    c2 = W.WrapCylinder(name="c2", body="b", radius=0.01, length=0.2, translation=(0.1, 0.0, 0.0))
+    pts = np.array([[[-0.05, 0.005, 0.0], [0.05, 0.005, 0.0], [0.15, 0.005, 0.0]]])
+    eye, zero = np.eye(3)[None], np.zeros((1, 3))
+    res = W.wrapped_path_length(pts, [W.PathWrap(c1), W.PathWrap(c2)], [eye, eye], [zero, zero])
+    assert res.wrap_active[0].tolist() == [True, True]
+    single = [
+        W.wrapped_path_length(pts[:, i : i + 2], [W.PathWrap(c)], [eye], [zero]).length[0]
+        for i, c in ((0, c1), (1, c2))
+    ]
+    # each segment wraps its own cylinder, independently: 1e-12 m (the multi-object spiral
+    # adjusts tangent points within 0.1 degree; in this planar case there is nothing to adjust)
+    assert abs(res.length[0] - sum(single)) < 1e-12
+
+
+def test_errors():
+    with pytest.raises(ModelError, match="quadrant"):
+        W.parse_quadrant("+w", "bad")
+    tor = W.WrapTorus(name="t", body="b", inner_radius=0.01, outer_radius=0.05)
+    with pytest.raises(ModelError, match="WrapTorus is not supported"):
+        W.wrap_segment(tor, np.zeros((1, 3)), np.ones((1, 3)))
+    with pytest.raises(ModelError, match="method"):
+        W.PathWrap(CYL, method="fast")
+    with pytest.raises(InputError, match="shape"):
+        W.cylinder_wrap(CYL, np.zeros((2, 2)), np.zeros((2, 2)))
+    with pytest.raises(InputError, match="non-finite"):
+        W.cylinder_wrap(CYL, np.array([[np.nan, 0, 0]]), np.zeros((1, 3)))
+    with pytest.raises(ModelError, match="range"):
+        W.wrapped_path_length(
+            np.array([[[0.1, 0, 0], [0, 0.1, 0]]]),
+            [W.PathWrap(CYL, range=(1, 5))],
+            [np.eye(3)[None]],
+            [np.zeros((1, 3))],
+        )
+
+
+def test_quadrant_parsing():
+    assert W.parse_quadrant("x") == (0, 1)
+    assert W.parse_quadrant("-Y") == (1, -1)
+    assert W.parse_quadrant("+z") == (2, 1)
+    assert W.parse_quadrant("all") == (0, 0)
+
+
+def test_adapter_from_model_wrap_object_and_hook():
+    from types import SimpleNamespace
+
+    rot = W.body_fixed_xyz((0.3, -0.2, 1.1))
+    tr = SimpleNamespace(R=rot, p=np.array([0.01, 0.02, 0.03]))
+    wo = SimpleNamespace(
+        name="c",
+        body="b",
+        type="WrapCylinder",
+        transform=tr,
+        quadrant="+y",
+        active=True,
+        parameters={"radius": 0.02, "length": 0.2},
+    )
+    obj = W.from_model_wrap_object(wo)
+    assert isinstance(obj, W.WrapCylinder) and obj.wrap_axis == 1 and obj.wrap_sign == 1
+    assert np.abs(obj.rotation - rot).max() < 1e-15  # angles round-trip: round-off only
+    p1, p2 = ca.SX.sym("p1", 3), ca.SX.sym("p2", 3)
+    f = ca.Function("f", [p1, p2], [W.casadi_wrap_segment(wo, p1, p2)])
+    a, b = np.array([0.05, 0.01, -0.01]), np.array([-0.05, 0.012, 0.02])
+    assert abs(float(f(a, b)) - W.cylinder_wrap(obj, a, b).length[0]) < 1e-15
+    ell = SimpleNamespace(
+        name="e",
+        body="b",
+        type="WrapEllipsoid",
+        transform=tr,
+        parameters={"dimensions": (0.03, 0.02, 0.02)},
+    )
+    assert isinstance(W.from_model_wrap_object(ell), W.WrapEllipsoid)
+    with pytest.raises(ModelError, match="no CasADi expression"):
+        W.casadi_wrap_segment(ell, p1, p2)
+    with pytest.raises(ModelError, match="not supported"):
+        W.from_model_wrap_object(SimpleNamespace(name="x", body="b", type="WrapCone"))
