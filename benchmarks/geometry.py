@@ -1,0 +1,90 @@
+"""Benchmark: muscle–tendon lengths and moment arms over each OpenSim reference trial.
+
+Prints µs per frame for musclesolve (lengths + lengthening speeds + every muscle × coordinate
+moment arm, all frames at once) beside OpenSim's ``computeMomentArm`` loop measured in the same
+run when the ``opensim`` package is importable, else beside the figures recorded in
+../shared/DESIGN.md (labelled as recorded). Run: ``python benchmarks/geometry.py``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from musclesolve.io.osim import read_osim
+from musclesolve.model import PathGeometry
+
+REF = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "opensim-4.6"
+RECORDED_MS = {"g10": 10.0, "g2392": 311.0}  # OpenSim 4.6 computeMomentArm, ../shared/DESIGN.md
+
+
+def _best(fn, repeat: int = 7) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _opensim_ms_per_frame(case: str, q: np.ndarray, names: list[str], n_frames: int = 5) -> float:
+    import opensim as osim  # type: ignore[import-not-found]
+
+    model = osim.Model(str(REF / case / "model.osim"))
+    s = model.initSystem()
+    muscles = model.getMuscles()
+    coords = model.getCoordinateSet()
+    t0 = time.perf_counter()
+    for f in range(n_frames):
+        for i, n in enumerate(names):
+            coords.get(n).setValue(s, float(q[f, i]), False)
+        model.realizePosition(s)
+        for k in range(muscles.getSize()):
+            m = muscles.get(k)
+            m.getLength(s)
+            for i in range(coords.getSize()):
+                m.computeMomentArm(s, coords.get(i))
+    return (time.perf_counter() - t0) / n_frames * 1e3
+
+
+def main() -> None:
+    try:
+        import opensim  # type: ignore[import-not-found]  # noqa: F401
+
+        have_osim = True
+    except ImportError:
+        have_osim = False
+    print(
+        f"{'trial':8} {'frames':>6} {'muscles':>7} {'coords':>6} {'build s':>8} "
+        f"{'ours µs/frame':>14} {'OpenSim ms/frame':>18} {'ratio':>9}"
+    )
+    for case in ("g10", "g2392"):
+        model = read_osim(REF / case / "model.osim")
+        names = list(model.coordinate_names)
+        q = pd.read_csv(REF / case / "state_q.csv")[names].to_numpy()
+        u = pd.read_csv(REF / case / "state_u.csv")[names].to_numpy()
+        if have_osim:
+            ref_ms = _opensim_ms_per_frame(case, q, names)
+            label = "(measured)"
+        else:
+            ref_ms = RECORDED_MS[case]
+            label = "(recorded)"
+        for jit in (False, True):
+            t0 = time.perf_counter()
+            geo = PathGeometry(model, jit=jit)
+            build = time.perf_counter() - t0
+            geo.evaluate(q, u)  # warm-up
+            ours_us = _best(lambda g=geo, q=q, u=u: g.evaluate(q, u)) / len(q) * 1e6
+            ratio = ref_ms * 1e3 / ours_us
+            tag = f"{case}{'+jit' if jit else ''}"
+            print(
+                f"{tag:10} {len(q):4d} {len(model.muscles):7d} {len(names):6d} {build:8.2f} "
+                f"{ours_us:14.1f} {ref_ms:10.1f} {label:>7} {ratio:8.0f}×"
+            )
+
+
+if __name__ == "__main__":
+    main()

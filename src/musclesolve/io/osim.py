@@ -1,0 +1,811 @@
+"""Read OpenSim model files (.osim, 4.x and the older 3.x ``Version="30000"`` format).
+
+The reader builds a :class:`musclesolve.model.Model`. What it understands:
+
+- bodies (mass, centre of mass, inertia), the ground;
+- joints: CustomJoint (SpatialTransform with six TransformAxis), PinJoint, WeldJoint,
+  UniversalJoint, BallJoint, FreeJoint, PlanarJoint, SliderJoint; 4.x joint frames are
+  PhysicalOffsetFrames (``socket_parent_frame``/``socket_child_frame``), 3.x joints are nested
+  in their child body with ``location_in_parent``/``orientation_in_parent``/``location``/
+  ``orientation`` (body-fixed X-Y-Z rotations, like 4.x offset frames);
+- coordinates (default value and speed, range, clamped, locked, prescribed);
+- functions: see :data:`musclesolve.model.functions.SUPPORTED_FUNCTIONS`;
+- CoordinateCouplerConstraint;
+- muscles (Millard2012EquilibriumMuscle, Thelen2003Muscle, DeGrooteFregly2016Muscle) with their
+  GeometryPath (PathPoint, ConditionalPathPoint, MovingPathPoint, PathWrap), wrap objects;
+- actuators: CoordinateActuator, PointActuator, TorqueActuator (also from a separate force-set
+  file, :func:`read_force_set`).
+
+Anything else raises :class:`~musclesolve.errors.ModelError` naming the element, its path in the
+file and the supported list.
+"""
+
+from __future__ import annotations
+
+import warnings
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from musclesolve.errors import InputError, ModelError, MuscleSolveWarning
+from musclesolve.model import Actuator, Model
+from musclesolve.model.functions import (
+    SUPPORTED_FUNCTIONS,
+    Constant,
+    Function,
+    GCVSpline,
+    LinearFunction,
+    MultiplierFunction,
+    NaturalCubicSpline,
+    PiecewiseLinearFunction,
+    PolynomialFunction,
+    SimmSpline,
+)
+from musclesolve.model.paths import (
+    ConditionalPathPoint,
+    GeometryPath,
+    MovingPathPoint,
+    Muscle,
+    PathPoint,
+    PathWrap,
+    WrapObject,
+)
+from musclesolve.model.skeleton import (
+    SUPPORTED_JOINTS,
+    Body,
+    Coordinate,
+    CoordinateCoupler,
+    Joint,
+    Transform,
+    TransformAxis,
+    joint_axes_for,
+)
+
+__all__ = [
+    "SUPPORTED_ACTUATORS",
+    "SUPPORTED_CONSTRAINTS",
+    "SUPPORTED_MUSCLES",
+    "SUPPORTED_PATH_POINTS",
+    "read_force_set",
+    "read_osim",
+]
+
+SUPPORTED_MUSCLES = ("Millard2012EquilibriumMuscle", "Thelen2003Muscle", "DeGrooteFregly2016Muscle")
+SUPPORTED_ACTUATORS = ("CoordinateActuator", "PointActuator", "TorqueActuator")
+SUPPORTED_CONSTRAINTS = ("CoordinateCouplerConstraint",)
+SUPPORTED_PATH_POINTS = ("PathPoint", "ConditionalPathPoint", "MovingPathPoint")
+_FUNCTION_TAGS = (
+    "Constant",
+    "LinearFunction",
+    "SimmSpline",
+    "NaturalCubicSpline",
+    "GCVSpline",
+    "PiecewiseLinearFunction",
+    "MultiplierFunction",
+    "PolynomialFunction",
+)
+
+
+class _Doc:
+    """An XML document with parent links, for error messages that say where an element is."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        try:
+            self.tree = ET.parse(path)
+        except ET.ParseError as exc:
+            raise InputError(f"{path}: not a valid XML file ({exc})") from exc
+        except OSError as exc:
+            raise InputError(f"{path}: cannot be read ({exc})") from exc
+        self.root = self.tree.getroot()
+        self.parent = {c: p for p in self.root.iter() for c in p}
+
+    def where(self, el: ET.Element) -> str:
+        parts = []
+        e: ET.Element | None = el
+        while e is not None:
+            name = e.get("name")
+            parts.append(f"{e.tag}[@name='{name}']" if name else e.tag)
+            e = self.parent.get(e)
+        return f"{self.path}: /" + "/".join(reversed(parts))
+
+    def error(self, el: ET.Element, msg: str) -> ModelError:
+        return ModelError(f"{self.where(el)}: {msg}")
+
+
+def _text(el: ET.Element, tag: str, default: str | None = None) -> str | None:
+    c = el.find(tag)
+    if c is None or c.text is None:
+        return default
+    return c.text.strip()
+
+
+def _floats(doc: _Doc, el: ET.Element, tag: str, n: int | None = None) -> np.ndarray:
+    t = _text(el, tag)
+    if t is None:
+        raise doc.error(el, f"missing <{tag}>")
+    try:
+        v = np.array([float(s) for s in t.split()], dtype=np.float64)
+    except ValueError as exc:
+        raise doc.error(el, f"<{tag}> is not a list of numbers: {t!r}") from exc
+    if n is not None and v.size != n:
+        raise doc.error(el, f"<{tag}> needs {n} numbers, found {v.size}: {t!r}")
+    return v
+
+
+def _float(doc: _Doc, el: ET.Element, tag: str, default: float | None = None) -> float:
+    t = _text(el, tag)
+    if t is None or t == "":
+        if default is None:
+            raise doc.error(el, f"missing <{tag}>")
+        return default
+    try:
+        return float(t)
+    except ValueError as exc:
+        raise doc.error(el, f"<{tag}> is not a number: {t!r}") from exc
+
+
+def _bool(el: ET.Element, tag: str, default: bool) -> bool:
+    t = _text(el, tag)
+    if t is None or t == "":
+        return default
+    return t.lower() in ("true", "1", "yes")
+
+
+def _scalar_children(el: ET.Element) -> dict[str, str]:
+    """tag → text of the children of ``el`` that hold text and no elements."""
+    return {
+        c.tag: c.text.strip()
+        for c in el
+        if len(c) == 0 and c.text is not None and c.text.strip() != ""
+    }
+
+
+def _last(path: str) -> str:
+    """The component name at the end of a socket path ('/jointset/knee_r/knee_angle_r')."""
+    return path.strip().rstrip("/").split("/")[-1]
+
+
+# ----------------------------------------------------------------------------- functions
+def _parse_function(doc: _Doc, el: ET.Element) -> Function:
+    tag = el.tag
+    if tag == "Constant":
+        return Constant(_float(doc, el, "value", 0.0))
+    if tag == "LinearFunction":
+        c = _floats(doc, el, "coefficients")
+        if c.size != 2:
+            raise doc.error(el, f"LinearFunction needs 2 coefficients, found {c.size}")
+        return LinearFunction(float(c[0]), float(c[1]))
+    if tag == "PolynomialFunction":
+        return PolynomialFunction(tuple(float(v) for v in _floats(doc, el, "coefficients")))
+    if tag in ("SimmSpline", "NaturalCubicSpline", "PiecewiseLinearFunction"):
+        x = tuple(float(v) for v in _floats(doc, el, "x"))
+        y = tuple(float(v) for v in _floats(doc, el, "y"))
+        cls = {
+            "SimmSpline": SimmSpline,
+            "NaturalCubicSpline": NaturalCubicSpline,
+            "PiecewiseLinearFunction": PiecewiseLinearFunction,
+        }[tag]
+        try:
+            return cls(x, y)
+        except ModelError as exc:
+            raise doc.error(el, str(exc)) from None
+    if tag == "GCVSpline":
+        x = tuple(float(v) for v in _floats(doc, el, "x"))
+        y = tuple(float(v) for v in _floats(doc, el, "y")) if el.find("y") is not None else ()
+        return GCVSpline(
+            x, y, int(_float(doc, el, "half_order", 3)), _float(doc, el, "error_variance", 0.0)
+        )
+    if tag == "MultiplierFunction":
+        inner = _function_in(doc, el, wrapper="function")
+        return MultiplierFunction(inner, _float(doc, el, "scale", 1.0))
+    raise doc.error(
+        el, f"function {tag!r} is not supported; supported: " + ", ".join(SUPPORTED_FUNCTIONS)
+    )
+
+
+def _function_in(
+    doc: _Doc, container: ET.Element, wrapper: str | None = None, required: bool = True
+) -> Function:
+    """The function held by ``container``: a child function element, or one inside <wrapper>."""
+    for c in container:
+        if c.tag in _FUNCTION_TAGS or c.get("name") == "function":
+            return _parse_function(doc, c)
+    if wrapper is not None:
+        w = container.find(wrapper)
+        if w is not None:
+            kids = list(w)
+            if len(kids) == 1:
+                return _parse_function(doc, kids[0])
+            if len(kids) > 1:
+                raise doc.error(w, f"<{wrapper}> holds {len(kids)} elements; expected one function")
+    if not required:
+        return Constant(0.0)
+    raise doc.error(container, "no function found; supported: " + ", ".join(SUPPORTED_FUNCTIONS))
+
+
+# ----------------------------------------------------------------------------- model
+class _Reader:
+    def __init__(self, path: Path, ignore_unsupported_forces: bool) -> None:
+        self.doc = _Doc(path)
+        self.path = path
+        self.ignore_unsupported_forces = ignore_unsupported_forces
+        root = self.doc.root
+        if root.tag != "OpenSimDocument":
+            raise InputError(f"{path}: root element is <{root.tag}>, expected <OpenSimDocument>")
+        try:
+            self.version = int(root.get("Version", "0"))
+        except ValueError:
+            raise InputError(f"{path}: Version attribute {root.get('Version')!r}") from None
+        m = root.find("Model")
+        if m is None:
+            raise InputError(f"{path}: no <Model> element under <OpenSimDocument>")
+        self.m = m
+        self.old = self.version < 40000
+        self.bodies: list[Body] = []
+        self.body_names: set[str] = set()
+        self.wraps: list[WrapObject] = []
+        self.joints: list[Joint] = []
+        self.coords: list[Coordinate] = []
+        self.ground = "ground"
+
+    def objects(self, set_tag: str, parent: ET.Element | None = None) -> list[ET.Element]:
+        s = (self.m if parent is None else parent).find(set_tag)
+        if s is None:
+            return []
+        o = s.find("objects")
+        return [] if o is None else list(o)
+
+    # -- bodies -----------------------------------------------------------------------------
+    def read_bodies(self) -> list[ET.Element]:
+        doc = self.doc
+        g = self.m.find("Ground")
+        if g is not None:
+            self.ground = g.get("name", "ground")
+        bodies_el = self.objects("BodySet")
+        for b in bodies_el:
+            if b.tag != "Body":
+                raise doc.error(b, f"<{b.tag}> in BodySet is not supported (only Body)")
+            name = b.get("name", "")
+            if self.old and name == "ground":
+                self.ground = name
+                self.read_wraps(b, name)
+                continue
+            mass = _float(doc, b, "mass", 0.0)
+            com = (
+                _floats(doc, b, "mass_center", 3)
+                if b.find("mass_center") is not None
+                else np.zeros(3)
+            )
+            if b.find("inertia") is not None:
+                I6 = _floats(doc, b, "inertia", 6)
+            else:
+                I6 = np.array(
+                    [
+                        _float(doc, b, t, 0.0)
+                        for t in (
+                            "inertia_xx",
+                            "inertia_yy",
+                            "inertia_zz",
+                            "inertia_xy",
+                            "inertia_xz",
+                            "inertia_yz",
+                        )
+                    ]
+                )
+            xx, yy, zz, xy, xz, yz = I6
+            inertia = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+            self.bodies.append(Body(name, mass, com, inertia))
+            self.body_names.add(name)
+            self.read_wraps(b, name)
+        return bodies_el
+
+    def read_wraps(self, b: ET.Element, body: str) -> None:
+        doc = self.doc
+        for w in self.objects("WrapObjectSet", b):
+            params: dict[str, Any] = {}
+            for c in w:
+                if c.tag in ("active", "xyz_body_rotation", "translation", "quadrant"):
+                    continue
+                if len(c) or c.text is None or not c.text.strip():
+                    continue
+                try:
+                    vals = [float(s) for s in c.text.split()]
+                except ValueError:
+                    params[c.tag] = c.text.strip()
+                    continue
+                params[c.tag] = vals[0] if len(vals) == 1 else tuple(vals)
+            rot = (
+                _floats(doc, w, "xyz_body_rotation", 3)
+                if w.find("xyz_body_rotation") is not None
+                else np.zeros(3)
+            )
+            tr = (
+                _floats(doc, w, "translation", 3)
+                if w.find("translation") is not None
+                else np.zeros(3)
+            )
+            self.wraps.append(
+                WrapObject(
+                    name=w.get("name", ""),
+                    body=body,
+                    type=w.tag,
+                    transform=Transform.from_xyz(tr, rot),
+                    quadrant=_text(w, "quadrant", "all") or "all",
+                    active=_bool(w, "active", True),
+                    parameters=params,
+                )
+            )
+
+    # -- frames (4.x) -----------------------------------------------------------------------
+    def resolve_frame(
+        self, path: str, local: dict[str, ET.Element], where: ET.Element, depth: int = 0
+    ) -> tuple[str, Transform]:
+        """(body name, X_body_frame) of the frame at socket ``path``."""
+        doc = self.doc
+        if depth > 10:
+            raise doc.error(where, f"frame path {path!r}: offset frames nest too deep")
+        p = path.strip()
+        name = _last(p)
+        if p in ("/ground", "ground", "../ground") or (name == self.ground and "/" in p):
+            return self.ground, Transform()
+        if p.startswith("/bodyset/") or (
+            ("/" not in p or p.startswith("..")) and name in self.body_names and name not in local
+        ):
+            if name not in self.body_names:
+                raise doc.error(where, f"frame {path!r}: no body {name!r}")
+            return name, Transform()
+        fr = local.get(name)
+        if fr is None and p.startswith("/jointset/"):
+            fr = self.all_frames.get(p)
+        if fr is None:
+            raise doc.error(where, f"cannot resolve frame {path!r} (bodies, ground, offset frames)")
+        if fr.tag != "PhysicalOffsetFrame":
+            raise doc.error(fr, f"<{fr.tag}> frames are not supported (only PhysicalOffsetFrame)")
+        parent = _text(fr, "socket_parent", "") or ""
+        body, X = self.resolve_frame(parent, local, fr, depth + 1)
+        tr = (
+            _floats(doc, fr, "translation", 3)
+            if fr.find("translation") is not None
+            else np.zeros(3)
+        )
+        ori = (
+            _floats(doc, fr, "orientation", 3)
+            if fr.find("orientation") is not None
+            else np.zeros(3)
+        )
+        return body, X.compose(Transform.from_xyz(tr, ori))
+
+    # -- joints -----------------------------------------------------------------------------
+    def read_coordinates(self, jel: ET.Element, joint_name: str) -> list[ET.Element]:
+        if self.old:
+            return self.objects("CoordinateSet", jel)
+        c = jel.find("coordinates")
+        return [] if c is None else [e for e in c if e.tag == "Coordinate"]
+
+    def read_joint(
+        self, jel: ET.Element, parent: str, child: str, X_PF: Transform, X_BM: Transform
+    ) -> None:
+        doc = self.doc
+        jtype = jel.tag
+        jname = jel.get("name", "")
+        if jtype not in SUPPORTED_JOINTS:
+            raise doc.error(
+                jel,
+                f"joint type {jtype!r} is not supported; supported: " + ", ".join(SUPPORTED_JOINTS),
+            )
+        if _bool(jel, "reverse", False):
+            raise doc.error(jel, "reversed joints (<reverse>true</reverse>) are not supported")
+        cels = self.read_coordinates(jel, jname)
+        cnames = [c.get("name", "") for c in cels]
+        if jtype == "CustomJoint":
+            st = jel.find("SpatialTransform")
+            if st is None:
+                raise doc.error(jel, "CustomJoint without <SpatialTransform>")
+            axes = []
+            tas = {t.get("name"): t for t in st.findall("TransformAxis")}
+            for k, nm in enumerate(
+                (
+                    "rotation1",
+                    "rotation2",
+                    "rotation3",
+                    "translation1",
+                    "translation2",
+                    "translation3",
+                )
+            ):
+                t = tas.get(nm)
+                kind = "rotation" if k < 3 else "translation"
+                if t is None:
+                    continue
+                crd = tuple((_text(t, "coordinates", "") or "").split())
+                axis = _floats(doc, t, "axis", 3)
+                if np.linalg.norm(axis) == 0:
+                    raise doc.error(t, "zero TransformAxis axis")
+                if len(crd) > 1:
+                    raise doc.error(
+                        t, f"TransformAxis with {len(crd)} coordinates {list(crd)} is not supported"
+                    )
+                has_fn = any(c.tag in _FUNCTION_TAGS or c.get("name") == "function" for c in t) or (
+                    t.find("function") is not None and len(t.find("function")) > 0  # type: ignore[arg-type]
+                )
+                if has_fn:
+                    fn = _function_in(doc, t, wrapper="function")
+                else:  # OpenSim's SpatialTransform::connectToJoint defaults
+                    fn = LinearFunction(1.0, 0.0) if crd else Constant(0.0)
+                for c in crd:
+                    if c not in cnames:
+                        raise doc.error(t, f"coordinate {c!r} is not one of the joint's {cnames}")
+                if not crd and fn.is_constant and float(fn.f(0.0)) == 0.0:
+                    continue
+                axes.append(TransformAxis(kind, axis / np.linalg.norm(axis), crd, fn))
+            axes_t = tuple(axes)
+        else:
+            try:
+                axes_t = joint_axes_for(jtype, cnames, f" ({doc.where(jel)})")
+            except ModelError as exc:
+                raise doc.error(jel, str(exc)) from None
+        for cel, cname in zip(cels, cnames, strict=True):
+            motion = "coupled"
+            for ax in axes_t:
+                if (
+                    cname in ax.coordinates
+                    and isinstance(ax.function, LinearFunction)
+                    and ax.function.slope == 1.0
+                ):
+                    motion = "rotational" if ax.kind == "rotation" else "translational"
+                    break
+            mt = _text(cel, "motion_type")
+            if mt:
+                motion = mt.lower()
+            rng = (
+                _floats(doc, cel, "range", 2)
+                if cel.find("range") is not None
+                else np.array([-np.inf, np.inf])
+            )
+            self.coords.append(
+                Coordinate(
+                    name=cname,
+                    joint=jname,
+                    motion_type=motion,
+                    default_value=_float(doc, cel, "default_value", 0.0),
+                    default_speed=_float(doc, cel, "default_speed_value", 0.0),
+                    range=rng,
+                    clamped=_bool(cel, "clamped", False),
+                    locked=_bool(cel, "locked", False),
+                    prescribed=_bool(cel, "prescribed", False),
+                )
+            )
+        self.joints.append(Joint(jname, jtype, parent, child, X_PF, X_BM, tuple(cnames), axes_t))
+
+    def read_joints(self, bodies_el: list[ET.Element]) -> None:
+        doc = self.doc
+        if self.old:
+            for b in bodies_el:
+                child = b.get("name", "")
+                je = b.find("Joint")
+                if je is None or len(je) == 0:
+                    if child != self.ground:
+                        raise doc.error(b, f"body {child!r} has no joint")
+                    continue
+                if len(je) > 1:
+                    raise doc.error(je, "more than one joint in <Joint>")
+                jel = je[0]
+                parent = _text(jel, "parent_body", "") or ""
+                if parent not in self.body_names and parent != self.ground:
+                    raise doc.error(jel, f"parent body {parent!r} not found")
+                X_PF = Transform.from_xyz(
+                    _floats(doc, jel, "location_in_parent", 3),
+                    _floats(doc, jel, "orientation_in_parent", 3),
+                )
+                X_BM = Transform.from_xyz(
+                    _floats(doc, jel, "location", 3), _floats(doc, jel, "orientation", 3)
+                )
+                self.read_joint(jel, parent, child, X_PF, X_BM)
+            return
+        self.all_frames: dict[str, ET.Element] = {}
+        jels = self.objects("JointSet")
+        for jel in jels:
+            fr = jel.find("frames")
+            for f in [] if fr is None else list(fr):
+                self.all_frames[f"/jointset/{jel.get('name')}/{f.get('name')}"] = f
+        for jel in jels:
+            fr = jel.find("frames")
+            local = {} if fr is None else {f.get("name", ""): f for f in fr}
+            pf = _text(jel, "socket_parent_frame")
+            cf = _text(jel, "socket_child_frame")
+            if pf is None or cf is None:
+                raise doc.error(jel, "joint needs <socket_parent_frame> and <socket_child_frame>")
+            parent, X_PF = self.resolve_frame(pf, local, jel)
+            child, X_BM = self.resolve_frame(cf, local, jel)
+            if child == self.ground:
+                raise doc.error(jel, "the child frame of a joint is the ground")
+            self.read_joint(jel, parent, child, X_PF, X_BM)
+
+    def sort_joints(self) -> tuple[Joint, ...]:
+        done = {self.ground}
+        out: list[Joint] = []
+        pending = list(self.joints)
+        children = [j.child for j in self.joints]
+        dup = {c for c in children if children.count(c) > 1}
+        if dup:
+            raise ModelError(
+                f"{self.path}: bodies {sorted(dup)} are the child of several joints (loops)"
+            )
+        while pending:
+            ready = [j for j in pending if j.parent in done]
+            if not ready:
+                raise ModelError(
+                    f"{self.path}: joints {[j.name for j in pending]} are not connected "
+                    "to the ground"
+                )
+            for j in ready:
+                out.append(j)
+                done.add(j.child)
+                pending.remove(j)
+        missing = self.body_names - done
+        if missing:
+            raise ModelError(f"{self.path}: bodies {sorted(missing)} have no joint")
+        return tuple(out)
+
+    # -- constraints ------------------------------------------------------------------------
+    def read_constraints(self) -> tuple[CoordinateCoupler, ...]:
+        doc = self.doc
+        out = []
+        names = {c.name for c in self.coords}
+        for c in self.objects("ConstraintSet"):
+            if c.tag not in SUPPORTED_CONSTRAINTS:
+                raise doc.error(
+                    c,
+                    f"constraint {c.tag!r} is not supported; supported: "
+                    + ", ".join(SUPPORTED_CONSTRAINTS),
+                )
+            if _bool(c, "isDisabled", False) or not _bool(c, "isEnforced", True):
+                continue
+            dep = _text(c, "dependent_coordinate_name", "") or ""
+            ind = tuple((_text(c, "independent_coordinate_names", "") or "").split())
+            for n in (dep, *ind):
+                if n not in names:
+                    raise doc.error(c, f"coordinate {n!r} not in the model")
+            fn = _function_in(doc, c, wrapper="coupled_coordinates_function")
+            out.append(
+                CoordinateCoupler(
+                    c.get("name", ""), dep, ind, fn, _float(doc, c, "scale_factor", 1.0)
+                )
+            )
+        return tuple(out)
+
+    # -- forces -----------------------------------------------------------------------------
+    def read_forces(self) -> tuple[tuple[Muscle, ...], tuple[Actuator, ...]]:
+        muscles: list[Muscle] = []
+        actuators: list[Actuator] = []
+        try:
+            from musclesolve.muscles.parameters import (  # type: ignore[import-not-found, unused-ignore]
+                muscle_parameters_from_element,
+            )
+        except ImportError:
+            muscle_parameters_from_element = None  # type: ignore[assignment]
+        for f in self.objects("ForceSet"):
+            if f.tag in SUPPORTED_MUSCLES:
+                m = self.read_muscle(f)
+                if muscle_parameters_from_element is not None:
+                    m = Muscle(
+                        m.name,
+                        m.class_name,
+                        m.properties,
+                        m.path,
+                        muscle_parameters_from_element(f),
+                        m.sub_elements,
+                    )
+                muscles.append(m)
+            elif f.tag in SUPPORTED_ACTUATORS:
+                actuators.append(_read_actuator(self.doc, f))
+            elif self.ignore_unsupported_forces:
+                warnings.warn(
+                    f"{self.doc.where(f)}: force {f.tag!r} is not supported and was skipped",
+                    MuscleSolveWarning,
+                    stacklevel=3,
+                )
+            else:
+                raise self.doc.error(
+                    f,
+                    f"force {f.tag!r} is not supported; supported: "
+                    + ", ".join(SUPPORTED_MUSCLES + SUPPORTED_ACTUATORS)
+                    + " (read_osim(..., ignore_unsupported_forces=True) skips it)",
+                )
+        return tuple(muscles), tuple(actuators)
+
+    def point_body(self, pel: ET.Element) -> tuple[str, Transform]:
+        if self.old:
+            b = _text(pel, "body", "") or ""
+            if b not in self.body_names and b != self.ground:
+                raise self.doc.error(pel, f"body {b!r} not found")
+            return b, Transform()
+        s = _text(pel, "socket_parent_frame")
+        if s is None:
+            raise self.doc.error(pel, "path point without <socket_parent_frame>")
+        return self.resolve_frame(s, {}, pel)
+
+    def read_muscle(self, f: ET.Element) -> Muscle:
+        doc = self.doc
+        name = f.get("name", "")
+        gp = f.find("GeometryPath")
+        if gp is None:
+            raise doc.error(f, "muscle without <GeometryPath>")
+        points: list[PathPoint | ConditionalPathPoint | MovingPathPoint] = []
+        coords = {c.name for c in self.coords}
+        for pel in self.objects("PathPointSet", gp):
+            pname = pel.get("name", "")
+            if pel.tag not in SUPPORTED_PATH_POINTS:
+                raise doc.error(
+                    pel,
+                    f"path point {pel.tag!r} is not supported; supported: "
+                    + ", ".join(SUPPORTED_PATH_POINTS),
+                )
+            body, X = self.point_body(pel)
+            if pel.tag == "PathPoint":
+                points.append(PathPoint(pname, body, X.R @ _floats(doc, pel, "location", 3) + X.p))
+            elif pel.tag == "ConditionalPathPoint":
+                ctag = "coordinate" if self.old else "socket_coordinate"
+                c = _last(_text(pel, ctag, "") or "")
+                if c not in coords:
+                    raise doc.error(pel, f"coordinate {c!r} not in the model")
+                points.append(
+                    ConditionalPathPoint(
+                        pname,
+                        body,
+                        X.R @ _floats(doc, pel, "location", 3) + X.p,
+                        c,
+                        _floats(doc, pel, "range", 2),
+                    )
+                )
+            else:
+                if not (np.array_equal(X.R, np.eye(3)) and not np.any(X.p)):
+                    raise doc.error(pel, "MovingPathPoint on an offset frame is not supported")
+                fns = []
+                cns: list[str | None] = []
+                for ax in "xyz":
+                    ctag = f"{ax}_coordinate" if self.old else f"socket_{ax}_coordinate"
+                    ct = _text(pel, ctag, "") or ""
+                    cn = _last(ct) if ct else None
+                    if cn is not None and cn not in coords:
+                        raise doc.error(pel, f"coordinate {cn!r} not in the model")
+                    loc = pel.find(f"{ax}_location")
+                    if loc is None:
+                        raise doc.error(pel, f"MovingPathPoint without <{ax}_location>")
+                    fns.append(_function_in(doc, loc))
+                    cns.append(cn)
+                points.append(
+                    MovingPathPoint(pname, body, (fns[0], fns[1], fns[2]), (cns[0], cns[1], cns[2]))
+                )
+        wraps = []
+        wrap_names = {w.name for w in self.wraps}
+        for w in self.objects("PathWrapSet", gp):
+            wo = _text(w, "wrap_object", "") or ""
+            if wo not in wrap_names:
+                raise doc.error(w, f"wrap object {wo!r} not found on any body")
+            rng = _floats(doc, w, "range", 2) if w.find("range") is not None else np.array([-1, -1])
+            wraps.append(
+                PathWrap(wo, _text(w, "method", "hybrid") or "hybrid", (int(rng[0]), int(rng[1])))
+            )
+        props = _scalar_children(f)
+        subs = {
+            c.tag: {"@name": c.get("name", ""), **_scalar_children(c)}
+            for c in f
+            if len(c) > 0 and c.tag != "GeometryPath"
+        }
+        return Muscle(name, f.tag, props, GeometryPath(tuple(points), tuple(wraps)), None, subs)
+
+    def read(self) -> Model:
+        bodies_el = self.read_bodies()
+        self.read_joints(bodies_el)
+        joints = self.sort_joints()
+        couplers = self.read_constraints()
+        muscles, actuators = self.read_forces()
+        grav = (
+            _floats(self.doc, self.m, "gravity", 3)
+            if self.m.find("gravity") is not None
+            else np.array([0, -9.80665, 0])
+        )
+        return Model(
+            name=self.m.get("name", self.path.stem),
+            source=str(self.path),
+            ground_name=self.ground,
+            gravity=grav,
+            bodies=tuple(self.bodies),
+            joints=joints,
+            coordinates=tuple(self.coords),
+            couplers=couplers,
+            muscles=muscles,
+            wrap_objects=tuple(self.wraps),
+            actuators=actuators,
+            credits=_text(self.m, "credits", "") or "",
+            publications=_text(self.m, "publications", "") or "",
+            extra={"osim_version": str(self.version)},
+        )
+
+
+def _vec(doc: _Doc, el: ET.Element, tag: str) -> np.ndarray | None:
+    return _floats(doc, el, tag, 3) if el.find(tag) is not None else None
+
+
+def _read_actuator(doc: _Doc, f: ET.Element) -> Actuator:
+    def opt_bool(tag: str) -> bool | None:
+        return _bool(f, tag, False) if f.find(tag) is not None else None
+
+    def sock(old: str, new: str) -> str | None:
+        t = _text(f, new) or _text(f, old)
+        return _last(t) if t else None
+
+    return Actuator(
+        name=f.get("name", ""),
+        class_name=f.tag,
+        optimal_force=_float(doc, f, "optimal_force", 1.0),
+        min_control=_float(doc, f, "min_control", -np.inf),
+        max_control=_float(doc, f, "max_control", np.inf),
+        coordinate=sock("coordinate", "socket_coordinate")
+        if f.tag == "CoordinateActuator"
+        else None,
+        body=sock("body", "socket_body") if f.tag == "PointActuator" else None,
+        point=_vec(doc, f, "point"),
+        direction=_vec(doc, f, "direction"),
+        point_is_global=opt_bool("point_is_global"),
+        force_is_global=opt_bool("force_is_global"),
+        axis=_vec(doc, f, "axis"),
+        body_a=sock("bodyA", "socket_bodyA") if f.tag == "TorqueActuator" else None,
+        body_b=sock("bodyB", "socket_bodyB") if f.tag == "TorqueActuator" else None,
+        torque_is_global=opt_bool("torque_is_global"),
+    )
+
+
+def read_osim(path: str | Path, *, ignore_unsupported_forces: bool = False) -> Model:
+    """Read an OpenSim model file (4.x or 3.x format) into a :class:`~musclesolve.model.Model`.
+
+    Parameters
+    ----------
+    path
+        The ``.osim`` file.
+    ignore_unsupported_forces
+        Skip force elements other than the supported muscles and actuators (with a
+        :class:`~musclesolve.errors.MuscleSolveWarning`) instead of raising.
+
+    Raises
+    ------
+    InputError
+        The file is missing or not an OpenSim document.
+    ModelError
+        An element is not supported (the message names it, its path in the file, and the
+        supported list) or the model is inconsistent.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"model file {p} does not exist")
+    return _Reader(p, ignore_unsupported_forces).read()
+
+
+def read_force_set(path: str | Path) -> tuple[Actuator, ...]:
+    """Read the actuators of an OpenSim force-set file (e.g. reserve actuators for SO).
+
+    Supported: CoordinateActuator, PointActuator, TorqueActuator; anything else raises
+    :class:`~musclesolve.errors.ModelError` naming it.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"force set file {p} does not exist")
+    doc = _Doc(p)
+    fs = doc.root.find("ForceSet") if doc.root.tag == "OpenSimDocument" else doc.root
+    if fs is None or fs.tag != "ForceSet":
+        raise InputError(f"{p}: no <ForceSet> element")
+    objs = fs.find("objects")
+    out = []
+    for f in [] if objs is None else list(objs):
+        if f.tag not in SUPPORTED_ACTUATORS:
+            raise doc.error(
+                f,
+                f"force {f.tag!r} is not supported in a force set; supported: "
+                + ", ".join(SUPPORTED_ACTUATORS),
+            )
+        out.append(_read_actuator(doc, f))
+    return tuple(out)

@@ -1,0 +1,433 @@
+"""Muscle paths: path points, muscle–tendon lengths, lengthening speeds and moment arms.
+
+OpenSim semantics (opensim-core ``OpenSim/Simulation/Model``):
+
+- ``GeometryPath::computePath``: the path is the ordered list of the *active* points
+  (a ``ConditionalPathPoint`` is active when range[0] − 1e-5 ≤ q ≤ range[1] + 1e-5,
+  ``ConditionalPathPoint::isActive``), wrap objects then insert tangent points, and the length
+  is the sum of the straight distances between consecutive points in ground
+  (``calcLengthAfterPathComputation``). Consecutive points on the same body are kept; their
+  distance is simply constant.
+- ``MovingPathPoint::getLocation``: location_i = f_i(clamp(q_c, coordinate range)) in the
+  parent frame; f_i(0) when no coordinate is given.
+
+Here the length of every muscle is one CasADi expression L(q) of the full coordinate vector;
+the activity of a conditional point is a piecewise-constant switch (zero derivative), so
+
+    moment arm    r_i = −Σ_j ∂L/∂q_j · ∂q_j/∂q_i      (total derivative along the couplers,
+                                                     OpenSim's ``computeMomentArm`` sign)
+    speed         dL/dt = Σ_j ∂L/∂q_j · u_j
+
+with ∂L/∂q from CasADi's automatic differentiation — exact, not finite differences.
+
+Wrapping is not computed here (its own module). A path with a ``PathWrap`` raises
+:class:`~musclesolve.errors.ModelError` unless ``ignore_wrapping=True`` (straight lines, with a
+:class:`~musclesolve.errors.MuscleSolveWarning`) or a ``wrap_segment`` hook is given (see
+:class:`PathGeometry`).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from musclesolve.errors import InputError, ModelError, MuscleSolveWarning
+from musclesolve.model.functions import Function
+from musclesolve.model.skeleton import Kinematics, Transform
+
+if TYPE_CHECKING:  # pragma: no cover
+    from musclesolve.model import Model
+
+__all__ = [
+    "CONDITIONAL_TOLERANCE",
+    "ConditionalPathPoint",
+    "GeometryPath",
+    "MovingPathPoint",
+    "Muscle",
+    "PathGeometry",
+    "PathPoint",
+    "PathWrap",
+    "WrapObject",
+    "WrapSegmentHook",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: OpenSim's ConditionalPathPoint::isActive accepts the range widened by this much [rad or m].
+CONDITIONAL_TOLERANCE = 1e-5
+
+
+@dataclass(frozen=True, eq=False)
+class PathPoint:
+    """A point fixed on ``body`` at ``location`` (3,) [m] in the body frame."""
+
+    name: str
+    body: str
+    location: FloatArray
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            type(self) is type(other)
+            and self.name == other.name
+            and self.body == other.body
+            and bool(np.array_equal(self.location, other.location))
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class ConditionalPathPoint(PathPoint):
+    """A point active only while ``coordinate`` is within ``range`` (±1e-5, as OpenSim)."""
+
+    coordinate: str = ""
+    range: FloatArray = field(default_factory=lambda: np.zeros(2))
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, ConditionalPathPoint)
+            and super().__eq__(other)
+            and self.coordinate == other.coordinate
+            and bool(np.array_equal(self.range, other.range))
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class MovingPathPoint:
+    """A point whose location in the body frame is (f_x(q_x), f_y(q_y), f_z(q_z)) [m]."""
+
+    name: str
+    body: str
+    functions: tuple[Function, Function, Function]
+    coordinates: tuple[str | None, str | None, str | None]
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, MovingPathPoint)
+            and self.name == other.name
+            and self.body == other.body
+            and self.functions == other.functions
+            and self.coordinates == other.coordinates
+        )
+
+
+AnyPathPoint = PathPoint | ConditionalPathPoint | MovingPathPoint
+
+
+@dataclass(frozen=True, eq=False)
+class PathWrap:
+    """A path's use of a wrap object over point indices ``range`` (−1, −1: the whole path)."""
+
+    wrap_object: str
+    method: str = "hybrid"
+    range: tuple[int, int] = (-1, -1)
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, PathWrap)
+            and self.wrap_object == other.wrap_object
+            and self.method == other.method
+            and tuple(self.range) == tuple(other.range)
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class WrapObject:
+    """A wrap surface on ``body``: ``type`` (WrapCylinder, WrapEllipsoid, WrapSphere, …),
+    ``transform`` (wrap frame W in the body frame), ``quadrant`` ("all", "+x", "-y", …),
+    ``parameters`` (radius, length, dimensions … in m)."""
+
+    name: str
+    body: str
+    type: str
+    transform: Transform
+    quadrant: str = "all"
+    active: bool = True
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, WrapObject)
+            and self.name == other.name
+            and self.body == other.body
+            and self.type == other.type
+            and self.transform == other.transform
+            and self.quadrant == other.quadrant
+            and self.active == other.active
+            and _params_equal(self.parameters, other.parameters)
+        )
+
+
+def _params_equal(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    if set(a) != set(b):
+        return False
+    return all(np.array_equal(np.asarray(a[k]), np.asarray(b[k])) for k in a)
+
+
+@dataclass(frozen=True, eq=False)
+class GeometryPath:
+    """The points of a muscle's path in order, and the wrap objects it uses."""
+
+    points: tuple[AnyPathPoint, ...]
+    wraps: tuple[PathWrap, ...] = ()
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, GeometryPath)
+            and len(self.points) == len(other.points)
+            and all(a == b for a, b in zip(self.points, other.points, strict=True))
+            and self.wraps == other.wraps
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Muscle:
+    """A muscle: its name, OpenSim class, scalar XML properties (strings), path and parameters.
+
+    ``parameters`` is what ``musclesolve.muscles.parameters.muscle_parameters_from_element``
+    returned for the muscle's XML element, or ``None`` when that module is not available.
+    ``sub_elements`` keeps the other nested elements (the force-length/velocity curves) as
+    tag → {"@name": name, property: text}, so the element can be rebuilt from a model file.
+    """
+
+    name: str
+    class_name: str
+    properties: dict[str, str]
+    path: GeometryPath
+    parameters: Any = None
+    sub_elements: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, Muscle)
+            and self.name == other.name
+            and self.class_name == other.class_name
+            and self.properties == other.properties
+            and self.sub_elements == other.sub_elements
+            and self.path == other.path
+        )
+
+
+#: ``wrap_segment(wrap_object, p1_W, p2_W) -> length``: the two consecutive active points of a
+#: path segment (CasADi 3×1 expressions in the wrap object's frame W) → that segment's length
+#: [m] (CasADi scalar) with the wrap applied (the straight distance when the path misses it).
+WrapSegmentHook = Callable[[WrapObject, Any, Any], Any]
+
+
+class PathGeometry:
+    """Muscle–tendon lengths, lengthening speeds and moment arms of every muscle, all frames.
+
+    Parameters
+    ----------
+    model
+        The model.
+    kinematics
+        A prebuilt :class:`~musclesolve.model.skeleton.Kinematics` (built when omitted).
+    ignore_wrapping
+        Compute wrapped paths as straight lines between their points (with a warning) instead
+        of raising :class:`~musclesolve.errors.ModelError`.
+    wrap_segment
+        A :data:`WrapSegmentHook` applied to each segment of a path inside a ``PathWrap``'s
+        point range (the first PathWrap covering the segment is used).
+    muscles
+        Names of the muscles to include (default: all, in model order).
+    jit
+        Compile the length/speed/moment-arm function to C with CasADi's JIT (needs a C
+        compiler; takes seconds to tens of seconds, then evaluates 2–15× faster than
+        CasADi's virtual machine). Results are identical.
+    """
+
+    def __init__(
+        self,
+        model: Model,
+        kinematics: Kinematics | None = None,
+        *,
+        ignore_wrapping: bool = False,
+        wrap_segment: WrapSegmentHook | None = None,
+        muscles: tuple[str, ...] | None = None,
+        jit: bool = False,
+    ) -> None:
+        self.model = model
+        self.kinematics = kinematics if kinematics is not None else Kinematics(model)
+        if muscles is None:
+            self.muscles = model.muscles
+        else:
+            by_name = {m.name: m for m in model.muscles}
+            missing = [m for m in muscles if m not in by_name]
+            if missing:
+                raise InputError(
+                    f"muscles {missing} are not in model {model.name!r}; it has {list(by_name)}"
+                )
+            self.muscles = tuple(by_name[m] for m in muscles)
+        self.muscle_names = tuple(m.name for m in self.muscles)
+        wrapped = [(m.name, [w.wrap_object for w in m.path.wraps]) for m in self.muscles]
+        wrapped = [(n, w) for n, w in wrapped if w]
+        self._wrap_segment = wrap_segment
+        self._straight_wraps = False
+        if wrapped and wrap_segment is None:
+            desc = "; ".join(f"{n} (wrap objects: {', '.join(w)})" for n, w in wrapped)
+            if not ignore_wrapping:
+                raise ModelError(
+                    f"model {model.name!r}: {len(wrapped)} muscle paths use wrapping, which is "
+                    f"not computed yet: {desc}. Pass ignore_wrapping=True to use straight "
+                    "lines between the path points instead."
+                )
+            warnings.warn(
+                f"model {model.name!r}: wrapping ignored, straight-line paths used for {desc}",
+                MuscleSolveWarning,
+                stacklevel=2,
+            )
+            self._straight_wraps = True
+        self._wraps = {w.name: w for w in model.wrap_objects}
+
+        n = len(model.coordinates)
+        q = ca.SX.sym("q", n)
+        u = ca.SX.sym("u", n)
+        tr = self.kinematics.symbolic(q)
+        L = ca.vertcat(*[self._length_expr(m, q, tr) for m in self.muscles])
+        if L.shape[0] == 0:
+            L = ca.SX(0, 1)
+        J = ca.jacobian(L, q)  # (n_muscles, n_coords)
+        C = ca.jacobian(self.kinematics.enforce_couplers_symbolic(q), q)
+        R = -ca.mtimes(J, C).T  # (n_coords, n_muscles)
+        V = ca.mtimes(J, u)
+        self.length_function = ca.Function("mtu_length", [q], [L], ["q"], ["L"])
+        self.geometry_function = ca.Function(
+            "mtu_geometry", [q, u], [L, V, R], ["q", "u"], ["L", "V", "R"]
+        )
+        self._ma_function = ca.Function("moment_arms", [q], [R], ["q"], ["R"])
+        if jit:
+            import tempfile
+
+            opts: dict[str, Any] = {
+                "jit": True,
+                "compiler": "shell",
+                "jit_cleanup": True,
+                "jit_temp_suffix": True,
+                "jit_options": {"flags": ["-O1"], "directory": tempfile.gettempdir() + "/"},
+            }
+            self.geometry_function = ca.Function(
+                "mtu_geometry_jit", [q, u], [L, V, R], ["q", "u"], ["L", "V", "R"], opts
+            )
+            self.length_function = ca.Function("mtu_length_jit", [q], [L], ["q"], ["L"], opts)
+            self._ma_function = ca.Function("moment_arms_jit", [q], [R], ["q"], ["R"], opts)
+
+    # ------------------------------------------------------------------ symbolic
+    def _point_expr(
+        self, pt: AnyPathPoint, q: Any, tr: Mapping[str, tuple[Any, Any]], muscle: str
+    ) -> Any:
+        if pt.body not in tr:
+            raise ModelError(f"muscle {muscle!r}, path point {pt.name!r}: unknown body {pt.body!r}")
+        R, p = tr[pt.body]
+        if isinstance(pt, MovingPathPoint):
+            comps = []
+            for fn, cname in zip(pt.functions, pt.coordinates, strict=True):
+                if cname is None:
+                    comps.append(float(fn.f(0.0)))
+                    continue
+                i = self.model.coordinate_index(cname)
+                lo, hi = self.model.coordinates[i].range
+                comps.append(fn.casadi(ca.fmin(ca.fmax(q[i], lo), hi)))
+            loc: Any = ca.vertcat(*comps)
+        else:
+            loc = ca.DM(pt.location)
+        return p + ca.mtimes(R, loc)
+
+    def _activity(self, pt: AnyPathPoint, q: Any) -> Any:
+        if not isinstance(pt, ConditionalPathPoint):
+            return 1
+        i = self.model.coordinate_index(pt.coordinate)
+        lo = float(pt.range[0]) - CONDITIONAL_TOLERANCE
+        hi = float(pt.range[1]) + CONDITIONAL_TOLERANCE
+        return ca.if_else(ca.logic_and(q[i] >= lo, q[i] <= hi), 1, 0)
+
+    def _wrap_for_segment(self, muscle: Muscle, i: int, j: int) -> WrapObject | None:
+        if self._wrap_segment is None:
+            return None
+        for w in muscle.path.wraps:
+            lo, hi = w.range
+            n = len(muscle.path.points)
+            lo = 0 if lo < 0 else lo - 1  # OpenSim ranges are 1-based point indices
+            hi = n - 1 if hi < 0 else hi - 1
+            if lo <= i and j <= hi:
+                if w.wrap_object not in self._wraps:
+                    raise ModelError(
+                        f"muscle {muscle.name!r}: wrap object {w.wrap_object!r} not found"
+                    )
+                return self._wraps[w.wrap_object]
+        return None
+
+    def _segment_length(
+        self, muscle: Muscle, i: int, j: int, pi: Any, pj: Any, tr: Mapping[str, Any]
+    ) -> Any:
+        wo = self._wrap_for_segment(muscle, i, j)
+        if wo is None or self._wrap_segment is None:
+            return ca.norm_2(pj - pi)
+        R_B, p_B = tr[wo.body]
+        R_W = ca.mtimes(R_B, ca.DM(wo.transform.R))
+        p_W = p_B + ca.mtimes(R_B, ca.DM(wo.transform.p))
+        return self._wrap_segment(wo, ca.mtimes(R_W.T, pi - p_W), ca.mtimes(R_W.T, pj - p_W))
+
+    def _length_expr(self, muscle: Muscle, q: Any, tr: Mapping[str, Any]) -> Any:
+        pts = muscle.path.points
+        if len(pts) < 2:
+            raise ModelError(f"muscle {muscle.name!r}: a path needs ≥ 2 points, has {len(pts)}")
+        pos = [self._point_expr(p, q, tr, muscle.name) for p in pts]
+        act = [self._activity(p, q) for p in pts]
+        total: Any = 0
+        # Segment (i, j) counts when i and j are active and every point between is inactive;
+        # only conditional points can be inactive, so j runs until the next fixed point.
+        for i in range(len(pts) - 1):
+            between: Any = 1
+            for j in range(i + 1, len(pts)):
+                w = act[i] * act[j] * between
+                seg = self._segment_length(muscle, i, j, pos[i], pos[j], tr)
+                total = total + (seg if isinstance(w, int) and w == 1 else w * seg)
+                if not isinstance(pts[j], ConditionalPathPoint):
+                    break
+                between = between * (1 - act[j])
+        return total
+
+    # ------------------------------------------------------------------ numeric
+    def _mapped(self, fn: Any, n_frames: int) -> Any:
+        """``fn.map(n_frames)``, built once per (function, n_frames)."""
+        key = (fn.name(), n_frames)
+        cache: dict[tuple[str, int], Any] = self.__dict__.setdefault("_map_cache", {})
+        if key not in cache:
+            cache[key] = fn.map(n_frames)
+        return cache[key]
+
+    def _q(self, q: ArrayLike, name: str = "q") -> FloatArray:
+        return self.kinematics._check_q(q, name)
+
+    def lengths(self, q: ArrayLike) -> FloatArray:
+        """Muscle–tendon (path) lengths, (n_frames, n_muscles) [m]."""
+        qa = self._q(q)
+        return np.asarray(self._mapped(self.length_function, qa.shape[0])(qa.T)).T.copy()
+
+    def moment_arms(self, q: ArrayLike) -> FloatArray:
+        """Moment arms r = −∂L/∂q (total along couplers), (n_frames, n_coords, n_muscles) [m].
+
+        Rows of dependent (coupled) coordinates are zero; for translational coordinates the
+        value is dimensionless.
+        """
+        qa = self._q(q)
+        nf, n, m = qa.shape[0], qa.shape[1], len(self.muscles)
+        R = np.asarray(self._mapped(self._ma_function, nf)(qa.T))
+        return np.ascontiguousarray(R.reshape(n, nf, m).transpose(1, 0, 2))
+
+    def evaluate(self, q: ArrayLike, u: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Lengths [m], lengthening speeds [m/s] (n_frames, n_muscles) and moment arms [m]
+        (n_frames, n_coords, n_muscles), from coordinates ``q`` and speeds ``u``."""
+        qa = self._q(q)
+        ua = self._q(u, "u")
+        if ua.shape != qa.shape:
+            raise InputError(f"u has shape {ua.shape}, q has {qa.shape}: they must match")
+        nf, n, m = qa.shape[0], qa.shape[1], len(self.muscles)
+        L, V, R = self._mapped(self.geometry_function, nf)(qa.T, ua.T)
+        Ra = np.asarray(R).reshape(n, nf, m).transpose(1, 0, 2)
+        return np.asarray(L).T.copy(), np.asarray(V).T.copy(), np.ascontiguousarray(Ra)
