@@ -1,0 +1,360 @@
+"""Muscle-recruitment criteria: each turns a problem into a :class:`FrameProblem`.
+
+Every criterion acts on the muscle activations a_i; the non-muscle actuators (reserves and the
+"other" actuators) always add Σ_k c_k·x_k² (their controls x_k = force / optimal force), as
+OpenSim's static optimisation does with its default activation exponent 2. Per-muscle weights w_i
+are the product of the criterion's ``weights`` and the problem's ``muscle_weights``.
+
+Sources
+-------
+- Crowninshield RD, Brand RA (1981). A physiologically based criterion of muscle force prediction
+  in locomotion. J Biomech 14(11):793–801. (Σ (F/PCSA)^p, p = 3; and Σ a^p generally.)
+- Anderson FC, Pandy MG (2001). Static and dynamic optimization solutions for gait are practically
+  equivalent. J Biomech 34(2):153–161. (Σ a², as in OpenSim's StaticOptimization.)
+- Happee R (1994). Inverse dynamic optimization including muscular dynamics, a new simulation
+  method applied to goal directed movements. J Biomech 27(7):953–960. (volume-weighted Σ V_i a_i².)
+- Rasmussen J, Damsgaard M, Voigt M (2001). Muscle recruitment by the min/max criterion — a
+  comparative numerical study. J Biomech 34(3):409–415. (min/max, as an LP.)
+- Damsgaard M, Rasmussen J, Christensen ST, Surma E, de Zee M (2006). Analysis of musculoskeletal
+  systems in the AnyBody Modeling System. Simul Model Pract Theory 14(8):1100–1111. (the
+  auxiliary-variable min/max with added linear and quadratic terms, "MinMaxAux".)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar
+
+import numpy as np
+
+from musclesolve.errors import InputError
+from musclesolve.staticopt.frameproblem import FrameProblem
+from musclesolve.staticopt.problem import StaticOptimizationProblem
+
+__all__ = [
+    "Composite",
+    "Criterion",
+    "LinearForce",
+    "MinMax",
+    "Power",
+    "StressPower",
+    "SumSquares",
+    "VolumeWeighted",
+    "base_frame_problem",
+]
+
+
+def _muscle_weights(problem: StaticOptimizationProblem, weights: Any) -> np.ndarray:
+    w = np.asarray(problem.muscle_weights, dtype=np.float64)
+    if weights is not None:
+        cw = np.asarray(weights, dtype=np.float64)
+        if cw.ndim == 0:
+            cw = np.full(problem.n_muscles, float(cw))
+        if cw.shape != (problem.n_muscles,):
+            raise InputError(
+                f"criterion weights must have shape ({problem.n_muscles},), got {cw.shape}"
+            )
+        if not np.all(np.isfinite(cw) & (cw > 0)):
+            i = int(np.argmax(~(np.isfinite(cw) & (cw > 0))))
+            raise InputError(
+                f"criterion weight of muscle {problem.muscle_names[i]!r} is {cw[i]!r}: "
+                "expected finite > 0"
+            )
+        w = w * cw
+    return w
+
+
+def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> FrameProblem:
+    """Equality rows, bounds and the actuators' Σ c_k x_k² of a problem; muscle cost zero.
+
+    A = [R·diag(F^max), G·diag(F^opt)], b = τ − R·F^passive; variables [a, x, extra].
+    """
+    nf, nd, nm = problem.moment_arms.shape
+    na = problem.n_actuators
+    A = np.concatenate(
+        [
+            problem.moment_arms * problem.strength[:, None, :],
+            problem.actuator_matrix * problem.actuator_optimal_force[None, None, :],
+            np.zeros((nf, nd, n_extra)),
+        ],
+        axis=2,
+    )
+    b = problem.moments - np.einsum("fdm,fm->fd", problem.moment_arms, problem.passive_force)
+    nv = nm + na + n_extra
+    P = np.zeros((nf, nv))
+    P[:, nm : nm + na] = 2.0 * problem.actuator_weights
+    lb = np.empty((nf, nv))
+    ub = np.empty((nf, nv))
+    lb[:, :nm] = problem.activation_min
+    ub[:, :nm] = problem.activation_max
+    lb[:, nm : nm + na] = problem.actuator_control_min
+    ub[:, nm : nm + na] = problem.actuator_control_max
+    lb[:, nm + na :] = -np.inf
+    ub[:, nm + na :] = np.inf
+    return FrameProblem(
+        P=P, q=np.zeros((nf, nv)), A=A, b=b, lb=lb, ub=ub, n_muscles=nm, n_actuators=na
+    )
+
+
+class Criterion:
+    """Base class: ``build(problem) -> FrameProblem`` and ``evaluate`` the criterion."""
+
+    two_stage: bool = False
+
+    def build(self, problem: StaticOptimizationProblem) -> FrameProblem:
+        raise NotImplementedError
+
+    def evaluate(
+        self, problem: StaticOptimizationProblem, a: np.ndarray, x: np.ndarray
+    ) -> np.ndarray:
+        """The criterion's value per frame (muscle terms + Σ c_k x_k²)."""
+        fp = self.build(problem)
+        z = np.concatenate([a, x, _aux_values(self, problem, a, x)], axis=1)
+        return fp.objective(z)
+
+    def second_stage(
+        self, problem: StaticOptimizationProblem, z: np.ndarray
+    ) -> FrameProblem:  # pragma: no cover - only two-stage criteria
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        return repr(self)
+
+
+def _aux_values(
+    crit: Criterion, problem: StaticOptimizationProblem, a: np.ndarray, x: np.ndarray
+) -> np.ndarray:
+    if isinstance(crit, MinMax | Composite) and getattr(crit, "has_bound_variable", False):
+        w = _muscle_weights(problem, crit.weights)
+        return np.max(w * a, axis=1, keepdims=True)
+    return np.zeros((a.shape[0], 0))
+
+
+@dataclass(frozen=True)
+class SumSquares(Criterion):
+    """Σ_i w_i a_i² — the default, a separable QP (OpenSim's activation_exponent = 2).
+
+    Source: Anderson & Pandy (2001); OpenSim ``StaticOptimizationTarget::objectiveFunc``.
+    """
+
+    weights: Sequence[float] | None = None
+
+    def build(self, problem: StaticOptimizationProblem) -> FrameProblem:
+        fp = base_frame_problem(problem)
+        P = fp.P.copy()
+        P[:, : problem.n_muscles] = 2.0 * _muscle_weights(problem, self.weights)
+        return replace(fp, P=P)
+
+
+@dataclass(frozen=True)
+class Power(Criterion):
+    """Σ_i w_i |a_i|^p, p ≥ 1 (Crowninshield & Brand 1981, with activations).
+
+    p = 2 is :class:`SumSquares` (a separable QP, solved by the batched solver); p = 1 is linear
+    (an LP when the activation lower bounds are ≥ 0); any other p is a nonlinear program (CasADi +
+    IPOPT). OpenSim's static optimisation is p = ``activation_exponent`` applied to every
+    actuator; here the non-muscle actuators keep the quadratic cost c_k·x_k² for every p.
+    """
+
+    p: float = 2.0
+    weights: Sequence[float] | None = None
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.p) and self.p >= 1.0):
+            raise InputError(f"Power criterion: exponent p must be ≥ 1, got {self.p!r}")
+
+    def build(self, problem: StaticOptimizationProblem) -> FrameProblem:
+        return _power_build(problem, self.p, _muscle_weights(problem, self.weights), None)
+
+
+def _power_build(
+    problem: StaticOptimizationProblem, p: float, w: np.ndarray, scale: np.ndarray | None
+) -> FrameProblem:
+    """Σ_i w_i |s_fi a_i|^p with per-frame scales s (None: 1)."""
+    fp = base_frame_problem(problem)
+    nm = problem.n_muscles
+    coef = np.broadcast_to(w, (problem.n_frames, nm)).copy()
+    if scale is not None:
+        coef = coef * scale**p
+    if p == 2.0:
+        P = fp.P.copy()
+        P[:, :nm] = 2.0 * coef
+        return replace(fp, P=P)
+    if p == 1.0 and bool(np.all(problem.activation_min >= 0)):
+        q = fp.q.copy()
+        q[:, :nm] = coef
+        return replace(fp, q=q)
+    C = np.zeros_like(fp.P)
+    C[:, :nm] = coef
+    return replace(fp, p=float(p), C=C)
+
+
+@dataclass(frozen=True)
+class StressPower(Criterion):
+    """Σ_i w_i (σ_i / σ_s)^p with muscle stress σ_i = F_i / PCSA_i [Pa] (Crowninshield & Brand
+    1981, p = 3).
+
+    F_i = a_i·F_i^max is the active force (the passive force is fixed at each frame and left out).
+    ``pcsa`` [m²] per muscle; ``stress_scale`` σ_s [Pa] (default 1 MPa) only scales the cost so
+    that it is comparable with the actuators' Σ c_k x_k² — the muscle forces do not depend on it
+    when there are no actuators.
+    """
+
+    pcsa: Sequence[float] = ()
+    p: float = 3.0
+    weights: Sequence[float] | None = None
+    stress_scale: float = 1e6
+
+    def build(self, problem: StaticOptimizationProblem) -> FrameProblem:
+        pcsa = np.asarray(self.pcsa, dtype=np.float64)
+        if pcsa.shape != (problem.n_muscles,) or not np.all(np.isfinite(pcsa) & (pcsa > 0)):
+            raise InputError(
+                f"StressPower: pcsa must be {problem.n_muscles} finite areas > 0 [m²], got {pcsa!r}"
+            )
+        if self.p < 1:
+            raise InputError(f"StressPower: exponent p must be ≥ 1, got {self.p!r}")
+        scale = problem.strength / (pcsa * self.stress_scale)
+        return _power_build(problem, float(self.p), _muscle_weights(problem, self.weights), scale)
+
+
+@dataclass(frozen=True)
+class VolumeWeighted(Criterion):
+    """Σ_i w_i (V_i / V̄) a_i², muscle volumes V_i [m³] normalised by their mean V̄ (Happee 1994).
+
+    A separable QP. The normalisation keeps the cost on the scale of Σ a_i².
+    """
+
+    volumes: Sequence[float] = ()
+    weights: Sequence[float] | None = None
+
+    def build(self, problem: StaticOptimizationProblem) -> FrameProblem:
+        v = np.asarray(self.volumes, dtype=np.float64)
+        if v.shape != (problem.n_muscles,) or not np.all(np.isfinite(v) & (v > 0)):
+            raise InputError(
+                f"VolumeWeighted: volumes must be {problem.n_muscles} finite volumes > 0 [m³]"
+            )
+        w = _muscle_weights(problem, self.weights) * v / v.mean()
+        return SumSquares(weights=tuple(float(x) for x in w)).build(replace_weights_one(problem))
+
+
+def replace_weights_one(problem: StaticOptimizationProblem) -> StaticOptimizationProblem:
+    """The problem with unit muscle weights (used when a criterion already folded them in)."""
+    from dataclasses import replace as dc_replace
+
+    ones = np.ones(problem.n_muscles)
+    ones.setflags(write=False)
+    return dc_replace(problem, muscle_weights=ones)
+
+
+@dataclass(frozen=True)
+class LinearForce(Criterion):
+    """Σ_i w_i F_i [N], F_i = a_i·F_i^max + F_i^passive — linear (an LP without actuators).
+
+    Its optimum is generally not unique and recruits few muscles (Crowninshield & Brand 1981
+    discuss why linear criteria are unphysiological); compare objectives, not forces.
+    """
+
+    weights: Sequence[float] | None = None
+
+    def build(self, problem: StaticOptimizationProblem) -> FrameProblem:
+        fp = base_frame_problem(problem)
+        w = _muscle_weights(problem, self.weights)
+        q = fp.q.copy()
+        q[:, : problem.n_muscles] = w * problem.strength
+        const = np.sum(w * problem.passive_force, axis=1)
+        return replace(fp, q=q, const=const)
+
+
+@dataclass(frozen=True)
+class MinMax(Criterion):
+    """min/max: minimise the largest (weighted) activation max_i w_i a_i (Rasmussen, Damsgaard &
+    Voigt 2001), then, among the equal optima, Σ_i w_i a_i² (tie-break).
+
+    Stage 1 is the LP  min t  s.t.  A z = b,  w_i a_i ≤ t,  bounds  (plus the actuators'
+    Σ c_k x_k², which makes it a QP when there are actuators). Stage 2 keeps the actuator
+    controls and t* (w_i a_i ≤ t*·(1 + ``tie_tolerance``)) and minimises Σ w_i a_i², a separable
+    QP. ``tie_break=False`` stops after stage 1 (the optimum is then generally not unique).
+    """
+
+    weights: Sequence[float] | None = None
+    tie_break: bool = True
+    tie_tolerance: float = 1e-9
+    has_bound_variable: ClassVar[bool] = True
+
+    @property
+    def two_stage(self) -> bool:  # type: ignore[override]
+        return self.tie_break
+
+    def build(self, problem: StaticOptimizationProblem) -> FrameProblem:
+        return _bound_build(problem, _muscle_weights(problem, self.weights), 1.0, 0.0, 0.0)
+
+    def second_stage(self, problem: StaticOptimizationProblem, z: np.ndarray) -> FrameProblem:
+        nm, na = problem.n_muscles, problem.n_actuators
+        w = _muscle_weights(problem, self.weights)
+        t = z[:, nm + na]
+        fp = SumSquares(weights=tuple(float(v) for v in w)).build(replace_weights_one(problem))
+        lb, ub = fp.lb.copy(), fp.ub.copy()
+        cap = (t * (1.0 + self.tie_tolerance) + 1e-12)[:, None] / w
+        ub[:, :nm] = np.maximum(np.minimum(ub[:, :nm], cap), lb[:, :nm])
+        lb[:, nm:] = z[:, nm : nm + na]
+        ub[:, nm:] = z[:, nm : nm + na]
+        return replace(fp, lb=lb, ub=ub)
+
+
+def _bound_build(
+    problem: StaticOptimizationProblem, w: np.ndarray, c_max: float, c_lin: float, c_quad: float
+) -> FrameProblem:
+    """c_max·t + Σ w (c_lin a + c_quad a²) with w_i a_i ≤ t (variables [a, x, t])."""
+    fp = base_frame_problem(problem, n_extra=1)
+    nf, nm, na = problem.n_frames, problem.n_muscles, problem.n_actuators
+    nv = fp.n_vars
+    P, q = fp.P.copy(), fp.q.copy()
+    P[:, :nm] = 2.0 * c_quad * w
+    q[:, :nm] = c_lin * w
+    q[:, nv - 1] = c_max
+    G = np.zeros((nf, nm, nv))
+    G[:, np.arange(nm), np.arange(nm)] = w
+    G[:, :, nv - 1] = -1.0
+    del na
+    return replace(fp, P=P, q=q, G=G, h=np.zeros((nf, nm)))
+
+
+@dataclass(frozen=True)
+class Composite(Criterion):
+    """A composite of linear, quadratic and min/max terms (the AnyBody "Aux" family, Damsgaard et
+    al. 2006):
+
+        c_max · max_i w_i a_i  +  Σ_i w_i (c_lin a_i + c_quad a_i²)
+
+    With ``minmax`` = 0 and ``quadratic`` > 0 this is a separable QP (batched solver); with
+    ``minmax`` > 0 the bound t ≥ w_i a_i is an auxiliary variable (AnyBody's "MinMaxAux" with
+    linear and quadratic penalty terms) and the problem a general QP.
+    """
+
+    linear: float = 0.0
+    quadratic: float = 1.0
+    minmax: float = 0.0
+    weights: Sequence[float] | None = None
+
+    def __post_init__(self) -> None:
+        vals = (self.linear, self.quadratic, self.minmax)
+        if any(not np.isfinite(v) or v < 0 for v in vals) or not any(v > 0 for v in vals):
+            raise InputError(
+                f"Composite: coefficients must be finite, ≥ 0 and not all zero, got {vals}"
+            )
+
+    @property
+    def has_bound_variable(self) -> bool:
+        return self.minmax > 0
+
+    def build(self, problem: StaticOptimizationProblem) -> FrameProblem:
+        w = _muscle_weights(problem, self.weights)
+        if self.minmax > 0:
+            return _bound_build(problem, w, self.minmax, self.linear, self.quadratic)
+        fp = base_frame_problem(problem)
+        nm = problem.n_muscles
+        P, q = fp.P.copy(), fp.q.copy()
+        P[:, :nm] = 2.0 * self.quadratic * w
+        q[:, :nm] = self.linear * w
+        return replace(fp, P=P, q=q)
