@@ -46,8 +46,13 @@ def _parser() -> argparse.ArgumentParser:
             "trial, writing tables and figures."
         ),
     )
-    d.add_argument("--output", "-o", type=Path, default=Path("musclesolve-demo"),
-                   help="folder for the demo's tables and figures (default ./musclesolve-demo)")
+    d.add_argument(
+        "--output",
+        "-o",
+        type=Path,
+        default=Path("musclesolve-demo"),
+        help="folder for the demo's tables and figures (default ./musclesolve-demo)",
+    )
 
     r = sub.add_parser(
         "run",
@@ -59,10 +64,18 @@ def _parser() -> argparse.ArgumentParser:
         ),
     )
     r.add_argument("setup", type=Path, help="the setup file")
-    r.add_argument("--output", "-o", type=Path, default=None,
-                   help="output folder (default: the setup's [output] folder)")
-    r.add_argument("--strict", action="store_true",
-                   help="fail (exit 1) when a frame cannot be solved instead of warning")
+    r.add_argument(
+        "--output",
+        "-o",
+        type=Path,
+        default=None,
+        help="output folder (default: the setup's [output] folder)",
+    )
+    r.add_argument(
+        "--strict",
+        action="store_true",
+        help="fail (exit 1) when a frame cannot be solved instead of warning",
+    )
 
     b = sub.add_parser(
         "batch",
@@ -75,7 +88,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("manifest", type=Path)
     b.add_argument("--output", "-o", type=Path, default=None, help="output root folder")
     b.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
-    b.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: cores)")
+    b.add_argument(
+        "--workers", type=int, default=None, help="LocalCluster workers (default: cores)"
+    )
     b.add_argument("--force", action="store_true", help="rerun trials whose results are current")
     return p
 
@@ -95,6 +110,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.strict:
         setup = dataclasses.replace(setup, strict=True)
     results = run(setup, output_dir=args.output)
+    if not hasattr(results, "solution"):  # inverse dynamics or joint reaction: tables only
+        return EXIT_OK
     if not args.quiet:
         print(results.summary_text())
     bad = int((~results.solution.ok).sum())

@@ -47,6 +47,7 @@ from musclesolve.signal.opensim import (
 __all__ = [
     "InverseDynamicsResult",
     "InverseDynamicsSetup",
+    "body_loads",
     "inverse_dynamics",
     "read_id_setup",
     "run_id_setup",
@@ -297,27 +298,7 @@ def inverse_dynamics(
         )
     else:
         raise InputError(f"unknown method {method!r}; use 'opensim' or 'butterworth'")
-    loads: list[BodyLoad] = []
-    if external_loads is not None:
-        el = (
-            external_loads
-            if isinstance(external_loads, ExternalLoads)
-            else read_external_loads(external_loads)
-        )
-        for s in sample_external_loads(
-            el, kin.time, body_names=mdl.body_names, ground_name=mdl.ground_name
-        ):
-            loads.append(
-                BodyLoad(
-                    body=s.spec.applied_to_body,
-                    force=s.force,
-                    point=s.point,
-                    torque=s.torque,
-                    force_frame=s.spec.force_expressed_in_body,
-                    point_frame=s.spec.point_expressed_in_body,
-                    name=s.spec.name,
-                )
-            )
+    loads = body_loads(mdl, external_loads, kin.time)
     idyn = dynamics if dynamics is not None else InverseDynamics(mdl)
     tau = idyn.generalized_forces(kin.q, kin.u, kin.udot, loads)
     order = tree_order(mdl)
@@ -329,6 +310,38 @@ def inverse_dynamics(
         generalized_forces=np.ascontiguousarray(tau[:, idx]),
         kinematics=kin,
     )
+
+
+def body_loads(
+    model: Any, external_loads: ExternalLoads | str | os.PathLike[str] | None, time: Any
+) -> list[BodyLoad]:
+    """The external loads of a trial as :class:`BodyLoad` objects sampled at ``time`` [s].
+
+    ``external_loads`` is an :class:`ExternalLoads`, an ExternalLoads .xml path, or None (no
+    loads). Raises :class:`InputError` for unknown bodies, missing columns or times outside
+    the load data.
+    """
+    if external_loads is None:
+        return []
+    el = (
+        external_loads
+        if isinstance(external_loads, ExternalLoads)
+        else read_external_loads(external_loads)
+    )
+    return [
+        BodyLoad(
+            body=s.spec.applied_to_body,
+            force=s.force,
+            point=s.point,
+            torque=s.torque,
+            force_frame=s.spec.force_expressed_in_body,
+            point_frame=s.spec.point_expressed_in_body,
+            name=s.spec.name,
+        )
+        for s in sample_external_loads(
+            el, time, body_names=model.body_names, ground_name=model.ground_name
+        )
+    ]
 
 
 def write_generalized_forces(path: str | os.PathLike[str], result: InverseDynamicsResult) -> Path:

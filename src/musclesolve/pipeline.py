@@ -104,8 +104,9 @@ def solve_moments_trial(setup: Setup) -> TrialResults:
         strengths = _window(strengths, setup.time_range, "strengths")
     passive = None
     if setup.passive_force is not None:
-        passive = _window(_read_table(setup.passive_force, "passive force"), setup.time_range,
-                          "passive force")
+        passive = _window(
+            _read_table(setup.passive_force, "passive force"), setup.time_range, "passive force"
+        )
     if len(arms) != len(moments):
         raise InputError(
             f"moment arms ({setup.moment_arms}) have {len(arms)} rows in the time range, "
@@ -118,7 +119,7 @@ def solve_moments_trial(setup: Setup) -> TrialResults:
                 f"moment arms and moments are not at the same times (differ by up to {dt:.3g} s)"
             )
     time = moments["time"].to_numpy(float) if "time" in moments.columns else np.arange(len(moments))
-    kwargs: dict[str, Any] = {"activation_bounds": setup.activation_bounds}
+    kwargs: dict[str, Any] = {"activation_bounds": setup.activation_bounds or (0.0, 1.0)}
     if setup.reserves is not None:
         kwargs["reserves"] = setup.reserves
     problem = StaticOptimizationProblem.from_tables(
@@ -140,13 +141,38 @@ def solve_moments_trial(setup: Setup) -> TrialResults:
     )
 
 
+def _run_inverse_dynamics(s: Setup, output_dir: Any, write: bool) -> Any:
+    """An inverse-dynamics task: the generalized forces, written as OpenSim's .sto."""
+    from musclesolve.inverse_dynamics import inverse_dynamics, write_generalized_forces
+    from musclesolve.model_pipeline import _read_model
+
+    model = _read_model(s.model)
+    result = inverse_dynamics(
+        model,
+        s.coordinates,
+        s.external_loads,
+        lowpass_cutoff=-1.0 if s.lowpass_hz is None else s.lowpass_hz,
+        time_range=s.time_range,
+        method=s.processing_method,
+    )
+    if write:
+        folder = Path(output_dir) if output_dir is not None else s.output_folder
+        if folder is None:
+            raise InputError("no output folder: give output_dir or [output] folder")
+        folder.mkdir(parents=True, exist_ok=True)
+        out = folder / f"{s.name}_InverseDynamics.sto"
+        write_generalized_forces(out, result)
+        log.info("wrote %s", out)
+    return result
+
+
 def run(
     setup: Setup | str | os.PathLike[str],
     *,
     output_dir: str | os.PathLike[str] | None = None,
     write: bool = True,
-) -> TrialResults:
-    """Run one trial.
+) -> Any:
+    """Run one trial (static optimisation, or the inverse-dynamics or joint-reaction task).
 
     Parameters
     ----------
@@ -160,9 +186,20 @@ def run(
     Returns
     -------
     TrialResults
-        Tables as DataFrames (``results.forces``, ``.activations``, ``.moments_table``, …).
+        For static optimisation: tables as DataFrames (``results.forces``, ``.activations``,
+        ``.moments_table``, …); an inverse-dynamics task returns its
+        :class:`~musclesolve.inverse_dynamics.InverseDynamicsResult`, a joint-reaction task its
+        joint-reaction result.
     """
     s = setup if isinstance(setup, Setup) else read_any_setup(setup)
+    if s.task == "inverse_dynamics":
+        return _run_inverse_dynamics(s, output_dir, write)
+    if s.task == "joint_reaction":
+        from musclesolve.contact import run_joint_reaction_setup
+
+        if s.source is None:
+            raise InputError("a joint-reaction task is run from its OpenSim setup file")
+        return run_joint_reaction_setup(s.source)
     if s.kind == "moments":
         results = solve_moments_trial(s)
     else:

@@ -37,7 +37,7 @@ def write_figures(results: TrialResults, folder: str | Path) -> list[Path]:
     paths: list[Path] = []
 
     fig, ax = plt.subplots(figsize=(9, 5))
-    order = np.argsort(-s.forces.max(axis=0)) if s.forces.size else []
+    order = np.argsort(-s.forces.max(axis=0)) if s.forces.size else np.zeros(0, dtype=int)
     for i in order:
         ax.plot(t, s.forces[:, i], label=s.muscle_names[i], lw=1.2)
     ax.set_xlabel("time [s]")
@@ -52,10 +52,21 @@ def write_figures(results: TrialResults, folder: str | Path) -> list[Path]:
     paths.append(p)
 
     fig, ax = plt.subplots(figsize=(9, max(3.0, 0.18 * len(s.muscle_names) + 1.5)))
-    extent = (float(t[0]), float(t[-1]) if t.size > 1 else float(t[0]) + 1.0,
-              len(s.muscle_names) - 0.5, -0.5)
-    im = ax.imshow(s.activations.T, aspect="auto", extent=extent, vmin=0.0, vmax=1.0,
-                   cmap="viridis", interpolation="nearest")
+    extent = (
+        float(t[0]),
+        float(t[-1]) if t.size > 1 else float(t[0]) + 1.0,
+        len(s.muscle_names) - 0.5,
+        -0.5,
+    )
+    im = ax.imshow(
+        s.activations.T,
+        aspect="auto",
+        extent=extent,
+        vmin=0.0,
+        vmax=1.0,
+        cmap="viridis",
+        interpolation="nearest",
+    )
     ax.set_yticks(range(len(s.muscle_names)))
     ax.set_yticklabels(s.muscle_names, fontsize=6 if len(s.muscle_names) > 30 else 8)
     ax.set_xlabel("time [s]")

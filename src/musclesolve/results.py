@@ -202,10 +202,10 @@ class TrialResults:
         lines.append("| dof | peak net | peak reserve | share | > 10 % | max residual |")
         lines.append("|---|---:|---:|---:|:---:|---:|")
         for d, row in self.dof_summary.iterrows():
+            flag = "yes" if row.reserve_share_above_10pct else ""
             lines.append(
                 f"| {d} | {row.peak_abs_net:.3f} | {row.peak_abs_reserve:.3f} | "
-                f"{100 * row.reserve_share:.1f} % | {'yes' if row.reserve_share_above_10pct else ''}"
-                f" | {row.max_abs_residual:.2e} |"
+                f"{100 * row.reserve_share:.1f} % | {flag} | {row.max_abs_residual:.2e} |"
             )
         return "\n".join(lines) + "\n"
 

@@ -16,6 +16,7 @@ Example::
 
     [trial]
     name = "walk1"
+    task = "static_optimization"     # or "inverse_dynamics", "joint_reaction"
 
     [model]
     file = "subject01.osim"
@@ -24,6 +25,7 @@ Example::
     coordinates = "walk1_ik.mot"
     external_loads = "walk1_grf.xml"
     time_range = [0.5, 2.0]          # [s]
+    step_interval = 1                # analyse every Nth frame (OpenSim's step_interval)
 
     [processing]
     lowpass_hz = 6.0                 # coordinate low-pass cutoff [Hz]; omit for none
@@ -31,7 +33,7 @@ Example::
 
     [optimization]
     criterion = "sum_squares"        # or {name = "power", p = 3}, "minmax", …
-    muscle_mode = "rigid_tendon"     # ideal | rigid_tendon | rigid_tendon_passive | compliant_tendon
+    muscle_mode = "rigid_tendon"     # ideal | rigid_tendon | rigid_tendon_passive
     solver = "auto"
     reserves = 1.0                   # optimal moment [N·m] of a reserve on every dof; 0: none
     actuators = "reserve_actuators.xml"   # OpenSim force set with reserve/residual actuators
@@ -52,13 +54,14 @@ from typing import Any
 
 from musclesolve.errors import InputError
 
-__all__ = ["CRITERIA", "MUSCLE_MODES", "Setup", "make_criterion", "read_setup"]
+__all__ = ["CRITERIA", "MUSCLE_MODES", "TASKS", "Setup", "make_criterion", "read_setup"]
 
+TASKS = ("static_optimization", "inverse_dynamics", "joint_reaction")
 MUSCLE_MODES = ("ideal", "rigid_tendon", "rigid_tendon_passive", "compliant_tendon")
 CRITERIA = ("sum_squares", "power", "stress", "volume", "minmax", "linear", "composite")
 
 _SECTIONS = {
-    "trial": {"name"},
+    "trial": {"name", "task"},
     "model": {"file", "ignore_wrapping"},
     "inputs": {
         "coordinates",
@@ -68,6 +71,7 @@ _SECTIONS = {
         "strengths",
         "passive_force",
         "time_range",
+        "step_interval",
     },
     "processing": {"lowpass_hz", "method"},
     "optimization": {
@@ -91,6 +95,7 @@ class Setup:
 
     name: str
     source: Path | None = None
+    task: str = "static_optimization"
     model: Path | None = None
     ignore_wrapping: bool = False
     coordinates: Path | None = None
@@ -107,12 +112,14 @@ class Setup:
     solver: str = "auto"
     reserves: float | Mapping[str, float] | None = None
     actuators: Path | None = None
-    activation_bounds: tuple[float, float] = (0.0, 1.0)
+    activation_bounds: tuple[float, float] | None = None
     strict: bool = False
     solver_settings: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     contact_joints: tuple[str, ...] = ()
     contact_on: str = "child"
     contact_in_frame: str = "child"
+    step_interval: int = 1
+    forces: Path | None = None
     output_folder: Path | None = None
     output_formats: tuple[str, ...] = ("sto", "csv", "parquet", "summary", "figures")
 
@@ -151,9 +158,8 @@ def setup_from_dict(raw: Mapping[str, Any], *, base: Path, source: Path | None =
             raise InputError(f"{where}: [{sec}] must be a table")
         for key in body:
             if key not in _SECTIONS[sec]:
-                raise InputError(
-                    f"{where}: unknown key {key!r} in [{sec}]; known: {', '.join(sorted(_SECTIONS[sec]))}"
-                )
+                known = ", ".join(sorted(_SECTIONS[sec]))
+                raise InputError(f"{where}: unknown key {key!r} in [{sec}]; known: {known}")
     trial = raw.get("trial", {})
     model = raw.get("model", {})
     inputs = raw.get("inputs", {})
@@ -164,20 +170,39 @@ def setup_from_dict(raw: Mapping[str, Any], *, base: Path, source: Path | None =
     kw: dict[str, Any] = {}
     name = trial.get("name") or (source.stem if source else "trial")
     kw["name"] = str(name)
+    task = trial.get("task", "static_optimization")
+    if task not in TASKS:
+        raise InputError(f"{where}: [trial] task {task!r} is not one of {', '.join(TASKS)}")
+    kw["task"] = task
     kw["source"] = source
     if "file" in model:
         kw["model"] = _path(base, model["file"], f"{where} [model] file")
     kw["ignore_wrapping"] = bool(model.get("ignore_wrapping", False))
-    for key in ("coordinates", "external_loads", "moments", "moment_arms", "strengths",
-                "passive_force"):
+    for key in (
+        "coordinates",
+        "external_loads",
+        "moments",
+        "moment_arms",
+        "strengths",
+        "passive_force",
+    ):
         if key in inputs:
             kw[key] = _path(base, inputs[key], f"{where} [inputs] {key}")
     if "time_range" in inputs:
         tr = inputs["time_range"]
-        if (not isinstance(tr, list) or len(tr) != 2
-                or not all(isinstance(v, int | float) for v in tr) or tr[0] >= tr[1]):
+        if (
+            not isinstance(tr, list)
+            or len(tr) != 2
+            or not all(isinstance(v, int | float) for v in tr)
+            or tr[0] >= tr[1]
+        ):
             raise InputError(f"{where}: [inputs] time_range must be [start, end] in s, start < end")
         kw["time_range"] = (float(tr[0]), float(tr[1]))
+    if "step_interval" in inputs:
+        si = inputs["step_interval"]
+        if not isinstance(si, int) or si < 1:
+            raise InputError(f"{where}: [inputs] step_interval must be a whole number ≥ 1")
+        kw["step_interval"] = si
     if "lowpass_hz" in proc:
         v = proc["lowpass_hz"]
         if not isinstance(v, int | float) or v <= 0:

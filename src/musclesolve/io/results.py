@@ -25,8 +25,9 @@ FORMATS = ("sto", "csv", "parquet", "summary", "figures")
 
 
 def _write_table_sto(path: Path, df: pd.DataFrame, name: str) -> None:
-    write_storage(path, df.index.to_numpy(), [str(c) for c in df.columns], df.to_numpy(float),
-                  name=name)
+    write_storage(
+        path, df.index.to_numpy(), [str(c) for c in df.columns], df.to_numpy(float), name=name
+    )
 
 
 def write_results(
@@ -57,16 +58,24 @@ def write_results(
     name = results.name
     try:
         if "sto" in fmts:
-            _write_table_sto(stage / f"{name}_StaticOptimization_force.sto", results.forces,
-                             "Static Optimization")
-            _write_table_sto(stage / f"{name}_StaticOptimization_activation.sto",
-                             results.activations, "Static Optimization")
+            _write_table_sto(
+                stage / f"{name}_StaticOptimization_force.sto",
+                results.forces,
+                "Static Optimization",
+            )
+            _write_table_sto(
+                stage / f"{name}_StaticOptimization_activation.sto",
+                results.activations,
+                "Static Optimization",
+            )
             if results.inverse_dynamics is not None:
-                _write_table_sto(stage / f"{name}_InverseDynamics.sto", results.inverse_dynamics,
-                                 "Inverse Dynamics Generalized Forces")
+                _write_table_sto(
+                    stage / f"{name}_InverseDynamics.sto",
+                    results.inverse_dynamics,
+                    "Inverse Dynamics Generalized Forces",
+                )
             for joint, df in results.contact.items():
-                _write_table_sto(stage / f"{name}_JointReaction_{joint}.sto", df,
-                                 "Joint Reaction")
+                _write_table_sto(stage / f"{name}_JointReaction_{joint}.sto", df, "Joint Reaction")
         tables = results.tables()
         if "csv" in fmts:
             for key, df in tables.items():

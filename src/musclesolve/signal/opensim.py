@@ -43,6 +43,7 @@ from musclesolve.signal.gcvspline import gcvspl
 
 __all__ = [
     "ProcessedCoordinates",
+    "analyze_tool_coordinates",
     "butterworth_coordinates",
     "lowpass_iir",
     "opensim_coordinates",
@@ -288,6 +289,25 @@ def opensim_coordinates(
         At the processed table's time stamps inside the range (padding and re-sampling shift
         them from the file's by up to ~1e-6 s, exactly as OpenSim's).
     """
+    t, x = _filtered_table(time, data, labels, lowpass_cutoff, in_degrees, rotational, time_range)
+    spline = gcvspl(t, x, half_order=3)
+    i0, i1 = time_window(t, time_range)
+    tw = t[i0 : i1 + 1].copy()
+    return ProcessedCoordinates(
+        time=tw, labels=tuple(labels), q=spline(tw, 0), u=spline(tw, 1), udot=spline(tw, 2)
+    )
+
+
+def _filtered_table(
+    time: npt.ArrayLike,
+    data: npt.ArrayLike,
+    labels: Sequence[str],
+    lowpass_cutoff: float,
+    in_degrees: bool,
+    rotational: Collection[str] | None,
+    time_range: Sequence[float] | None,
+) -> tuple[FloatArray, FloatArray]:
+    """The padded, re-sampled, low-pass filtered table in radians (OpenSim's tools' first step)."""
     t = np.asarray(time, dtype=np.float64).reshape(-1)
     x = np.asarray(data, dtype=np.float64)
     if x.ndim == 1:
@@ -315,11 +335,39 @@ def opensim_coordinates(
         x = lowpass_iir(x, dtmin, lowpass_cutoff)
     if in_degrees:
         x = _to_radians(x, labels, rotational)
+    return t, x
+
+
+def analyze_tool_coordinates(
+    time: npt.ArrayLike,
+    data: npt.ArrayLike,
+    labels: Sequence[str],
+    *,
+    lowpass_cutoff: float = -1.0,
+    in_degrees: bool = False,
+    rotational: Collection[str] | None = None,
+    time_range: Sequence[float] | None = None,
+) -> ProcessedCoordinates:
+    """q, u, udot as OpenSim 4.6's AnalyzeTool hands them to StaticOptimization.
+
+    The same padding and low-pass filter as :func:`opensim_coordinates`, then: q = the filtered
+    samples themselves; u = the first derivative of a quintic GCV spline through them; udot =
+    the first derivative of a second quintic GCV spline through u (sampled at every row of the
+    processed table) — not the second derivative of the first spline, which is what the
+    InverseDynamicsTool uses. Parameters as :func:`opensim_coordinates`.
+    """
+    t, x = _filtered_table(time, data, labels, lowpass_cutoff, in_degrees, rotational, time_range)
     spline = gcvspl(t, x, half_order=3)
+    u_all = spline(t, 1)
+    spline_u = gcvspl(t, u_all, half_order=3)
     i0, i1 = time_window(t, time_range)
     tw = t[i0 : i1 + 1].copy()
     return ProcessedCoordinates(
-        time=tw, labels=labels, q=spline(tw, 0), u=spline(tw, 1), udot=spline(tw, 2)
+        time=tw,
+        labels=tuple(labels),
+        q=x[i0 : i1 + 1].copy(),
+        u=u_all[i0 : i1 + 1].copy(),
+        udot=spline_u(tw, 1),
     )
 
 

@@ -1,0 +1,179 @@
+"""OpenSim setup files (.xml) read with the meaning OpenSim gives them.
+
+- ``AnalyzeTool`` with a ``StaticOptimization`` analysis → a static-optimisation
+  :class:`~musclesolve.setup.Setup` (model, coordinates, external loads, time range, low-pass
+  cutoff, force set files with reserve/residual actuators, activation exponent,
+  ``use_muscle_physiology``, ``step_interval``, results directory);
+- ``InverseDynamicsTool`` → an inverse-dynamics setup (run by
+  :func:`musclesolve.inverse_dynamics.run_id_setup`);
+- ``AnalyzeTool`` with a ``JointReaction`` analysis → a joint-reaction setup.
+
+Paths are relative to the setup file, as in OpenSim. Settings that OpenSim has and this library
+does not reproduce (``replace_force_set=true`` with muscles kept, integrator settings, CMC
+controllers) are ignored only where they do not change the answer; anything that would change
+it raises an :class:`~musclesolve.errors.InputError` naming the setting.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from musclesolve.errors import InputError
+from musclesolve.setup import Setup
+
+__all__ = ["read_opensim_setup"]
+
+_TOOLS = ("AnalyzeTool", "InverseDynamicsTool")
+
+
+def _text(el: ET.Element | None, tag: str, default: str = "") -> str:
+    if el is None:
+        return default
+    child = el.find(tag)
+    if child is None or child.text is None:
+        return default
+    return child.text.strip()
+
+
+def _float(el: ET.Element | None, tag: str, default: float, where: str) -> float:
+    s = _text(el, tag, "")
+    if s == "":
+        return default
+    try:
+        return float(s)
+    except ValueError:
+        raise InputError(f"{where}: <{tag}> must be a number, got {s!r}") from None
+
+
+def _bool(el: ET.Element | None, tag: str, default: bool) -> bool:
+    s = _text(el, tag, "").lower()
+    if s == "":
+        return default
+    return s in ("true", "1", "yes")
+
+
+def _file(base: Path, value: str) -> Path | None:
+    v = value.strip()
+    if not v or v.lower() == "unassigned":
+        return None
+    p = Path(v)
+    return p if p.is_absolute() else (base / p).resolve()
+
+
+def read_opensim_setup(path: str | os.PathLike[str]) -> Setup:
+    """Read an OpenSim tool setup (see the module docstring) into a :class:`Setup`."""
+    p = Path(path).resolve()
+    try:
+        root = ET.parse(p).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise InputError(f"cannot read OpenSim setup {p}: {exc}") from exc
+    tool = None
+    for name in _TOOLS:
+        tool = (
+            root.find(name)
+            if root.tag == "OpenSimDocument"
+            else (root if root.tag == name else None)
+        )
+        if tool is not None:
+            break
+    if tool is None:
+        raise InputError(
+            f"{p}: not an OpenSim tool setup this library runs; expected one of "
+            f"{', '.join(_TOOLS)} (found <{root[0].tag if len(root) else root.tag}>)"
+        )
+    base = p.parent
+    where = str(p)
+    name = tool.get("name") or p.stem
+    model = _file(base, _text(tool, "model_file"))
+    if model is None:
+        raise InputError(f"{where}: <model_file> is empty")
+    coords = _file(base, _text(tool, "coordinates_file"))
+    if coords is None:
+        states = _text(tool, "states_file")
+        raise InputError(
+            f"{where}: <coordinates_file> is empty"
+            + (
+                f" (a states_file {states!r} is given: only coordinates files are supported)"
+                if states
+                else ""
+            )
+        )
+    loads = _file(base, _text(tool, "external_loads_file"))
+    cutoff = _float(tool, "lowpass_cutoff_frequency_for_coordinates", -1.0, where)
+    results = _file(base, _text(tool, "results_directory", ".")) or base
+    common = dict(
+        name=name,
+        source=p,
+        model=model,
+        coordinates=coords,
+        external_loads=loads,
+        lowpass_hz=cutoff if cutoff > 0 else None,
+        processing_method="opensim",
+        output_folder=results,
+    )
+    if tool.tag == "InverseDynamicsTool":
+        tr = _text(tool, "time_range").split()
+        time_range = (float(tr[0]), float(tr[1])) if len(tr) == 2 else None
+        return Setup(task="inverse_dynamics", time_range=time_range, **common)  # type: ignore[arg-type]
+
+    # AnalyzeTool
+    t0 = _float(tool, "initial_time", float("nan"), where)
+    t1 = _float(tool, "final_time", float("nan"), where)
+    analyses = tool.find("AnalysisSet/objects")
+    so = analyses.find("StaticOptimization") if analyses is not None else None
+    jr = analyses.find("JointReaction") if analyses is not None else None
+    if so is not None and not _bool(so, "on", True):
+        so = None
+    if so is None and jr is None:
+        found = [c.tag for c in analyses] if analyses is not None else []
+        raise InputError(
+            f"{where}: the AnalyzeTool has no StaticOptimization or JointReaction analysis that "
+            f"is on (found: {', '.join(found) or 'none'})"
+        )
+    if _bool(tool, "replace_force_set", False):
+        raise InputError(
+            f"{where}: replace_force_set=true (the model's muscles replaced by the force set) "
+            "is not supported; set it to false"
+        )
+    force_files = [f for f in (_file(base, s) for s in _text(tool, "force_set_files").split()) if f]
+    if len(force_files) > 1:
+        raise InputError(f"{where}: more than one force set file is not supported: {force_files}")
+    ana = so if so is not None else jr
+    if ana is not None:
+        t0 = _float(ana, "start_time", t0, where)
+        t1 = _float(ana, "end_time", t1, where)
+    time_range = (t0, t1) if t0 == t0 and t1 == t1 else None
+    if so is not None:
+        p_exp = _float(so, "activation_exponent", 2.0, where)
+        physiology = _bool(so, "use_muscle_physiology", True)
+        step = int(_float(so, "step_interval", 1, where))
+        criterion: object = "sum_squares" if p_exp == 2 else {"name": "power", "p": p_exp}
+        return Setup(
+            task="static_optimization",
+            time_range=time_range,
+            actuators=force_files[0] if force_files else None,
+            criterion=criterion,
+            muscle_mode="rigid_tendon" if physiology else "ideal",
+            step_interval=step,
+            **common,  # type: ignore[arg-type]
+        )
+    assert jr is not None
+    forces_file = _file(base, _text(jr, "forces_file"))
+    joints = tuple(_text(jr, "joint_names").split())
+    on = tuple(_text(jr, "apply_on_bodies").split()) or ("child",)
+    frames = tuple(_text(jr, "express_in_frame").split()) or ("ground",)
+    return dataclasses.replace(
+        Setup(
+            task="joint_reaction",
+            time_range=time_range,
+            actuators=force_files[0] if force_files else None,
+            **common,  # type: ignore[arg-type]
+        ),
+        forces=forces_file,
+        contact_joints=joints,
+        contact_on=on[0],
+        contact_in_frame=frames[0],
+    )

@@ -1,0 +1,394 @@
+"""A model-based trial: OpenSim model + coordinates + external loads → muscle forces.
+
+The steps, each a function over all frames:
+
+1. coordinates → q, u, u̇ (:func:`trial_kinematics`): with ``method="opensim"`` exactly as
+   OpenSim 4.6's AnalyzeTool hands them to StaticOptimization (pad, 3rd-order IIR low-pass,
+   q = filtered samples, u = derivative of a quintic GCV spline through q, u̇ = derivative of a
+   second spline through u); with ``"butterworth"`` the library's 4th-order zero-lag filter.
+2. inverse dynamics τ(q, u, u̇, external loads) for every independent, unlocked coordinate;
+3. muscle geometry: lengths, lengthening speeds, moment arms R = −∂L/∂q;
+4. strength per the muscle mode (``ideal``, ``rigid_tendon`` …);
+5. the actuators of the force set (CoordinateActuator, PointActuator, TorqueActuator) as
+   generalized forces per unit force (:func:`actuator_matrix`);
+6. static optimisation: Σ R (a F^max + F^p) + G x F^opt = τ.
+
+Moment matching with τ from the same model and accelerations is OpenSim's acceleration matching
+(M(q) is invertible): the constraint set is the same.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from musclesolve.errors import InputError
+from musclesolve.results import TrialResults
+from musclesolve.setup import Setup, make_criterion
+
+__all__ = [
+    "ModelTrialData",
+    "actuator_matrix",
+    "build_model_problem",
+    "solve_model_trial",
+    "trial_kinematics",
+]
+
+log = logging.getLogger("musclesolve")
+FloatArray = npt.NDArray[np.float64]
+
+
+def trial_kinematics(
+    model: Any,
+    coordinates: Any,
+    *,
+    lowpass_hz: float | None = None,
+    time_range: Sequence[float] | None = None,
+    method: str = "opensim",
+):
+    """q, u, u̇ of a trial (a :class:`~musclesolve.signal.opensim.ProcessedCoordinates`).
+
+    Parameters
+    ----------
+    model
+        The :class:`~musclesolve.model.Model`.
+    coordinates
+        A .mot/.sto path or :class:`~musclesolve.io.storage.Storage` with one column per
+        coordinate of the model (degrees when its header says ``inDegrees=yes``).
+    lowpass_hz
+        Low-pass cutoff [Hz]; None: no filter (``method="opensim"`` only).
+    method
+        ``"opensim"`` (the AnalyzeTool's processing) or ``"butterworth"``.
+    """
+    from musclesolve.io.storage import Storage, read_storage
+    from musclesolve.signal.opensim import analyze_tool_coordinates, butterworth_coordinates
+
+    st = coordinates if isinstance(coordinates, Storage) else read_storage(coordinates)
+    names = tuple(model.coordinate_names)
+    missing = [c for c in names if c not in st.labels]
+    if missing:
+        raise InputError(
+            f"coordinates file {st.path}: no column for the model's coordinate(s) "
+            f"{', '.join(missing)} (model {model.name!r})"
+        )
+    data = st.columns(names)
+    rotational = {c.name for c in model.coordinates if c.motion_type == "rotational"}
+    if method == "opensim":
+        return analyze_tool_coordinates(
+            st.time,
+            data,
+            names,
+            lowpass_cutoff=-1.0 if lowpass_hz is None else float(lowpass_hz),
+            in_degrees=st.in_degrees,
+            rotational=rotational,
+            time_range=time_range,
+        )
+    if method == "butterworth":
+        if lowpass_hz is None:
+            raise InputError("processing method 'butterworth' needs lowpass_hz [Hz]")
+        return butterworth_coordinates(
+            st.time,
+            data,
+            names,
+            cutoff=float(lowpass_hz),
+            in_degrees=st.in_degrees,
+            rotational=rotational,
+            time_range=time_range,
+        )
+    raise InputError(f"unknown processing method {method!r}; use 'opensim' or 'butterworth'")
+
+
+def actuator_matrix(model: Any, actuators: Sequence[Any], q: FloatArray, idyn: Any) -> FloatArray:
+    """Generalized force per unit force of each actuator: G (n_frames, n_coords, n_actuators).
+
+    CoordinateActuator: a unit generalized force on its coordinate. PointActuator: the force
+    along ``direction`` (ground or body frame) at ``point`` (body or ground frame) on ``body``.
+    TorqueActuator: the torque about ``axis`` on ``body_a`` and its opposite on ``body_b``.
+    Point and torque actuators are mapped with the model's own Jacobians: G = −[τ(q, 0, 0,
+    unit load) − τ(q, 0, 0, no load)] (inverse dynamics subtracts applied loads).
+    """
+    from musclesolve.model.dynamics import BodyLoad
+
+    q = np.asarray(q, dtype=np.float64)
+    nf, n = q.shape
+    names = tuple(model.coordinate_names)
+    G = np.zeros((nf, n, len(actuators)))
+    zero = np.zeros_like(q)
+    base = None
+    ground = model.ground_name
+    bodies = set(model.body_names)
+
+    def body_ok(b: str | None, act: Any) -> str:
+        if b is None or (b not in bodies and b != ground):
+            raise InputError(
+                f"actuator {act.name!r} ({act.class_name}) acts on body {b!r}, which model "
+                f"{model.name!r} does not have; bodies: {', '.join(model.body_names)}"
+            )
+        return b
+
+    for k, act in enumerate(actuators):
+        if act.class_name == "CoordinateActuator":
+            if act.coordinate not in names:
+                raise InputError(
+                    f"actuator {act.name!r} acts on coordinate {act.coordinate!r}, which model "
+                    f"{model.name!r} does not have"
+                )
+            G[:, names.index(act.coordinate), k] = 1.0
+            continue
+        loads: list[BodyLoad] = []
+        if act.class_name == "PointActuator":
+            b = body_ok(act.body, act)
+            d = np.broadcast_to(np.asarray(act.direction, float), (nf, 3))
+            p = np.broadcast_to(np.asarray(act.point, float), (nf, 3))
+            loads.append(
+                BodyLoad(
+                    body=b,
+                    force=np.array(d),
+                    point=np.array(p),
+                    force_frame=ground if act.force_is_global else b,
+                    point_frame=ground if act.point_is_global else b,
+                    name=act.name,
+                )
+            )
+        elif act.class_name == "TorqueActuator":
+            a = body_ok(act.body_a, act)
+            bb = body_ok(act.body_b, act)
+            ax = np.broadcast_to(np.asarray(act.axis, float), (nf, 3))
+            frame = ground if act.torque_is_global else a
+            if a != ground:
+                loads.append(
+                    BodyLoad(
+                        body=a,
+                        torque=np.array(ax),
+                        force_frame=frame,
+                        point_frame=ground,
+                        name=act.name,
+                    )
+                )
+            if bb != ground:
+                loads.append(
+                    BodyLoad(
+                        body=bb,
+                        torque=-np.array(ax),
+                        force_frame=frame,
+                        point_frame=ground,
+                        name=act.name,
+                    )
+                )
+        else:
+            raise InputError(f"actuator {act.name!r}: unsupported class {act.class_name!r}")
+        if base is None:
+            base = idyn.generalized_forces(q, zero, zero, [])
+        G[:, :, k] = -(idyn.generalized_forces(q, zero, zero, loads) - base)
+    return G
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ModelTrialData:
+    """What a model trial computed before static optimisation (arrays frames-first)."""
+
+    time: FloatArray
+    q: FloatArray
+    u: FloatArray
+    udot: FloatArray
+    dof_names: tuple[str, ...]
+    moments: FloatArray  # (n_frames, n_dofs) [N·m or N]
+    mtu_length: FloatArray  # (n_frames, n_muscles) [m]
+    mtu_speed: FloatArray  # (n_frames, n_muscles) [m/s]
+    moment_arms: FloatArray  # (n_frames, n_dofs, n_muscles) [m]
+    strength: FloatArray  # (n_frames, n_muscles) [N]
+    passive_force: FloatArray  # (n_frames, n_muscles) [N]
+    actuators: FloatArray  # (n_frames, n_dofs, n_actuators)
+    actuator_names: tuple[str, ...]
+    generalized_forces_all: FloatArray  # (n_frames, n_coords): ID for every coordinate
+
+
+def build_model_problem(
+    model: Any,
+    kin: Any,
+    *,
+    external_loads: Any = None,
+    actuators: Sequence[Any] = (),
+    muscle_mode: str = "rigid_tendon",
+    reserves: float | dict[str, float] | None = None,
+    activation_bounds: tuple[float, float] | None = None,
+    ignore_wrapping: bool = False,
+    projection: str = "opensim46",
+):
+    """Everything static optimisation needs from a model trial, and the problem itself.
+
+    Parameters
+    ----------
+    model
+        :class:`~musclesolve.model.Model`.
+    kin
+        q, u, u̇ (from :func:`trial_kinematics`).
+    external_loads
+        ExternalLoads (or .xml path) or None.
+    actuators
+        Non-muscle actuators (e.g. :func:`musclesolve.io.osim.read_force_set`), in order.
+    muscle_mode
+        ``ideal`` | ``rigid_tendon`` | ``rigid_tendon_passive``.
+    reserves
+        Optimal moment [N·m] of an extra reserve on every dof (or a mapping dof → optimal
+        moment); None: only ``actuators``.
+    activation_bounds
+        (lower, upper) for every muscle; None: the model's (OpenSim: ``minimum_activation``
+        — 0.01 for Millard2012 and Thelen2003 — to 1).
+    projection
+        Strength projection on the tendon: ``"opensim46"`` (what OpenSim 4.6's static
+        optimisation does, the default to reproduce it) or ``"true"`` (the true pennation
+        angle); see :func:`musclesolve.muscles.strength.muscle_strength`.
+
+    Returns
+    -------
+    (StaticOptimizationProblem, ModelTrialData)
+    """
+    from musclesolve.inverse_dynamics import body_loads
+    from musclesolve.model.dynamics import InverseDynamics
+    from musclesolve.model.paths import PathGeometry
+    from musclesolve.muscles.strength import muscle_strength
+    from musclesolve.staticopt import StaticOptimizationProblem
+
+    names = tuple(model.coordinate_names)
+    dofs = tuple(model.independent_coordinate_names)
+    idx = [names.index(d) for d in dofs]
+    idyn = InverseDynamics(model)
+    loads = body_loads(model, external_loads, kin.time)
+    tau_all = idyn.generalized_forces(kin.q, kin.u, kin.udot, loads)
+    geo = PathGeometry(model, idyn.kin, ignore_wrapping=ignore_wrapping)
+    L, V, R = geo.evaluate(kin.q, kin.u)
+    params = [m.parameters for m in model.muscles]
+    if any(p is None for p in params):
+        bad = [m.name for m in model.muscles if m.parameters is None]
+        raise InputError(f"muscles without parameters (unsupported class?): {bad}")
+    if muscle_mode == "compliant_tendon":
+        raise InputError(
+            "muscle_mode 'compliant_tendon' is solved by "
+            "musclesolve.muscles.compliant.solve_compliant_tendon, not through this pipeline yet"
+        )
+    ms = muscle_strength(muscle_mode, params, L, V, projection=projection)  # type: ignore[arg-type]
+    G = actuator_matrix(model, actuators, kin.q, idyn)[:, idx, :]
+    if activation_bounds is None:
+        lo = np.array([p.minimum_activation for p in params], dtype=float)
+        bounds: Any = (lo, np.ones(len(params)))
+    else:
+        bounds = activation_bounds
+    act_names = tuple(a.name for a in actuators)
+    problem = StaticOptimizationProblem.create(
+        R[:, idx, :],
+        tau_all[:, idx],
+        ms.strength,
+        passive_force=ms.passive_force if muscle_mode == "rigid_tendon_passive" else None,
+        activation_bounds=bounds,
+        reserves=reserves,
+        other_actuators=G if actuators else None,
+        other_actuator_optimal_force=[a.optimal_force for a in actuators] if actuators else None,
+        other_actuator_control_bounds=(
+            np.array([a.min_control for a in actuators], float),
+            np.array([a.max_control for a in actuators], float),
+        )
+        if actuators
+        else (-np.inf, np.inf),
+        other_actuator_names=act_names if actuators else None,
+        dof_names=dofs,
+        muscle_names=tuple(model.muscle_names),
+    )
+    data = ModelTrialData(
+        time=np.asarray(kin.time),
+        q=np.asarray(kin.q),
+        u=np.asarray(kin.u),
+        udot=np.asarray(kin.udot),
+        dof_names=dofs,
+        moments=tau_all[:, idx],
+        mtu_length=L,
+        mtu_speed=V,
+        moment_arms=R[:, idx, :],
+        strength=np.asarray(ms.strength),
+        passive_force=np.asarray(ms.passive_force),
+        actuators=G,
+        actuator_names=act_names,
+        generalized_forces_all=tau_all,
+    )
+    return problem, data
+
+
+def _read_model(path: Any, ignore_wrapping: bool = False) -> Any:
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"model file {p} does not exist")
+    if p.suffix.lower() == ".osim":
+        from musclesolve.io.osim import read_osim
+
+        return read_osim(p)
+    if p.suffix.lower() == ".json":
+        from musclesolve.io.model_file import read_model_file
+
+        return read_model_file(p)
+    raise InputError(f"model file {p}: unsupported extension {p.suffix!r} (.osim or .json)")
+
+
+def solve_model_trial(setup: Setup) -> TrialResults:
+    """Run a model-based trial of a :class:`Setup` (see the module docstring)."""
+    from musclesolve.io.osim import read_force_set
+    from musclesolve.model.dynamics import generalized_force_labels, tree_order
+    from musclesolve.staticopt import solve
+
+    model = _read_model(setup.model, setup.ignore_wrapping)
+    kin = trial_kinematics(
+        model,
+        setup.coordinates,
+        lowpass_hz=setup.lowpass_hz,
+        time_range=setup.time_range,
+        method=setup.processing_method,
+    )
+    if setup.step_interval > 1:
+        # Every Nth frame, and the last one: OpenSim's analyses record at every step_interval-th
+        # step and once more at the end of the run (Analysis::end).
+        rows = np.arange(0, kin.time.size, setup.step_interval)
+        if rows[-1] != kin.time.size - 1:
+            rows = np.append(rows, kin.time.size - 1)
+        kin = dataclasses.replace(
+            kin, time=kin.time[rows], q=kin.q[rows], u=kin.u[rows], udot=kin.udot[rows]
+        )
+    actuators = read_force_set(setup.actuators) if setup.actuators is not None else ()
+    problem, data = build_model_problem(
+        model,
+        kin,
+        external_loads=setup.external_loads,
+        actuators=actuators,
+        muscle_mode=setup.muscle_mode,
+        reserves=setup.reserves,  # type: ignore[arg-type]
+        activation_bounds=setup.activation_bounds,
+        ignore_wrapping=setup.ignore_wrapping,
+    )
+    sol = solve(
+        problem,
+        make_criterion(setup.criterion),
+        setup.solver,
+        settings=setup.solver_settings or None,
+        strict=setup.strict,
+    )
+    order = tree_order(model)
+    names = tuple(model.coordinate_names)
+    id_df = pd.DataFrame(
+        data.generalized_forces_all[:, [names.index(c) for c in order]],
+        columns=list(generalized_force_labels(model)),
+        index=pd.Index(data.time, name="time_s"),
+    )
+    return TrialResults(
+        name=setup.name,
+        time=data.time,
+        solution=sol,
+        moments=data.moments,
+        inverse_dynamics=id_df,
+        settings={"setup": str(setup.source) if setup.source else None},
+    )

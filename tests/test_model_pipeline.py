@@ -1,0 +1,182 @@
+"""The model-based trial end to end against OpenSim 4.6 (static optimisation and ID setups).
+
+OpenSim's own test bar for Millard2012EquilibriumMuscle static optimisation is ±0.04 activation
+and ±5 N (../shared/data/README.md). OpenSim's IPOPT stops at optimizer_convergence_criterion
+1e-4; our solution is the exact optimum (KKT ≤ 1e-9), so differences are OpenSim's convergence
+error — shown below by OpenSim's own solution being feasible in our problem with a higher cost.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from musclesolve.errors import InputError
+from musclesolve.io import read_storage
+from musclesolve.model_pipeline import build_model_problem, trial_kinematics
+from musclesolve.pipeline import read_any_setup, run
+from tests.conftest import shared_path
+
+REF = ("reference", "opensim-4.6")
+
+
+@pytest.fixture(scope="module", params=["true", "false"])
+def g10_run(request, tmp_path_factory):
+    phys = request.param
+    setup = shared_path(*REF, "g10", f"setup_so_physiology_{phys}.xml")
+    out = tmp_path_factory.mktemp(f"g10_{phys}")
+    results = run(setup, output_dir=out)
+    ref_a = read_storage(shared_path(*REF, "g10", f"so_physiology_{phys}_activation.sto"))
+    ref_f = read_storage(shared_path(*REF, "g10", f"so_physiology_{phys}_force.sto"))
+    return phys, results, ref_a, ref_f, out
+
+
+def test_g10_activations_within_opensims_bar(g10_run):
+    _, r, ref_a, _, _ = g10_run
+    s = r.solution
+    assert s.all_optimal
+    assert np.max(np.abs(r.time - ref_a.time)) < 1e-12  # the same frames, OpenSim's times
+    a_ref = ref_a.columns(s.muscle_names)
+    # OpenSim's bar ±0.04 (measured: 0.0051 physiology on, 0.0063 off; median 4e-5).
+    assert np.max(np.abs(s.activations - a_ref)) <= 0.04
+    assert np.median(np.abs(s.activations - a_ref)) <= 1e-4
+
+
+def test_g10_our_optimum_is_at_least_as_good_as_opensims(g10_run):
+    phys, r, ref_a, _, _ = g10_run
+    s = r.solution
+    setup = read_any_setup(shared_path(*REF, "g10", f"setup_so_physiology_{phys}.xml"))
+    from musclesolve.io.osim import read_force_set, read_osim
+
+    assert setup.model is not None and setup.actuators is not None
+    model = read_osim(setup.model)
+    kin = trial_kinematics(model, setup.coordinates, lowpass_hz=6, time_range=setup.time_range)
+    prob, _ = build_model_problem(
+        model,
+        kin,
+        external_loads=setup.external_loads,
+        actuators=read_force_set(setup.actuators),
+        muscle_mode=setup.muscle_mode,
+    )
+    a = ref_a.columns(prob.muscle_names)
+    x = ref_a.columns(prob.actuator_names)
+    res = (
+        np.einsum("fdm,fm->fd", prob.moment_arms, a * prob.strength)
+        + np.einsum("fdk,fk->fd", prob.actuator_matrix, x * prob.actuator_optimal_force)
+        - prob.moments
+    )
+    # OpenSim's solution satisfies our constraints to its own reported constraint violation
+    # (≤ 5.3e-6 in the reference README; measured 8.3e-7 here): same problem.
+    assert np.max(np.abs(res)) < 1e-5
+    # Make OpenSim's point exactly feasible by the least actuator change that removes its tiny
+    # residual (every dof of g10 has an actuator), so that costs compare like with like: with
+    # reserve controls up to ~100, a residual of 1e-6 N·m alone is worth ~1e-4 in cost.
+    B = prob.actuator_matrix * prob.actuator_optimal_force
+    dx = np.stack([np.linalg.lstsq(B[f], -res[f], rcond=None)[0] for f in range(len(res))])
+    x_feasible = x + dx
+    cost_os = (a**2).sum(1) + (x_feasible**2).sum(1)
+    cost_us = (s.activations**2).sum(1) + (s.actuator_controls**2).sum(1)
+    # Our cost is never higher (measured lower at every frame): OpenSim's IPOPT stops at tol
+    # 1e-4, so the differences in forces are its convergence error.
+    assert np.all(cost_us <= cost_os + 1e-9), np.max(cost_us - cost_os)
+    assert s.kkt_residuals.max() <= 1e-9
+
+
+def test_g10_lumbar_reserve_carries_the_lumbar_moment(g10_run):
+    _, r, ref_a, _, _ = g10_run
+    s = r.solution
+    k = s.actuator_names.index("lumbar_extension_reserve")
+    j = s.dof_names.index("lumbar_extension")
+    # No muscle crosses the lumbar joint: the reserve (optimal force 1 N·m) is the moment.
+    np.testing.assert_allclose(s.actuator_forces[:, k], r.moments[:, j], atol=1e-9)
+    # …as in OpenSim, to its convergence (measured 3.2e-4 N·m; peak moment 35 N·m).
+    ref = ref_a.column("lumbar_extension_reserve")
+    assert np.max(np.abs(s.actuator_controls[:, k] - ref)) < 1e-3
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="OpenSim's ±5 N bar is not met at ~7 % of frames (max 9.6 N physiology on, 13.8 N "
+    "off): OpenSim's IPOPT stops at tol 1e-4 with a higher cost than the exact optimum (see "
+    "test_g10_our_optimum_is_at_least_as_good_as_opensims)",
+)
+def test_g10_forces_within_opensims_5N_bar(g10_run):
+    _, r, _, ref_f, _ = g10_run
+    s = r.solution
+    assert np.max(np.abs(s.forces - ref_f.columns(s.muscle_names))) <= 5.0
+
+
+def test_g10_writes_opensim_layout(g10_run):
+    phys, r, _, _, out = g10_run
+    f = read_storage(out / f"so_physiology_{phys}_StaticOptimization_force.sto")
+    assert f.labels[: len(r.solution.muscle_names)] == r.solution.muscle_names
+    np.testing.assert_allclose(f.data[:, :18], r.solution.forces, rtol=1e-14, atol=1e-9)
+    idf = read_storage(out / f"so_physiology_{phys}_InverseDynamics.sto")
+    ref = read_storage(shared_path(*REF, "g10", "inverse_dynamics.sto"))
+    assert idf.labels == ref.labels
+    assert not list(out.glob(".*"))  # no staging leftovers
+
+
+def test_gait2392_joint_reaction_tutorial_static_optimization(tmp_path):
+    """The tutorial's own setup (model path corrected as its README says) against its stored
+    result; the same ±0.04 / ±5 N bar (measured 0.0064 activation, 4.3 N)."""
+    d = shared_path("data", "opensim-models", "Tutorials", "Estimating_Joint_Reaction_Loads")
+    xml = (d / "setup_static_optimization.xml").read_text()
+    xml = xml.replace("subject01_simbody_adjusted.osim", "subject01_simbody_adjusted_StaticOp.osim")
+    for name in (
+        "subject01_simbody_adjusted_StaticOp.osim",
+        "gait2392_SO_weak_Residual_Actuators.xml",
+        "foot_floor_loads.xml",
+        "subject01_walk1_Kinematics.sto",
+    ):
+        xml = xml.replace(name, str(d / name))
+    setup = tmp_path / "setup_so.xml"
+    setup.write_text(xml)
+    r = run(setup, output_dir=tmp_path / "out")
+    ref_dir = d / "OutputReference" / "ResultsStaticOptimization"
+    ra = read_storage(ref_dir / "subject01_StaticOptimization_activation.sto")
+    rf = read_storage(ref_dir / "subject01_StaticOptimization_force.sto")
+    s = r.solution
+    assert r.time.size == ra.time.size == 151  # step_interval 10, plus the final frame
+    np.testing.assert_allclose(r.time, ra.time, atol=1e-9)
+    assert np.max(np.abs(s.activations - ra.columns(s.muscle_names))) <= 0.04
+    assert np.max(np.abs(s.forces - rf.columns(s.muscle_names))) <= 5.0
+
+
+def test_id_setup_through_run(tmp_path):
+    res = run(shared_path(*REF, "g10", "setup_id.xml"), output_dir=tmp_path)
+    out = read_storage(tmp_path / "g10_id_InverseDynamics.sto")
+    ref = read_storage(shared_path(*REF, "g10", "inverse_dynamics.sto"))
+    assert out.labels == ref.labels
+    # The ID tests show 6e-10 N·m for the tool; the .sto's %.15e keeps that.
+    assert np.max(np.abs(out.data - ref.data)) < 1e-8
+    assert res.generalized_forces.shape == (151, 10)
+
+
+def test_bad_inputs_are_named(tmp_path):
+    d = shared_path(*REF, "g10")
+    good = (d / "setup_so_physiology_true.xml").read_text()
+    bad = tmp_path / "bad_model.xml"
+    bad.write_text(good.replace("<model_file>model.osim", f"<model_file>{d}/nope.osim"))
+    with pytest.raises(InputError, match=r"nope\.osim"):
+        run(bad, output_dir=tmp_path / "o1")
+    bad2 = tmp_path / "bad_time.xml"
+    bad2.write_text(
+        good.replace("<model_file>model.osim", f"<model_file>{d}/model.osim")
+        .replace("<coordinates_file>motion.mot", f"<coordinates_file>{d}/motion.mot")
+        .replace(
+            "<external_loads_file>external_loads.xml",
+            f"<external_loads_file>{d}/external_loads.xml",
+        )
+        .replace(
+            "<force_set_files> reserve_actuators.xml", f"<force_set_files>{d}/reserve_actuators.xml"
+        )
+        .replace("<final_time>2.5", "<final_time>9.0")
+        .replace("<end_time>2.5", "<end_time>9.0")
+        .replace("<initial_time>0<", "<initial_time>8.0<")
+        .replace("<start_time>0<", "<start_time>8.0<")
+    )
+    with pytest.raises(InputError, match="outside"):
+        run(bad2, output_dir=tmp_path / "o2")
+    assert not (tmp_path / "o1").exists() or not any((tmp_path / "o1").iterdir())
+    assert not (tmp_path / "o2").exists() or not any((tmp_path / "o2").iterdir())
