@@ -1,0 +1,1122 @@
+"""Joint reaction and contact forces from muscle forces.
+
+Two methods.
+
+**OpenSim models** (:class:`JointReactionAnalysis`, OpenSim's ``JointReaction`` analysis,
+opensim-core ``OpenSim/Analyses/JointReaction.cpp`` with Simbody's
+``SimbodyMatterSubsystem::calcMobilizerReactionForces``). The reaction of a joint is the spatial
+force its mobilizer applies to the child body at the origin of the joint's child frame M.
+With every force on the model applied — gravity, the muscle path forces, external loads and the
+actuators of the force table (reserves, residuals) — it follows from Newton–Euler over the
+child's subtree S (a tree: S touches the rest of the model only through this joint):
+
+    F_J = Σ_{b∈S} m_b (a_b − g) − Σ_{k on S} F_k
+    M_J = Σ_{b∈S} [(c_b − O) × m_b (a_b − g) + I_b α_b + ω_b × I_b ω_b]
+          − Σ_{k on S} [(P_k − O) × F_k + T_k]
+
+(O: the joint's child-frame origin in ground; c_b, a_b: centre of mass and its acceleration;
+I_b the inertia about the COM in ground; F_k at P_k and free torques T_k: every applied load on
+a body of S). Generalized (mobility) forces — coordinate actuators, the moving-path-point term
+of a muscle — are not body forces: the joint they act across transmits them, exactly as in
+Simbody. The reaction on the parent is the opposite force, with the moment taken about the
+parent frame's origin F: M_P = −M_J − (O − O_F) × F_J. Results are expressed in ground, a body
+or a joint frame (the rotation only; the reported point is the joint-frame origin on the body
+the reaction acts on, expressed in that frame, as OpenSim's ``_px, _py, _pz`` columns).
+
+The accelerations. OpenSim's analysis overrides every actuator's force with the table's value,
+then *realizes accelerations*: u̇ = M(q)⁻¹ (Q_applied(q, u) − h(q, u)), forward dynamics with the
+given forces at the state's q and u. The kinematic u̇ of the coordinates file is not used.
+``accelerations="forward"`` (default) does the same; ``accelerations="kinematic"`` uses a given
+u̇ (the inverse-dynamics accelerations) instead. Both agree when the forces satisfy the
+equations of motion at those accelerations (a converged static optimisation with enough
+reserves); otherwise the kinematic version puts the residual into the reactions.
+
+**2D link segments** (:func:`contact_force_2d`, :func:`muscle_force_vectors_2d`): the net
+joint force of the link-segment inverse dynamics is the sum of the bone-on-bone contact force
+and the forces of the muscles crossing the joint (all acting on the distal segment), so
+
+    F_contact = F_joint − Σ_muscles F_m          (Winter 2009, §5.3; Paul 1967)
+
+Everything is vectorized over frames (numpy after one CasADi evaluation per trial).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import numpy.typing as npt
+
+from musclesolve.errors import InputError, ModelError
+
+__all__ = [
+    "ActuatorForces",
+    "JointReactionAnalysis",
+    "JointReactionResult",
+    "ReactionSpec",
+    "body_weight",
+    "contact_force_2d",
+    "joint_reactions",
+    "leg2d_contact_forces",
+    "muscle_force_vectors_2d",
+    "plot_joint_reactions",
+    "run_joint_reaction_setup",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Suffixes of the columns OpenSim's ForceReporter writes for an ExternalForce
+#: (``<body>_<force name>_Fx`` …); they are not actuators.
+_EXTERNAL_SUFFIXES = ("_Fx", "_Fy", "_Fz", "_px", "_py", "_pz", "_Tx", "_Ty", "_Tz")
+
+#: Time tolerance [s] when matching force-table rows to frames: OpenSim's padding shifts time
+#: stamps by up to ~1e-6 s (see the reference README).
+_TIME_TOLERANCE = 1e-5
+
+
+# ======================================================================= input tables
+@dataclasses.dataclass(frozen=True)
+class ActuatorForces:
+    """Forces of muscles and other actuators over time (a static-optimisation result).
+
+    Attributes
+    ----------
+    time
+        (n_rows,) [s].
+    names
+        Actuator names (muscles, coordinate/point/torque actuators).
+    values
+        (n_rows, n_actuators) forces [N] or torques/generalized forces [N·m] (OpenSim's
+        actuation: a muscle's tendon force, an actuator's ``getActuation``).
+    """
+
+    time: FloatArray
+    names: tuple[str, ...]
+    values: FloatArray
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.time, dtype=np.float64).reshape(-1)
+        v = np.asarray(self.values, dtype=np.float64)
+        if v.ndim == 1:
+            v = v.reshape(-1, 1) if len(self.names) == 1 else v.reshape(1, -1)
+        if v.shape != (t.size, len(self.names)):
+            raise InputError(
+                f"actuator forces: values have shape {v.shape}, expected ({t.size}, "
+                f"{len(self.names)}) for the time stamps and names given"
+            )
+        if len(set(self.names)) != len(self.names):
+            dup = sorted({n for n in self.names if self.names.count(n) > 1})
+            raise InputError(f"actuator forces: duplicate names {', '.join(dup)}")
+        if not np.all(np.isfinite(v)):
+            i, j = np.argwhere(~np.isfinite(v))[0]
+            raise InputError(f"actuator forces: {self.names[j]!r} is not finite at row {i}")
+        if t.size > 1 and np.any(np.diff(t) <= 0):
+            raise InputError("actuator forces: time stamps must increase strictly")
+        object.__setattr__(self, "time", t)
+        object.__setattr__(self, "names", tuple(self.names))
+        object.__setattr__(self, "values", v)
+
+    @classmethod
+    def from_storage(
+        cls, storage: Any, *, drop_external_load_columns: bool = True
+    ) -> ActuatorForces:
+        """From a :class:`~musclesolve.io.storage.Storage` or an .sto path (OpenSim's
+        ``*_StaticOptimization_force.sto``).
+
+        With ``drop_external_load_columns`` the columns OpenSim's force reporter writes for
+        ExternalForces (names ending in ``_Fx … _Tz``, ``_px … _pz``) are left out: they are
+        not actuators (apply the external loads themselves).
+        """
+        from musclesolve.io.storage import Storage, read_storage
+
+        st = storage if isinstance(storage, Storage) else read_storage(storage)
+        names = [
+            c
+            for c in st.labels
+            if not (drop_external_load_columns and c.endswith(_EXTERNAL_SUFFIXES))
+        ]
+        return cls(time=st.time, names=tuple(names), values=st.columns(names))
+
+    @classmethod
+    def from_solution(cls, solution: Any, time: npt.ArrayLike) -> ActuatorForces:
+        """From a static-optimisation :class:`~musclesolve.staticopt.solution.Solution`:
+        its muscle forces and actuator (reserve) forces, at ``time`` (n_frames,) [s]."""
+        names = tuple(solution.muscle_names) + tuple(solution.actuator_names)
+        vals = np.concatenate(
+            [np.asarray(solution.forces), np.asarray(solution.actuator_forces)], axis=1
+        )
+        return cls(time=np.asarray(time, dtype=np.float64), names=names, values=vals)
+
+    @classmethod
+    def from_dataframe(cls, df: Any, time_column: str | None = None) -> ActuatorForces:
+        """From a :class:`pandas.DataFrame`: one column per actuator, time in ``time_column``
+        (or the index when None)."""
+        if time_column is not None:
+            if time_column not in df.columns:
+                raise InputError(f"actuator forces: no time column {time_column!r}")
+            t = df[time_column].to_numpy(dtype=np.float64)
+            df = df.drop(columns=[time_column])
+        else:
+            t = df.index.to_numpy(dtype=np.float64)
+        return cls(time=t, names=tuple(str(c) for c in df.columns), values=df.to_numpy(float))
+
+    def at(self, time: npt.ArrayLike) -> FloatArray:
+        """Values linearly interpolated at ``time`` (OpenSim's ``Storage::getDataAtTime``).
+
+        Raises
+        ------
+        InputError
+            A requested time outside the table's span (beyond a 1e-5 s tolerance).
+        """
+        tq = np.asarray(time, dtype=np.float64).reshape(-1)
+        t = self.time
+        if tq.size and (tq.min() < t[0] - _TIME_TOLERANCE or tq.max() > t[-1] + _TIME_TOLERANCE):
+            raise InputError(
+                f"actuator forces cover {t[0]:g}–{t[-1]:g} s; frames span "
+                f"{tq.min():g}–{tq.max():g} s"
+            )
+        if t.size == 1:
+            return np.repeat(self.values, tq.size, axis=0)
+        idx = np.clip(np.searchsorted(t, tq) - 1, 0, t.size - 2)
+        w = np.clip((tq - t[idx]) / (t[idx + 1] - t[idx]), 0.0, 1.0)[:, None]
+        out: FloatArray = (1 - w) * self.values[idx] + w * self.values[idx + 1]
+        return out
+
+
+def body_weight(model: Any) -> float:
+    """Body weight [N]: total mass of the model's bodies × |gravity|."""
+    m = float(sum(float(b.mass) for b in model.bodies if b.name != model.ground_name))
+    return m * float(np.linalg.norm(np.asarray(model.gravity, dtype=np.float64)))
+
+
+# ======================================================================= specs and results
+@dataclasses.dataclass(frozen=True)
+class ReactionSpec:
+    """One requested reaction: ``joint``, on its ``child`` or ``parent`` body, expressed in
+    ``frame`` (its name as used in column labels)."""
+
+    joint: str
+    on: str
+    on_body: str
+    frame: str
+    frame_label: str
+
+    @property
+    def label_root(self) -> str:
+        """``<joint>_on_<body>_in_<frame>`` (OpenSim's column prefix)."""
+        return f"{self.joint}_on_{self.on_body}_in_{self.frame_label}"
+
+
+@dataclasses.dataclass(frozen=True)
+class JointReactionResult:
+    """Joint reaction loads for every frame.
+
+    Attributes
+    ----------
+    time
+        (n_frames,) [s].
+    specs
+        The reactions computed, in order.
+    force, moment
+        (n_frames, n_reactions, 3) reaction force [N] and moment [N·m] on the body, about the
+        joint-frame origin on that body, expressed in the spec's frame.
+    point
+        (n_frames, n_reactions, 3) that origin, expressed in the spec's frame (relative to its
+        origin) [m].
+    body_weight
+        [N] (for :meth:`in_body_weights`).
+    udot
+        (n_frames, n_coords) the accelerations used [/s²] (``model.coordinate_names`` order).
+    accelerations
+        "forward" or "kinematic".
+    """
+
+    time: FloatArray
+    specs: tuple[ReactionSpec, ...]
+    force: FloatArray
+    moment: FloatArray
+    point: FloatArray
+    body_weight: float
+    udot: FloatArray
+    accelerations: str = "forward"
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """OpenSim's column labels (9 per reaction: fx fy fz mx my mz px py pz)."""
+        out: list[str] = []
+        for s in self.specs:
+            out += [f"{s.label_root}_{c}" for c in ("fx", "fy", "fz", "mx", "my", "mz")]
+            out += [f"{s.label_root}_{c}" for c in ("px", "py", "pz")]
+        return tuple(out)
+
+    @property
+    def data(self) -> FloatArray:
+        """(n_frames, 9·n_reactions) in :attr:`labels` order."""
+        nf, nr = self.force.shape[:2]
+        blocks = np.concatenate([self.force, self.moment, self.point], axis=2)  # (nf, nr, 9)
+        return np.ascontiguousarray(blocks.reshape(nf, 9 * nr))
+
+    def index(self, joint: str, on: str | None = None) -> int:
+        """Index of the first reaction of ``joint`` (optionally on "child"/"parent")."""
+        for i, s in enumerate(self.specs):
+            if s.joint == joint and (on is None or s.on == on):
+                return i
+        raise InputError(
+            f"no reaction of joint {joint!r}{'' if on is None else ' on ' + on}; computed: "
+            + ", ".join(s.label_root for s in self.specs)
+        )
+
+    def resultant(self, joint: str, on: str | None = None) -> FloatArray:
+        """(n_frames,) magnitude of the reaction force of ``joint`` [N]."""
+        return np.asarray(np.linalg.norm(self.force[:, self.index(joint, on)], axis=1))
+
+    def in_body_weights(self, joint: str, on: str | None = None) -> FloatArray:
+        """(n_frames,) magnitude of the reaction force of ``joint`` in body weights [BW]."""
+        return self.resultant(joint, on) / self.body_weight
+
+    def column(self, label: str) -> FloatArray:
+        """One column by OpenSim label."""
+        labels = self.labels
+        if label not in labels:
+            raise InputError(f"no column {label!r}; columns are {', '.join(labels)}")
+        return self.data[:, labels.index(label)]
+
+    def to_dataframe(self, *, body_weights: bool = False) -> Any:  # pandas at the edge
+        """The table as a :class:`pandas.DataFrame` (time index, OpenSim's labels); with
+        ``body_weights`` one extra column ``<root>_resultant_BW`` per reaction."""
+        import pandas as pd
+
+        df = pd.DataFrame(
+            self.data, columns=list(self.labels), index=pd.Index(self.time, name="time")
+        )
+        if body_weights:
+            for i, s in enumerate(self.specs):
+                df[f"{s.label_root}_resultant_BW"] = (
+                    np.linalg.norm(self.force[:, i], axis=1) / self.body_weight
+                )
+        return df
+
+
+# ======================================================================= the analysis
+def _skew_vee(W: Any) -> Any:
+    return ca.vertcat(
+        0.5 * (W[2, 1] - W[1, 2]), 0.5 * (W[0, 2] - W[2, 0]), 0.5 * (W[1, 0] - W[0, 1])
+    )
+
+
+def _unit(v: Any, what: str) -> FloatArray:
+    a = np.asarray(v, dtype=np.float64).reshape(3)
+    n = float(np.linalg.norm(a))
+    if n == 0.0:
+        raise ModelError(f"{what}: zero direction vector")
+    return a / n
+
+
+class JointReactionAnalysis:
+    """OpenSim's JointReaction analysis for a model, vectorized over frames.
+
+    Parameters
+    ----------
+    model
+        A :class:`musclesolve.model.Model`.
+    actuators
+        Extra actuators (e.g. :func:`musclesolve.io.osim.read_force_set` of a reserve file);
+        the model's own ``actuators`` are always included.
+    kinematics
+        A prebuilt :class:`~musclesolve.model.skeleton.Kinematics`.
+
+    Notes
+    -----
+    Supported actuators: CoordinateActuator (a generalized force on its coordinate),
+    PointActuator (force = value·unit(direction) at ``point`` on ``body``), TorqueActuator
+    (torque = value·unit(axis) on ``body_a``, the opposite on ``body_b``), and the model's
+    muscles (straight-line paths).
+    """
+
+    _ACTUATOR_CLASSES = ("CoordinateActuator", "PointActuator", "TorqueActuator")
+
+    def __init__(
+        self, model: Any, actuators: Sequence[Any] = (), kinematics: Any | None = None
+    ) -> None:
+        from musclesolve.model.skeleton import Kinematics
+
+        self.model = model
+        self.kin = kinematics if kinematics is not None else Kinematics(model)
+        self.ground = model.ground_name
+        self.body_names: tuple[str, ...] = tuple(model.body_names)
+        self.coordinate_names: tuple[str, ...] = tuple(model.coordinate_names)
+        self.n = len(self.coordinate_names)
+        acts = list(getattr(model, "actuators", ())) + list(actuators)
+        names = [a.name for a in acts]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise InputError(f"actuators defined twice: {', '.join(dup)}")
+        muscle_names = set(model.muscle_names)
+        clash = [n for n in names if n in muscle_names]
+        if clash:
+            raise InputError(f"actuators named like muscles: {', '.join(clash)}")
+        for a in acts:
+            if a.class_name not in self._ACTUATOR_CLASSES:
+                raise ModelError(
+                    f"actuator {a.name!r} ({a.class_name}) is not supported; supported: "
+                    + ", ".join(self._ACTUATOR_CLASSES)
+                )
+        self.actuators = tuple(acts)
+        self._bidx = {b: i for i, b in enumerate(self.body_names)}
+        self._mass = np.array([float(b.mass) for b in model.bodies])
+        self._com = np.array([np.asarray(b.mass_center, dtype=np.float64) for b in model.bodies])
+        self._inertia = np.array([np.asarray(b.inertia, dtype=np.float64) for b in model.bodies])
+        self._gravity = np.asarray(model.gravity, dtype=np.float64).reshape(3)
+        self._joints = {j.name: j for j in model.joints}
+        self._children: dict[str, list[str]] = {}
+        for j in model.joints:
+            self._children.setdefault(j.parent, []).append(j.child)
+        self._body_fn = self._build_body_function()
+        self._geo_cache: dict[tuple[str, ...], tuple[Any, Any]] = {}
+
+    # ------------------------------------------------------------------ symbolic kinematics
+    def _build_body_function(self) -> ca.Function:
+        """q, u → per body: R (9), origin p, J_o (3·n), J_ω (3·n), ω, J̇_o·u, J̇_ω·u."""
+        q = ca.SX.sym("q", self.n)
+        u = ca.SX.sym("u", self.n)
+        tr = self.kin.symbolic(q)
+        outs = []
+        for b in self.body_names:
+            R, p = tr[b]
+            Rdot = ca.reshape(ca.jtimes(ca.reshape(R, 9, 1), q, u), 3, 3)
+            w = _skew_vee(ca.mtimes(Rdot, R.T))
+            Jw = ca.jacobian(w, u)
+            Jo = ca.jacobian(p, q)
+            ao = ca.jtimes(ca.mtimes(Jo, u), q, u)
+            al = ca.jtimes(w, q, u)
+            outs.append(
+                ca.vertcat(
+                    ca.reshape(R, 9, 1),
+                    p,
+                    ca.reshape(Jo, 3 * self.n, 1),
+                    ca.reshape(Jw, 3 * self.n, 1),
+                    w,
+                    ao,
+                    al,
+                )
+            )
+        return ca.Function("body_kinematics", [q, u], [ca.horzcat(*outs)])
+
+    def _body_kinematics(self, q: FloatArray, u: FloatArray) -> dict[str, FloatArray]:
+        nf, n, nb = q.shape[0], self.n, len(self.body_names)
+        out = np.asarray(self._body_fn.map(nf)(q.T, u.T))  # (rows, nb·nf)
+        rows = out.shape[0]
+        a = out.reshape(rows, nf, nb).transpose(1, 2, 0)  # (nf, nb, rows)
+        k = 0
+
+        def take(m: int) -> FloatArray:
+            nonlocal k
+            v = a[:, :, k : k + m]
+            k += m
+            return v
+
+        R = take(9).reshape(nf, nb, 3, 3).transpose(0, 1, 3, 2)  # column-major reshape
+        p = take(3)
+        Jo = take(3 * n).reshape(nf, nb, n, 3).transpose(0, 1, 3, 2)
+        Jw = take(3 * n).reshape(nf, nb, n, 3).transpose(0, 1, 3, 2)
+        w = take(3)
+        ao = take(3)
+        al = take(3)
+        return {"R": R, "p": p, "Jo": Jo, "Jw": Jw, "w": w, "ao": ao, "al": al}
+
+    def _geometry(self, muscles: tuple[str, ...]) -> tuple[Any, Any]:
+        """(PathForces, ∂L/∂q function) for the muscles of a force table."""
+        if muscles not in self._geo_cache:
+            from musclesolve.model.path_forces import PathForces
+            from musclesolve.model.paths import PathGeometry
+
+            pf = PathForces(self.model, self.kin, muscles=muscles)
+            geo = PathGeometry(self.model, self.kin, muscles=muscles)
+            qs = ca.MX.sym("q", self.n)
+            dL = ca.Function("dL_dq", [qs], [ca.jacobian(geo.length_function(qs), qs)])
+            self._geo_cache[muscles] = (pf, dL)
+        return self._geo_cache[muscles]
+
+    # ------------------------------------------------------------------ helpers
+    def _check(self, x: npt.ArrayLike, name: str, nf: int | None = None) -> FloatArray:
+        a = np.asarray(x, dtype=np.float64)
+        if a.ndim == 1:
+            a = a[None, :]
+        if a.ndim != 2 or a.shape[1] != self.n or (nf is not None and a.shape[0] != nf):
+            rows = "n_frames" if nf is None else str(nf)
+            raise InputError(
+                f"{name} must have shape ({rows}, {self.n}) with columns "
+                f"{list(self.coordinate_names)}; got {a.shape}"
+            )
+        if not np.all(np.isfinite(a)):
+            i, j = np.argwhere(~np.isfinite(a))[0]
+            raise InputError(
+                f"{name}: non-finite value at frame {i}, coordinate {self.coordinate_names[j]!r}"
+            )
+        return a
+
+    def _frame_pose(self, name: str, bk: Mapping[str, FloatArray], what: str) -> tuple[Any, Any]:
+        if name == self.ground:
+            return np.eye(3), np.zeros(3)
+        if name not in self._bidx:
+            raise InputError(
+                f"{what}: {name!r} is not a body of model {self.model.name!r}; bodies are "
+                f"{', '.join(self.body_names)} (or {self.ground!r})"
+            )
+        b = self._bidx[name]
+        return bk["R"][:, b], bk["p"][:, b]
+
+    def resolve(
+        self,
+        joints: str | Sequence[str] = "all",
+        on: str | Sequence[str] = "child",
+        in_frame: str | Sequence[str] = "ground",
+    ) -> tuple[ReactionSpec, ...]:
+        """The reactions requested, with OpenSim's rules for ``joint_names``,
+        ``apply_on_bodies`` and ``express_in_frame`` (one entry applies to every joint).
+
+        Frames: the ground, a body name, ``child``/``parent`` (the joint's child/parent body),
+        or a joint frame ``<joint>/<body>_offset`` (OpenSim 4's offset frame of a 3.x joint).
+
+        Raises
+        ------
+        InputError
+            An unknown joint, an ``on`` that is not child/parent, an unknown frame, or lists of
+            the wrong length.
+        """
+        jl = [joints] if isinstance(joints, str) else list(joints)
+        if len(jl) == 1 and jl[0].lower() == "all":
+            jl = [j.name for j in self.model.joints]
+        if not jl:
+            raise InputError("no joints requested")
+        unknown = [j for j in jl if j not in self._joints]
+        if unknown:
+            raise InputError(
+                f"joint(s) {', '.join(map(repr, unknown))} not in model {self.model.name!r}; "
+                f"joints are {', '.join(self._joints)}"
+            )
+        ol = [on] if isinstance(on, str) else list(on)
+        fl = [in_frame] if isinstance(in_frame, str) else list(in_frame)
+        for what, lst in (("apply_on_bodies", ol), ("express_in_frame", fl)):
+            if len(lst) not in (1, len(jl)):
+                raise InputError(
+                    f"{what} has {len(lst)} entries; give 1 or one per joint ({len(jl)})"
+                )
+        specs = []
+        for i, jn in enumerate(jl):
+            j = self._joints[jn]
+            o = (ol[i] if len(ol) > 1 else ol[0]).strip().lower()
+            if o not in ("child", "parent"):
+                raise InputError(
+                    f"joint {jn!r}: apply_on_bodies entry {o!r} is not 'child' or 'parent'"
+                )
+            on_body = j.child if o == "child" else j.parent
+            fr = (fl[i] if len(fl) > 1 else fl[0]).strip()
+            frame, label = self._resolve_frame(j, fr)
+            specs.append(ReactionSpec(jn, o, on_body, frame, label))
+        return tuple(specs)
+
+    def _resolve_frame(self, joint: Any, name: str) -> tuple[str, str]:
+        """(internal frame key, label): key is a body/ground name or '<joint>/child|parent'."""
+        if name == self.ground or name.lower() == "ground" or name in self._bidx:
+            return (self.ground if name.lower() == "ground" else name), name
+        low = name.lower()
+        if low == "child":
+            return joint.child, joint.child
+        if low == "parent":
+            return joint.parent, joint.parent
+        if "/" in name:
+            jn, fn = name.rsplit("/", 1)
+            jn = jn.strip("/")
+            if jn in self._joints:
+                jj = self._joints[jn]
+                if fn in (f"{jj.child}_offset", "child_offset", "child_frame"):
+                    return f"{jn}/child", fn
+                if fn in (f"{jj.parent}_offset", "parent_offset", "parent_frame"):
+                    return f"{jn}/parent", fn
+        raise InputError(
+            f"joint {joint.name!r}: express_in_frame {name!r} is not a frame of model "
+            f"{self.model.name!r}; use {self.ground!r}, a body ({', '.join(self.body_names)}), "
+            "'child', 'parent' or '<joint>/<body>_offset'"
+        )
+
+    def _frame(
+        self, key: str, bk: Mapping[str, FloatArray], nf: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """(R (nf,3,3), origin (nf,3)) of a frame key in ground."""
+        if "/" in key:
+            jn, side = key.split("/")
+            j = self._joints[jn]
+            body, off = (
+                (j.child, j.child_offset) if side == "child" else (j.parent, j.parent_offset)
+            )
+            Rb, pb = self._frame_pose(body, bk, "frame")
+            Rb = np.broadcast_to(Rb, (nf, 3, 3))
+            pb = np.broadcast_to(pb, (nf, 3))
+            R = Rb @ np.asarray(off.R, dtype=np.float64)
+            p = pb + Rb @ np.asarray(off.p, dtype=np.float64)
+            return R, p
+        R0, p0 = self._frame_pose(key, bk, "frame")
+        return np.broadcast_to(R0, (nf, 3, 3)), np.broadcast_to(p0, (nf, 3))
+
+    def _subtree(self, body: str) -> list[int]:
+        out, stack = [], [body]
+        while stack:
+            b = stack.pop()
+            out.append(self._bidx[b])
+            stack.extend(self._children.get(b, []))
+        return out
+
+    # ------------------------------------------------------------------ loads
+    def _body_loads(
+        self,
+        forces: Mapping[str, FloatArray],
+        external_loads: Sequence[Any],
+        bk: Mapping[str, FloatArray],
+        nf: int,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Applied body wrenches (force, moment about the ground origin; ground frame) and
+        generalized forces of coordinate actuators, from actuators and external loads."""
+        nb = len(self.body_names)
+        F = np.zeros((nf, nb, 3))
+        M = np.zeros((nf, nb, 3))
+        Q = np.zeros((nf, self.n))
+
+        def add(body: str, f: FloatArray, p: FloatArray | None, t: FloatArray | None) -> None:
+            if body == self.ground:
+                return
+            b = self._bidx[body]
+            F[:, b] += f
+            M[:, b] += (0.0 if p is None else np.cross(p, f)) + (0.0 if t is None else t)
+
+        for a in self.actuators:
+            v = forces[a.name]
+            what = f"actuator {a.name!r}"
+            if a.class_name == "CoordinateActuator":
+                if a.coordinate not in self.coordinate_names:
+                    raise ModelError(f"{what}: unknown coordinate {a.coordinate!r}")
+                Q[:, self.coordinate_names.index(a.coordinate)] += v
+            elif a.class_name == "PointActuator":
+                Rb, pb = self._frame_pose(str(a.body), bk, what)
+                d = _unit(a.direction, what)
+                f = v[:, None] * (d if a.force_is_global else np.einsum("nij,j->ni", Rb, d))
+                pt = np.asarray(a.point if a.point is not None else np.zeros(3), dtype=float)
+                P = np.broadcast_to(pt, (nf, 3)) if a.point_is_global else pb + Rb @ pt
+                add(str(a.body), f, P, None)
+            else:  # TorqueActuator
+                Ra, _ = self._frame_pose(str(a.body_a), bk, what)
+                ax = _unit(a.axis, what)
+                t = v[:, None] * (ax if a.torque_is_global else np.einsum("nij,j->ni", Ra, ax))
+                add(str(a.body_a), np.zeros((nf, 3)), None, t)
+                if a.body_b:
+                    self._frame_pose(str(a.body_b), bk, what)
+                    add(str(a.body_b), np.zeros((nf, 3)), None, -t)
+        for ld in external_loads:
+            what = f"external load {getattr(ld, 'name', '') or ld.body!r}"
+            if ld.body != self.ground:
+                self._frame_pose(ld.body, bk, what)
+            Rf, _ = self._frame_pose(ld.force_frame, bk, what)
+            Rf = np.broadcast_to(Rf, (nf, 3, 3))
+            zero = np.zeros((nf, 3))
+            f = zero if ld.force is None else np.einsum("nij,nj->ni", Rf, self._arr(ld.force, nf))
+            tq: FloatArray | None = None
+            if ld.torque is not None:
+                tq = np.einsum("nij,nj->ni", Rf, self._arr(ld.torque, nf))
+            if ld.point is None:
+                if ld.body == self.ground:
+                    P = zero
+                else:
+                    P = bk["p"][:, self._bidx[ld.body]]
+            else:
+                Rp, pp = self._frame_pose(ld.point_frame, bk, what)
+                P = np.einsum("...ij,nj->ni", Rp, self._arr(ld.point, nf)) + pp
+            add(ld.body, f, P, tq)
+        return F, M, Q
+
+    @staticmethod
+    def _arr(x: Any, nf: int) -> FloatArray:
+        a = np.asarray(x, dtype=np.float64)
+        if a.shape != (nf, 3):
+            raise InputError(f"external load array has shape {a.shape}, expected ({nf}, 3)")
+        return a
+
+    # ------------------------------------------------------------------ main
+    def compute(
+        self,
+        q: npt.ArrayLike,
+        u: npt.ArrayLike,
+        forces: ActuatorForces,
+        *,
+        time: npt.ArrayLike | None = None,
+        udot: npt.ArrayLike | None = None,
+        external_loads: Sequence[Any] = (),
+        joints: str | Sequence[str] = "all",
+        on: str | Sequence[str] = "child",
+        in_frame: str | Sequence[str] = "ground",
+        accelerations: str = "forward",
+    ) -> JointReactionResult:
+        """Joint reactions at every frame.
+
+        Parameters
+        ----------
+        q, u
+            (n_frames, n_coords) coordinates [rad, m] and speeds, ``model.coordinate_names``
+            order.
+        forces
+            The actuator forces (muscles and the actuators); every muscle and actuator of the
+            model must have a column; columns for anything else raise. Interpolated linearly at
+            ``time``.
+        time
+            (n_frames,) [s]; None: the force table's own rows must be the frames.
+        udot
+            (n_frames, n_coords) accelerations; required with ``accelerations="kinematic"``.
+        external_loads
+            :class:`musclesolve.model.dynamics.BodyLoad` objects, each (n_frames, 3) arrays.
+        joints, on, in_frame
+            As :meth:`resolve`.
+        accelerations
+            "forward" (OpenSim's: u̇ from the forces by forward dynamics) or "kinematic".
+
+        Raises
+        ------
+        InputError
+            Bad shapes, unknown joints/frames, force columns for muscles or actuators the model
+            lacks, muscles or actuators without a force column.
+        ModelError
+            Forward dynamics of a model with coordinate couplers (use "kinematic").
+        """
+        specs = self.resolve(joints, on, in_frame)
+        qa = self._check(q, "q")
+        nf = qa.shape[0]
+        ua = self._check(u, "u", nf)
+        if accelerations not in ("forward", "kinematic"):
+            raise InputError(
+                f"accelerations must be 'forward' or 'kinematic', not {accelerations!r}"
+            )
+        if time is None:
+            if forces.time.size != nf:
+                raise InputError(
+                    f"no time given and the force table has {forces.time.size} rows for {nf} frames"
+                )
+            t = forces.time.copy()
+        else:
+            t = np.asarray(time, dtype=np.float64).reshape(-1)
+            if t.size != nf:
+                raise InputError(f"time has {t.size} entries for {nf} frames")
+        muscles = tuple(self.model.muscle_names)
+        known = set(muscles) | {a.name for a in self.actuators}
+        extra = [n for n in forces.names if n not in known]
+        if extra:
+            raise InputError(
+                f"forces given for {', '.join(map(repr, extra))}, which model "
+                f"{self.model.name!r} has neither as a muscle nor as an actuator"
+            )
+        missing = [
+            n for n in (*muscles, *(a.name for a in self.actuators)) if n not in forces.names
+        ]
+        if missing:
+            raise InputError(
+                f"the force table has no column for {', '.join(map(repr, missing))} "
+                f"(muscles/actuators of model {self.model.name!r})"
+            )
+        vals = forces.at(t)
+        fmap = {n: vals[:, i] for i, n in enumerate(forces.names)}
+        tension = np.stack([fmap[m] for m in muscles], axis=1) if muscles else np.zeros((nf, 0))
+
+        bk = self._body_kinematics(qa, ua)
+        F_app, M_app, Q_act = self._body_loads(fmap, external_loads, bk, nf)
+        # generalized forces of the non-muscle body loads (moment about each body's origin)
+        Q_loads = np.einsum("nbki,nbk->ni", bk["Jo"], F_app) + np.einsum(
+            "nbki,nbk->ni", bk["Jw"], M_app - np.cross(bk["p"], F_app)
+        )
+        Q_mus = np.zeros((nf, self.n))
+        if muscles:
+            pf, dL = self._geometry(muscles)
+            w = pf.body_wrenches(qa, tension)
+            F_app += w.force
+            M_app += w.moment
+            J = np.asarray(dL.map(nf)(qa.T)).reshape(len(muscles), nf, self.n).transpose(1, 0, 2)
+            Q_mus = -np.einsum("nmi,nm->ni", J, tension)
+
+        # inertial quantities
+        R, p, Jo, Jw = bk["R"], bk["p"], bk["Jo"], bk["Jw"]
+        w_, ao, al = bk["w"], bk["ao"], bk["al"]
+        m = self._mass
+        rc = np.einsum("nbij,bj->nbi", R, self._com)  # COM offset from origin, ground
+        Jc = Jo - np.einsum("nbij,nbjk->nbik", _skew(rc), Jw)
+        Ig = np.einsum("nbij,bjk,nblk->nbil", R, self._inertia, R)
+        cor = np.cross(w_, np.cross(w_, rc))
+        ac_bias = ao + np.cross(al, rc) + cor
+        if accelerations == "forward":
+            if self.model.couplers:
+                raise ModelError(
+                    f"model {self.model.name!r} has coordinate couplers "
+                    f"({', '.join(c.name for c in self.model.couplers)}); forward dynamics with "
+                    "constraints is not implemented: use accelerations='kinematic'"
+                )
+            Mm = np.einsum("b,nbki,nbkj->nij", m, Jc, Jc) + np.einsum(
+                "nbki,nbkl,nblj->nij", Jw, Ig, Jw
+            )
+            Iw = np.einsum("nbij,nbj->nbi", Ig, w_)
+            h = np.einsum("nbki,nbk->ni", Jc, m[None, :, None] * (ac_bias - self._gravity))
+            h += np.einsum(
+                "nbki,nbk->ni", Jw, np.einsum("nbij,nbj->nbi", Ig, al) + np.cross(w_, Iw)
+            )
+            # muscles: T·(−∂L/∂q), which includes the moving-path-point (mobility) terms
+            rhs = Q_loads + Q_mus + Q_act - h
+            locked = [i for i, c in enumerate(self.model.coordinates) if c.locked]
+            free = [i for i in range(self.n) if i not in locked]
+            ud = np.zeros((nf, self.n))
+            if free:
+                Mf = Mm[:, free][:, :, free]
+                ud[:, free] = np.linalg.solve(Mf, rhs[:, free, None])[:, :, 0]
+        else:
+            if udot is None:
+                raise InputError("accelerations='kinematic' needs udot")
+            ud = self._check(udot, "udot", nf)
+        alpha = np.einsum("nbij,nj->nbi", Jw, ud) + al
+        a_c = np.einsum("nbij,nj->nbi", Jc, ud) + ac_bias
+        c = p + rc
+        F_in = m[None, :, None] * (a_c - self._gravity)
+        M_in = (
+            np.cross(c, F_in)
+            + np.einsum("nbij,nbj->nbi", Ig, alpha)
+            + np.cross(w_, np.einsum("nbij,nbj->nbi", Ig, w_))
+        )
+        F_res = F_in - F_app
+        M_res = M_in - M_app  # about the ground origin
+
+        nr = len(specs)
+        force = np.empty((nf, nr, 3))
+        moment = np.empty((nf, nr, 3))
+        point = np.empty((nf, nr, 3))
+        sub_cache: dict[str, tuple[FloatArray, FloatArray]] = {}
+        for i, s in enumerate(specs):
+            j = self._joints[s.joint]
+            if j.child not in sub_cache:
+                idx = self._subtree(j.child)
+                sub_cache[j.child] = (F_res[:, idx].sum(axis=1), M_res[:, idx].sum(axis=1))
+            Fs, Ms = sub_cache[j.child]
+            _, O = self._frame(f"{s.joint}/child", bk, nf)
+            Fj = Fs
+            Mj = Ms - np.cross(O, Fs)
+            if s.on == "parent":
+                _, OF = self._frame(f"{s.joint}/parent", bk, nf)
+                Mj = -Mj - np.cross(O - OF, Fj)
+                Fj = -Fj
+                O = OF
+            Rx, px = self._frame(s.frame, bk, nf)
+            force[:, i] = np.einsum("nji,nj->ni", Rx, Fj)
+            moment[:, i] = np.einsum("nji,nj->ni", Rx, Mj)
+            point[:, i] = np.einsum("nji,nj->ni", Rx, O - px)
+        return JointReactionResult(
+            time=t,
+            specs=specs,
+            force=force,
+            moment=moment,
+            point=point,
+            body_weight=body_weight(self.model),
+            udot=ud,
+            accelerations=accelerations,
+        )
+
+
+def _skew(v: FloatArray) -> FloatArray:
+    """[v]× for (..., 3) → (..., 3, 3)."""
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack(
+        [np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2
+    )
+
+
+def joint_reactions(
+    model: Any,
+    q: npt.ArrayLike,
+    u: npt.ArrayLike,
+    forces: ActuatorForces,
+    *,
+    actuators: Sequence[Any] = (),
+    **kwargs: Any,
+) -> JointReactionResult:
+    """Shortcut: ``JointReactionAnalysis(model, actuators).compute(q, u, forces, **kwargs)``."""
+    return JointReactionAnalysis(model, actuators).compute(q, u, forces, **kwargs)
+
+
+# ======================================================================= OpenSim setup files
+def run_joint_reaction_setup(
+    path: str | os.PathLike[str],
+    *,
+    forces: ActuatorForces | str | os.PathLike[str] | None = None,
+    model: Any | None = None,
+    accelerations: str = "forward",
+) -> JointReactionResult:
+    """Run an OpenSim AnalyzeTool setup with a JointReaction analysis.
+
+    q and u as the AnalyzeTool gives them: from ``states_file`` (its coordinate and
+    ``<coord>_u`` columns), else from ``coordinates_file`` processed as OpenSim's AnalyzeTool
+    (:func:`musclesolve.signal.opensim.analyze_tool_coordinates`, the setup's low-pass
+    cut-off). Forces from ``forces`` (overrides the setup's ``forces_file``); ExternalForce
+    columns of a force file are dropped and the setup's external loads applied instead.
+    The results are those of the analysis's ``start_time``–``end_time``.
+
+    Raises
+    ------
+    InputError
+        As :func:`musclesolve.io.joint_reaction.read_joint_reaction_setup` and
+        :meth:`JointReactionAnalysis.compute`; a muscle model without a forces file (OpenSim
+        would compute muscle forces from the states; not supported).
+    """
+    from musclesolve.io.joint_reaction import read_joint_reaction_setup
+    from musclesolve.io.osim import read_force_set, read_osim
+    from musclesolve.io.storage import read_storage
+
+    setup = read_joint_reaction_setup(path)
+    mdl = model if model is not None else read_osim(setup.model_file)
+    acts: list[Any] = []
+    for f in setup.force_set_files:
+        acts.extend(read_force_set(f))
+    ana = JointReactionAnalysis(mdl, acts)
+    names = tuple(mdl.coordinate_names)
+    t0, t1 = setup.time_range
+    if setup.states_file is not None:
+        st = read_storage(setup.states_file)
+        rot = {c.name for c in mdl.coordinates if c.motion_type == "rotational"}
+        deg = st.in_degrees
+        q = st.columns(names)
+        u = st.columns([f"{c}_u" for c in names])
+        if deg:
+            k = [i for i, c in enumerate(names) if c in rot]
+            q[:, k] = np.deg2rad(q[:, k])
+            u[:, k] = np.deg2rad(u[:, k])
+        keep = (st.time >= t0 - 1e-9) & (st.time <= t1 + 1e-9)
+        t, q, u = st.time[keep], q[keep], u[keep]
+    elif setup.coordinates_file is not None:
+        from musclesolve.signal.opensim import analyze_tool_coordinates
+
+        st = read_storage(setup.coordinates_file)
+        rot = {c.name for c in mdl.coordinates if c.motion_type == "rotational"}
+        kin = analyze_tool_coordinates(
+            st.time,
+            st.columns(names),
+            names,
+            lowpass_cutoff=setup.lowpass_cutoff,
+            in_degrees=st.in_degrees,
+            rotational=rot,
+            time_range=(t0, t1),
+        )
+        t, q, u = kin.time, kin.q, kin.u
+    else:
+        raise InputError(f"{setup.path}: neither a states_file nor a coordinates_file is given")
+    if setup.step_interval > 1 and t.size > 2:
+        # AnalyzeTool: begin() records the first row, step(i) every i % interval == 0, end()
+        # the last row.
+        rows = np.unique(np.r_[np.arange(0, t.size, setup.step_interval), t.size - 1])
+        t, q, u = t[rows], q[rows], u[rows]
+    if forces is None:
+        if setup.forces_file is not None:
+            fz = ActuatorForces.from_storage(setup.forces_file)
+        elif mdl.muscles:
+            raise InputError(
+                f"{setup.path}: no forces_file; muscle forces from the states are not supported"
+            )
+        else:
+            names_a = tuple(a.name for a in ana.actuators)
+            fz = ActuatorForces(
+                time=np.array([t[0], t[-1]]) if t.size > 1 else t,
+                names=names_a,
+                values=np.zeros((2 if t.size > 1 else 1, len(names_a))),
+            )
+    elif isinstance(forces, ActuatorForces):
+        fz = forces
+    else:
+        fz = ActuatorForces.from_storage(forces)
+    loads = []
+    if setup.external_loads_file is not None:
+        loads = _external_body_loads(setup.external_loads_file, t, mdl)
+    return ana.compute(
+        q,
+        u,
+        fz,
+        time=t,
+        external_loads=loads,
+        joints=setup.joint_names,
+        on=setup.apply_on_bodies,
+        in_frame=setup.express_in_frame,
+        accelerations=accelerations,
+        udot=None,
+    )
+
+
+def _external_body_loads(
+    path: str | os.PathLike[str] | Path, time: FloatArray, model: Any
+) -> list[Any]:
+    """The loads of an ExternalLoads .xml sampled at ``time``, as BodyLoads."""
+    from musclesolve.io.external_loads import read_external_loads, sample_external_loads
+    from musclesolve.model.dynamics import BodyLoad
+
+    el = read_external_loads(path)
+    out = []
+    for s in sample_external_loads(
+        el, time, body_names=model.body_names, ground_name=model.ground_name
+    ):
+        out.append(
+            BodyLoad(
+                body=s.spec.applied_to_body,
+                force=s.force,
+                point=s.point,
+                torque=s.torque,
+                force_frame=s.spec.force_expressed_in_body,
+                point_frame=s.spec.point_expressed_in_body,
+                name=s.spec.name,
+            )
+        )
+    return out
+
+
+# ======================================================================= 2D link segments
+def muscle_force_vectors_2d(
+    tension: npt.ArrayLike, insertion: npt.ArrayLike, origin: npt.ArrayLike
+) -> FloatArray:
+    """Force vectors of muscles acting on the distal segment, in the plane.
+
+    A muscle with tension T inserted at I on the distal segment and running towards its
+    proximal attachment (or its effective origin / via point) O pulls the distal segment with
+    F = T · (O − I)/|O − I|.
+
+    Parameters
+    ----------
+    tension
+        (n_frames, n_muscles) [N], ≥ 0.
+    insertion, origin
+        (n_frames, n_muscles, 2) [m], any common 2D frame (x anterior, y up).
+
+    Returns
+    -------
+    (n_frames, n_muscles, 2) [N].
+    """
+    T = np.asarray(tension, dtype=np.float64)
+    ins = np.asarray(insertion, dtype=np.float64)
+    org = np.asarray(origin, dtype=np.float64)
+    if T.ndim != 2 or ins.shape != (*T.shape, 2) or org.shape != ins.shape:
+        raise InputError(
+            f"muscle_force_vectors_2d: tension (n_frames, n_muscles) and points (n_frames, "
+            f"n_muscles, 2) expected; got {T.shape}, {ins.shape}, {org.shape}"
+        )
+    d = org - ins
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    if np.any(n == 0):
+        i, k, _ = np.argwhere(np.broadcast_to(n == 0, d.shape))[0]
+        raise InputError(f"muscle {k}: origin and insertion coincide at frame {i}")
+    out: FloatArray = T[..., None] * d / n
+    return out
+
+
+def contact_force_2d(joint_force: npt.ArrayLike, muscle_forces: npt.ArrayLike) -> FloatArray:
+    """Bone-on-bone contact force on the distal segment: F_c = F_joint − Σ_m F_m.
+
+    Parameters
+    ----------
+    joint_force
+        (n_frames, 2) net joint (reaction) force on the distal segment from the link-segment
+        inverse dynamics [N] (:class:`musclesolve.linkseg.JointLoad.force`).
+    muscle_forces
+        (n_frames, n_muscles, 2) forces of the muscles crossing the joint on the distal
+        segment [N] (:func:`muscle_force_vectors_2d`).
+
+    Returns
+    -------
+    (n_frames, 2) [N]: the force the proximal bone's joint surface exerts on the distal one.
+    """
+    Fj = np.asarray(joint_force, dtype=np.float64)
+    Fm = np.asarray(muscle_forces, dtype=np.float64)
+    if Fj.ndim != 2 or Fj.shape[1] != 2:
+        raise InputError(f"joint_force: expected (n_frames, 2), got {Fj.shape}")
+    if Fm.ndim != 3 or Fm.shape[0] != Fj.shape[0] or Fm.shape[2] != 2:
+        raise InputError(f"muscle_forces: expected ({Fj.shape[0]}, n_muscles, 2), got {Fm.shape}")
+    out: FloatArray = Fj - Fm.sum(axis=1)
+    return out
+
+
+def leg2d_contact_forces(
+    result: Any, muscle_forces: Mapping[str, npt.ArrayLike]
+) -> dict[str, FloatArray]:
+    """Contact forces at hip, knee and ankle of a :class:`musclesolve.leg2d.Leg2DResult`.
+
+    Parameters
+    ----------
+    result
+        The 2D leg's inverse dynamics (``result.force``: (n_frames, 3, 2) joint forces on the
+        distal segment, joints ``hip, knee, ankle``).
+    muscle_forces
+        Joint name → (n_frames, n_muscles, 2) forces on the distal segment of the muscles
+        crossing it [N]; a joint left out has no muscles (contact = joint force).
+
+    Returns
+    -------
+    Joint name → (n_frames, 2) contact force on the distal segment [N].
+    """
+    from musclesolve.leg2d import JOINTS
+
+    unknown = [k for k in muscle_forces if k not in JOINTS]
+    if unknown:
+        raise InputError(f"joints {unknown} are not 2D-leg joints {JOINTS}")
+    F = np.asarray(result.force, dtype=np.float64)
+    out = {}
+    for j, name in enumerate(JOINTS):
+        fm = muscle_forces.get(name)
+        if fm is None:
+            out[name] = F[:, j].copy()
+        else:
+            out[name] = contact_force_2d(F[:, j], fm)
+    return out
+
+
+# ======================================================================= figures
+def plot_joint_reactions(
+    result: JointReactionResult, directory: str | os.PathLike[str], *, prefix: str = ""
+) -> list[Path]:
+    """One PNG per reaction: force components and resultant [N, and BW on the right axis].
+
+    Returns the paths written (``<prefix><joint>_on_<body>_in_<frame>.png``).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    out = []
+    for i, s in enumerate(result.specs):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for k, c in enumerate("xyz"):
+            ax.plot(result.time, result.force[:, i, k], label=f"F{c}")
+        res = np.linalg.norm(result.force[:, i], axis=1)
+        ax.plot(result.time, res, "k", lw=2, label="|F|")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(f"force on {s.on_body}, in {s.frame_label} [N]")
+        ax.set_title(f"{s.joint} reaction on {s.on_body}")
+        ax.legend(loc="upper right", fontsize=8)
+        bw = float(result.body_weight)
+        if bw > 0:
+
+            def to_bw(x: Any, bw: float = bw) -> Any:
+                return np.asarray(x) / bw
+
+            def from_bw(x: Any, bw: float = bw) -> Any:
+                return np.asarray(x) * bw
+
+            sec = ax.secondary_yaxis("right", functions=(to_bw, from_bw))
+            sec.set_ylabel("[BW]")
+        fig.tight_layout()
+        p = d / f"{prefix}{s.label_root}.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        out.append(p)
+    return out

@@ -1,0 +1,251 @@
+"""The forces a muscle applies to the bodies its path crosses, for every frame.
+
+OpenSim's ``GeometryPath::addInEquivalentForces`` (opensim-core, Simulation/Model/GeometryPath.cpp):
+along the current path (the active points in order), each segment from point P_i to the next
+active point P_j pulls both of its ends towards each other with the path tension T,
+
+    F_i = +T·e_ij   on the body of P_i, at P_i,       e_ij = (P_j − P_i) / |P_j − P_i|
+    F_j = −T·e_ij   on the body of P_j, at P_j.
+
+Consecutive points on one body give two equal and opposite forces along one line, which cancel
+exactly (no net force or moment), so every segment can be applied. A ``MovingPathPoint`` also
+does work through its motion relative to its body; OpenSim adds that as a generalized (mobility)
+force. It is not a body force and so is not part of :meth:`PathForces.body_wrenches`; the total
+generalized force of a muscle, moving points included, is T·r with r = −∂L/∂q (the moment arm,
+:class:`musclesolve.model.paths.PathGeometry`).
+
+Wrapped paths (a ``PathWrap``) raise :class:`~musclesolve.errors.ModelError` for now: their
+tangent points sit on the wrap object's body and need the wrapping module's tangent points.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from musclesolve.errors import InputError, ModelError
+from musclesolve.model.paths import CONDITIONAL_TOLERANCE, ConditionalPathPoint, MovingPathPoint
+
+if TYPE_CHECKING:  # pragma: no cover
+    from musclesolve.model import Model
+    from musclesolve.model.skeleton import Kinematics
+
+__all__ = ["BodyWrenches", "PathForces"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BodyWrenches:
+    """Resultant forces and moments on every body, per frame.
+
+    Attributes
+    ----------
+    body_names
+        The model's bodies (``model.body_names`` order; ground is not included).
+    force
+        (n_frames, n_bodies, 3) resultant force on each body, in ground [N].
+    moment
+        (n_frames, n_bodies, 3) resultant moment about the ground origin, in ground [N·m].
+    """
+
+    body_names: tuple[str, ...]
+    force: FloatArray
+    moment: FloatArray
+
+
+@dataclass(frozen=True)
+class _MusclePoints:
+    name: str
+    bodies: tuple[int, ...]  # body index per point, −1 = ground
+    points: tuple[Any, ...]
+
+
+class PathForces:
+    """Point forces of muscle paths on the bodies (straight-line paths).
+
+    Parameters
+    ----------
+    model
+        The model.
+    kinematics
+        Its :class:`~musclesolve.model.skeleton.Kinematics` (built when omitted).
+    muscles
+        Names of the muscles, in the order of the tension columns (default: all, model order).
+
+    Raises
+    ------
+    InputError
+        A muscle name the model does not have.
+    ModelError
+        A path with wrapping, or a path point on an unknown body.
+    """
+
+    def __init__(
+        self,
+        model: Model,
+        kinematics: Kinematics | None = None,
+        *,
+        muscles: Sequence[str] | None = None,
+    ) -> None:
+        from musclesolve.model.skeleton import Kinematics
+
+        self.model = model
+        self.kinematics = kinematics if kinematics is not None else Kinematics(model)
+        by_name = {m.name: m for m in model.muscles}
+        names = tuple(by_name) if muscles is None else tuple(muscles)
+        missing = [m for m in names if m not in by_name]
+        if missing:
+            raise InputError(
+                f"muscles {', '.join(missing)} are not in model {model.name!r}; it has "
+                f"{', '.join(by_name) or 'no muscles'}"
+            )
+        self.muscle_names = names
+        self.body_names = tuple(model.body_names)
+        bidx = {b: i for i, b in enumerate(self.body_names)}
+        bidx[model.ground_name] = -1
+        wrapped = [n for n in names if by_name[n].path.wraps]
+        if wrapped:
+            raise ModelError(
+                f"model {model.name!r}: path forces of wrapped paths are not computed yet: "
+                + "; ".join(
+                    f"{n} (wrap objects: {', '.join(w.wrap_object for w in by_name[n].path.wraps)})"
+                    for n in wrapped
+                )
+                + ". Supported: straight-line paths (fixed, conditional and moving path points)"
+            )
+        self._muscles: list[_MusclePoints] = []
+        for n in names:
+            pts = by_name[n].path.points
+            if len(pts) < 2:
+                raise ModelError(f"muscle {n!r}: a path needs ≥ 2 points, has {len(pts)}")
+            bodies = []
+            for p in pts:
+                if p.body not in bidx:
+                    raise ModelError(
+                        f"muscle {n!r}, path point {p.name!r}: unknown body {p.body!r}; bodies "
+                        f"are {', '.join(self.body_names)} (or {model.ground_name!r})"
+                    )
+                bodies.append(bidx[p.body])
+            self._muscles.append(_MusclePoints(n, tuple(bodies), tuple(pts)))
+
+    # ------------------------------------------------------------------ geometry
+    def _locations(
+        self, mp: _MusclePoints, q: FloatArray, R: FloatArray, p: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Points in ground (n_frames, n_points, 3) and activity (n_frames, n_points)."""
+        nf = q.shape[0]
+        pos = np.empty((nf, len(mp.points), 3))
+        act = np.ones((nf, len(mp.points)), dtype=bool)
+        for k, (b, pt) in enumerate(zip(mp.bodies, mp.points, strict=True)):
+            if isinstance(pt, MovingPathPoint):
+                loc = np.empty((nf, 3))
+                for c, (fn, cname) in enumerate(zip(pt.functions, pt.coordinates, strict=True)):
+                    if cname is None:
+                        loc[:, c] = float(np.asarray(fn.f(0.0)))
+                        continue
+                    i = self.model.coordinate_index(cname)
+                    lo, hi = self.model.coordinates[i].range
+                    loc[:, c] = np.asarray(fn.f(np.clip(q[:, i], lo, hi)), dtype=np.float64)
+            else:
+                loc = np.broadcast_to(np.asarray(pt.location, dtype=np.float64), (nf, 3))
+                if isinstance(pt, ConditionalPathPoint):
+                    i = self.model.coordinate_index(pt.coordinate)
+                    lo = float(pt.range[0]) - CONDITIONAL_TOLERANCE
+                    hi = float(pt.range[1]) + CONDITIONAL_TOLERANCE
+                    act[:, k] = (q[:, i] >= lo) & (q[:, i] <= hi)
+            if b < 0:
+                pos[:, k] = loc
+            else:
+                pos[:, k] = np.einsum("nij,nj->ni", R[:, b], loc) + p[:, b]
+        return pos, act
+
+    def point_forces(
+        self, q: npt.ArrayLike, tension: npt.ArrayLike
+    ) -> list[tuple[tuple[int, ...], FloatArray, FloatArray]]:
+        """Per muscle: (body index per point, points in ground, forces in ground).
+
+        Parameters
+        ----------
+        q
+            (n_frames, n_coords) coordinates [rad, m].
+        tension
+            (n_frames, n_muscles) path tensions [N], ``muscle_names`` order.
+
+        Returns
+        -------
+        For each muscle ``(bodies, P, F)``: ``bodies`` the body index of each path point (−1 =
+        ground), ``P`` (n_frames, n_points, 3) [m] and ``F`` (n_frames, n_points, 3) [N] the
+        force the path applies at each point (zero at inactive points).
+        """
+        qa = self.kinematics._check_q(q)
+        T = self._tension(tension, qa.shape[0])
+        R, p = self.kinematics.body_transforms(qa)
+        out = []
+        for m, mp in enumerate(self._muscles):
+            pos, act = self._locations(mp, qa, R, p)
+            n = pos.shape[1]
+            nf = qa.shape[0]
+            force = np.zeros_like(pos)
+            # next active point after k, per frame (−1: none)
+            nxt = np.full((nf, n), -1, dtype=np.int64)
+            cur = np.full(nf, -1, dtype=np.int64)
+            for k in range(n - 1, -1, -1):
+                nxt[:, k] = cur
+                cur = np.where(act[:, k], k, cur)
+            rows = np.arange(nf)
+            for k in range(n):
+                j = nxt[:, k]
+                ok = np.logical_and(act[:, k], j >= 0)
+                if not np.any(ok):
+                    continue
+                d = pos[rows, np.maximum(j, 0)] - pos[:, k]
+                dist = np.linalg.norm(d, axis=1)
+                if np.any(ok & (dist == 0.0)):
+                    f = int(np.argmax(ok & (dist == 0.0)))
+                    raise InputError(
+                        f"muscle {mp.name!r}: path points {k} and {int(j[f])} coincide at "
+                        f"frame {f}; the line of action is undefined"
+                    )
+                e = np.where(ok[:, None], d / np.where(dist > 0, dist, 1.0)[:, None], 0.0)
+                fk = T[:, m, None] * e
+                force[:, k] += fk
+                np.add.at(force, (rows[ok], j[ok]), -fk[ok])
+            out.append((mp.bodies, pos, force))
+        return out
+
+    def _tension(self, tension: npt.ArrayLike, nf: int) -> FloatArray:
+        T = np.asarray(tension, dtype=np.float64)
+        if T.ndim == 1 and nf == 1:
+            T = T[None, :]
+        if T.shape != (nf, len(self.muscle_names)):
+            raise InputError(
+                f"tension must have shape ({nf}, {len(self.muscle_names)}) (frames, muscles "
+                f"{', '.join(self.muscle_names)}); got {T.shape}"
+            )
+        if not np.all(np.isfinite(T)):
+            i, j = np.argwhere(~np.isfinite(T))[0]
+            raise InputError(f"tension of {self.muscle_names[j]!r} is not finite at frame {i}")
+        return T
+
+    def body_wrenches(self, q: npt.ArrayLike, tension: npt.ArrayLike) -> BodyWrenches:
+        """Resultant force and moment (about the ground origin) of all paths on each body.
+
+        Σ over the path points on body b of F_k and P_k × F_k (ground frame). Forces on ground
+        are dropped.
+        """
+        qa = self.kinematics._check_q(q)
+        nf, nb = qa.shape[0], len(self.body_names)
+        F = np.zeros((nf, nb, 3))
+        M = np.zeros((nf, nb, 3))
+        for bodies, pos, force in self.point_forces(qa, tension):
+            mom = np.cross(pos, force)
+            for k, b in enumerate(bodies):
+                if b >= 0:
+                    F[:, b] += force[:, k]
+                    M[:, b] += mom[:, k]
+        return BodyWrenches(self.body_names, F, M)
