@@ -220,6 +220,8 @@ def build_model_problem(
     activation_bounds: tuple[float, float] | None = None,
     ignore_wrapping: bool = False,
     projection: str = "opensim46",
+    dynamics: Any = None,
+    geometry: Any = None,
 ):
     """Everything static optimisation needs from a model trial, and the problem itself.
 
@@ -245,6 +247,10 @@ def build_model_problem(
         Strength projection on the tendon: ``"opensim46"`` (what OpenSim 4.6's static
         optimisation does, the default to reproduce it) or ``"true"`` (the true pennation
         angle); see :func:`musclesolve.muscles.strength.muscle_strength`.
+    dynamics, geometry
+        A prebuilt :class:`~musclesolve.model.dynamics.InverseDynamics` and
+        :class:`~musclesolve.model.paths.PathGeometry` of ``model`` (built when omitted; reuse
+        them across trials of the same model to skip the build).
 
     Returns
     -------
@@ -259,10 +265,14 @@ def build_model_problem(
     names = tuple(model.coordinate_names)
     dofs = tuple(model.independent_coordinate_names)
     idx = [names.index(d) for d in dofs]
-    idyn = InverseDynamics(model)
+    idyn = dynamics if dynamics is not None else InverseDynamics(model)
     loads = body_loads(model, external_loads, kin.time)
     tau_all = idyn.generalized_forces(kin.q, kin.u, kin.udot, loads)
-    geo = PathGeometry(model, idyn.kin, ignore_wrapping=ignore_wrapping)
+    geo = (
+        geometry
+        if geometry is not None
+        else PathGeometry(model, idyn.kin, ignore_wrapping=ignore_wrapping)
+    )
     L, V, R = geo.evaluate(kin.q, kin.u)
     params = [m.parameters for m in model.muscles]
     if any(p is None for p in params):
