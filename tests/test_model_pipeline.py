@@ -117,10 +117,14 @@ def test_g10_writes_opensim_layout(g10_run):
     assert not list(out.glob(".*"))  # no staging leftovers
 
 
-def test_gait2392_joint_reaction_tutorial_static_optimization(tmp_path):
-    """The tutorial's own setup (model path corrected as its README says) against its stored
-    result; the same ±0.04 / ±5 N bar (measured 0.0064 activation, 4.3 N)."""
-    d = shared_path("data", "opensim-models", "Tutorials", "Estimating_Joint_Reaction_Loads")
+TUTORIAL = ("data", "opensim-models", "Tutorials", "Estimating_Joint_Reaction_Loads")
+
+
+@pytest.fixture(scope="module")
+def tutorial_so(tmp_path_factory):
+    """The tutorial's own SO setup (model path corrected as its README says), run by us."""
+    d = shared_path(*TUTORIAL)
+    tmp = tmp_path_factory.mktemp("tutorial")
     xml = (d / "setup_static_optimization.xml").read_text()
     xml = xml.replace("subject01_simbody_adjusted.osim", "subject01_simbody_adjusted_StaticOp.osim")
     for name in (
@@ -130,9 +134,14 @@ def test_gait2392_joint_reaction_tutorial_static_optimization(tmp_path):
         "subject01_walk1_Kinematics.sto",
     ):
         xml = xml.replace(name, str(d / name))
-    setup = tmp_path / "setup_so.xml"
+    setup = tmp / "setup_so.xml"
     setup.write_text(xml)
-    r = run(setup, output_dir=tmp_path / "out")
+    return d, run(setup, output_dir=tmp / "out")
+
+
+def test_gait2392_joint_reaction_tutorial_static_optimization(tutorial_so):
+    """Against the tutorial's stored result; the ±0.04 / ±5 N bar (measured 0.0064, 4.3 N)."""
+    d, r = tutorial_so
     ref_dir = d / "OutputReference" / "ResultsStaticOptimization"
     ra = read_storage(ref_dir / "subject01_StaticOptimization_activation.sto")
     rf = read_storage(ref_dir / "subject01_StaticOptimization_force.sto")
@@ -141,6 +150,33 @@ def test_gait2392_joint_reaction_tutorial_static_optimization(tmp_path):
     np.testing.assert_allclose(r.time, ra.time, atol=1e-9)
     assert np.max(np.abs(s.activations - ra.columns(s.muscle_names))) <= 0.04
     assert np.max(np.abs(s.forces - rf.columns(s.muscle_names))) <= 5.0
+
+
+def test_gait2392_joint_reactions_with_our_own_forces(tutorial_so):
+    """The tutorial's joint reactions recomputed with OUR static-optimisation forces: hip
+    reaction peaks within the issue's 1 % of the stored file (measured ≤ 0.25 %, fx; the largest
+    difference at any frame 6.8 N of 2525 N) — our forces differ from the tutorial's by ≤ 4.3 N."""
+    from musclesolve.contact import ActuatorForces, run_joint_reaction_setup
+    from musclesolve.io.osim import read_osim
+
+    d, r = tutorial_so
+    model = read_osim(d / "subject01_simbody_adjusted_StaticOp.osim")
+    jr = run_joint_reaction_setup(
+        d / "setup_JointReaction.xml",
+        forces=ActuatorForces.from_solution(r.solution, r.time),
+        model=model,
+    )
+    ref = read_storage(
+        d
+        / "OutputReference"
+        / "ResultsStaticOptimization"
+        / "subject01_JointReaction_ReactionLoads.sto"
+    )
+    for lab in ref.labels:
+        if lab.startswith("hip_r") and lab.endswith(("_fx", "_fy", "_fz")):
+            peak_ref = np.max(np.abs(ref.column(lab)))
+            peak = np.max(np.abs(jr.column(lab)))
+            assert abs(peak - peak_ref) <= 0.01 * peak_ref, (lab, peak, peak_ref)
 
 
 def test_id_setup_through_run(tmp_path):
@@ -180,3 +216,45 @@ def test_bad_inputs_are_named(tmp_path):
         run(bad2, output_dir=tmp_path / "o2")
     assert not (tmp_path / "o1").exists() or not any((tmp_path / "o1").iterdir())
     assert not (tmp_path / "o2").exists() or not any((tmp_path / "o2").iterdir())
+
+
+def test_toml_setup_with_contact_forces(tmp_path):
+    """The project's own TOML setup on the g10 reference trial, with knee contact forces from
+    our SO forces written as tables and .sto (OpenSim's JointReaction layout)."""
+    d = shared_path(*REF, "g10")
+    setup = tmp_path / "g10.toml"
+    setup.write_text(
+        f"""
+[trial]
+name = "g10"
+[model]
+file = "{d / "model.osim"}"
+[inputs]
+coordinates = "{d / "motion.mot"}"
+external_loads = "{d / "external_loads.xml"}"
+time_range = [0.0, 2.5]
+[processing]
+lowpass_hz = 6.0
+[optimization]
+actuators = "{d / "reserve_actuators.xml"}"
+[contact]
+joints = ["knee_r"]
+on = "child"
+in_frame = "child"
+[output]
+folder = "out"
+formats = ["sto", "csv"]
+"""
+    )
+    r = run(setup)
+    knee = r.contact["knee_r"]
+    bw = knee.filter(like="resultant_BW").to_numpy()
+    # Knee contact in walking is a few body weights (OpenSim's JointReaction with OpenSim's own
+    # forces gives 4.84 BW at push-off for this trial, see tests/test_contact.py).
+    assert 2.0 < bw.max() < 6.0
+    out = tmp_path / "out"
+    sto = read_storage(out / "g10_JointReaction_knee_r.sto")
+    assert sto.labels[0].startswith("knee_r_on_tibia_r_in_tibia_r")
+    assert (out / "g10_contact_knee_r.csv").exists()
+    ref = read_storage(d / "so_physiology_true_activation.sto")
+    assert np.max(np.abs(r.solution.activations - ref.columns(r.solution.muscle_names))) <= 0.04

@@ -394,11 +394,33 @@ def solve_model_trial(setup: Setup) -> TrialResults:
         columns=list(generalized_force_labels(model)),
         index=pd.Index(data.time, name="time_s"),
     )
+    contact: dict[str, pd.DataFrame] = {}
+    if setup.contact_joints:
+        from musclesolve.contact import ActuatorForces, JointReactionAnalysis
+        from musclesolve.inverse_dynamics import body_loads
+
+        jra = JointReactionAnalysis(model, actuators)
+        jr = jra.compute(
+            data.q,
+            data.u,
+            ActuatorForces.from_solution(sol, data.time),
+            time=data.time,
+            external_loads=body_loads(model, setup.external_loads, data.time),
+            joints=list(setup.contact_joints),
+            on=setup.contact_on,
+            in_frame=setup.contact_in_frame,
+        )
+        table = jr.to_dataframe(body_weights=True)
+        table.index.name = "time_s"
+        for spec in jr.specs:
+            cols = [c for c in table.columns if str(c).startswith(spec.label_root)]
+            contact[spec.joint] = table[cols]
     return TrialResults(
         name=setup.name,
         time=data.time,
         solution=sol,
         moments=data.moments,
         inverse_dynamics=id_df,
+        contact=contact,
         settings={"setup": str(setup.source) if setup.source else None},
     )

@@ -16,7 +16,6 @@ it raises an :class:`~musclesolve.errors.InputError` naming the setting.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -160,20 +159,6 @@ def read_opensim_setup(path: str | os.PathLike[str]) -> Setup:
             step_interval=step,
             **common,  # type: ignore[arg-type]
         )
-    assert jr is not None
-    forces_file = _file(base, _text(jr, "forces_file"))
-    joints = tuple(_text(jr, "joint_names").split())
-    on = tuple(_text(jr, "apply_on_bodies").split()) or ("child",)
-    frames = tuple(_text(jr, "express_in_frame").split()) or ("ground",)
-    return dataclasses.replace(
-        Setup(
-            task="joint_reaction",
-            time_range=time_range,
-            actuators=force_files[0] if force_files else None,
-            **common,  # type: ignore[arg-type]
-        ),
-        forces=forces_file,
-        contact_joints=joints,
-        contact_on=on[0],
-        contact_in_frame=frames[0],
-    )
+    # A JointReaction analysis: the setup file itself is run by
+    # musclesolve.contact.run_joint_reaction_setup (its own reader knows the analysis' options).
+    return Setup(task="joint_reaction", time_range=time_range, **common)  # type: ignore[arg-type]
