@@ -19,6 +19,7 @@ from musclesolve.model import PathGeometry
 
 REF = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "opensim-4.6"
 RECORDED_MS = {"g10": 10.0, "g2392": 311.0}  # OpenSim 4.6 computeMomentArm, ../shared/DESIGN.md
+# arm26 (wrapping surfaces): no OpenSim figure is recorded; without OpenSim only ours is printed
 
 
 def _best(fn, repeat: int = 7) -> float:
@@ -61,25 +62,41 @@ def main() -> None:
         f"{'trial':8} {'frames':>6} {'muscles':>7} {'coords':>6} {'build s':>8} "
         f"{'ours µs/frame':>14} {'OpenSim ms/frame':>18} {'ratio':>9}"
     )
-    for case in ("g10", "g2392"):
+    for case in ("g10", "g2392", "arm26"):
         model = read_osim(REF / case / "model.osim")
         names = list(model.coordinate_names)
         q = pd.read_csv(REF / case / "state_q.csv")[names].to_numpy()
         u = pd.read_csv(REF / case / "state_u.csv")[names].to_numpy()
+        ref_ms: float | None
         if have_osim:
             ref_ms = _opensim_ms_per_frame(case, q, names)
             label = "(measured)"
-        else:
+        elif case in RECORDED_MS:
             ref_ms = RECORDED_MS[case]
             label = "(recorded)"
-        for jit in (False, True):
+        else:
+            ref_ms, label = None, "(none recorded)"
+        wrapped = any(m.path.wraps for m in model.muscles)
+        variants = (
+            [(False, "exact"), (False, "opensim")]
+            if wrapped
+            else [(False, "exact"), (True, "exact")]
+        )
+        for jit, method in variants:
             t0 = time.perf_counter()
-            geo = PathGeometry(model, jit=jit)
+            geo = PathGeometry(model, jit=jit, moment_arm_method=method)
             build = time.perf_counter() - t0
             geo.evaluate(q, u)  # warm-up
-            ours_us = _best(lambda g=geo, q=q, u=u: g.evaluate(q, u)) / len(q) * 1e6
+            repeat = 2 if wrapped else 7
+            ours_us = _best(lambda g=geo, q=q, u=u: g.evaluate(q, u), repeat) / len(q) * 1e6
+            tag = f"{case}{'+jit' if jit else ''}{'+' + method if wrapped else ''}"
+            if ref_ms is None:
+                print(
+                    f"{tag:10} {len(q):4d} {len(model.muscles):7d} {len(names):6d} {build:8.2f} "
+                    f"{ours_us:14.1f} {'—':>10} {label} (OpenSim not installed)"
+                )
+                continue
             ratio = ref_ms * 1e3 / ours_us
-            tag = f"{case}{'+jit' if jit else ''}"
             print(
                 f"{tag:10} {len(q):4d} {len(model.muscles):7d} {len(names):6d} {build:8.2f} "
                 f"{ours_us:14.1f} {ref_ms:10.1f} {label:>7} {ratio:8.0f}×"

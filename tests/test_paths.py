@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from musclesolve.errors import ModelError, MuscleSolveWarning
+from musclesolve.errors import InputError, MuscleSolveWarning
 from musclesolve.io.osim import read_osim
 from musclesolve.model import ConditionalPathPoint, CoordinateCoupler, PathGeometry
 from musclesolve.model.functions import LinearFunction
@@ -133,11 +133,15 @@ def test_conditional_point_boundary_includes_opensim_tolerance():
 
 
 @pytest.mark.shared
-def test_wrapping_raises_names_muscles_and_can_be_ignored_or_hooked():
+def test_wrapped_model_is_computed_and_wrapping_can_be_ignored_or_hooked():
+    """Issue 10 removed the ModelError for wrapped paths (arm26: cylinders and ellipsoids);
+    ignoring the wrapping stays an explicit option with a warning, and a hook still works."""
     model = read_osim(shared_path("reference", "opensim-4.6", "arm26", "model.osim"))
-    with pytest.raises(ModelError, match=r"TRIlong \(wrap objects: TRI, TRIlonghh, TRIlongglen\)"):
-        PathGeometry(model)
-    with pytest.warns(MuscleSolveWarning, match="wrapping ignored"):
+    q = _ref("arm26", "state_q.csv")[list(model.coordinate_names)].to_numpy()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        wrapped = PathGeometry(model)
+    with pytest.warns(MuscleSolveWarning, match=r"wrapping ignored.*TRIlong \(wrap objects: "):
         straight = PathGeometry(model, ignore_wrapping=True)
     seen = []
 
@@ -148,6 +152,10 @@ def test_wrapping_raises_names_muscles_and_can_be_ignored_or_hooked():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         hooked = PathGeometry(model, wrap_segment=hook)
-    q = _ref("arm26", "state_q.csv")[list(model.coordinate_names)].to_numpy()
     np.testing.assert_allclose(hooked.lengths(q), straight.lengths(q), atol=1e-15)
     assert {"TRI", "BIClonghh"} <= set(seen)  # the first PathWrap covering a segment
+    # wrapping lengthens the wrapped muscles where it is active (by more than 1 mm somewhere)
+    diff = wrapped.lengths(q) - straight.lengths(q)
+    assert diff.min() > -1e-15 and diff.max() > 1e-3
+    with pytest.raises(InputError, match="moment_arm_method"):
+        PathGeometry(model, moment_arm_method="fd")

@@ -348,3 +348,64 @@ def test_adapter_from_model_wrap_object_and_hook():
         W.casadi_wrap_segment(ell, p1, p2)
     with pytest.raises(ModelError, match="not supported"):
         W.from_model_wrap_object(SimpleNamespace(name="x", body="b", type="WrapCone"))
+
+
+def _path_gradient_vs_fd(pws, pts, h=1e-7):
+    """wrapped_path_length's forward-mode gradient w.r.t. every point coordinate vs central
+    differences of its length."""
+    n = pts.shape[1]
+    eye = [np.eye(3)[None]] * len(pws)
+    zero = [np.zeros((1, 3))] * len(pws)
+    dp = np.eye(3 * n).reshape(n, 3, 3 * n)[None]
+    res = W.wrapped_path_length(pts, pws, eye, zero, points_derivative=dp)
+    plain = W.wrapped_path_length(pts, pws, eye, zero)
+    assert abs(res.length[0] - plain.length[0]) < 1e-15  # the same length, round-off only
+    fd = np.zeros(3 * n)
+    for i in range(3 * n):
+        xp, xm = pts.copy().reshape(-1), pts.copy().reshape(-1)
+        xp[i] += h
+        xm[i] -= h
+        lp = W.wrapped_path_length(xp.reshape(pts.shape), pws, eye, zero).length[0]
+        lm = W.wrapped_path_length(xm.reshape(pts.shape), pws, eye, zero).length[0]
+        fd[i] = (lp - lm) / (2 * h)
+    return res, res.length_gradient[0], fd
+
+
+@pytest.mark.parametrize(
+    "obj",
+    [
+        CYL,
+        W.WrapCylinder(name="c", body="b", radius=0.02, length=0.2, quadrant="-x"),
+        SPH,
+        W.WrapEllipsoid(name="e", body="b", dimensions=(0.03, 0.02, 0.025)),
+        W.WrapEllipsoid(name="e", body="b", dimensions=(0.03, 0.02, 0.025), quadrant="+y"),
+    ],
+    ids=["cylinder", "cylinder-x", "sphere", "ellipsoid", "ellipsoid+y"],
+)
+def test_forward_mode_gradient_matches_central_differences(obj):
+    """The jets give the derivative of exactly the computed length (any object)."""
+    pts = np.array([[[0.06, 0.06, 0.01], [0.01, 0.05, -0.012], [0.012, -0.05, 0.02]]])
+    res, g, fd = _path_gradient_vs_fd([W.PathWrap(obj)], pts)
+    assert res.wrap_active[0, 0]
+    # central differences, h = 1e-7 m: truncation h^2 L'''/6 ~ 1e-14 / r^2 ~ 1e-10 and
+    # round-off 1e-17/1e-7 = 1e-10 (dimensionless dL/dx); the ellipsoid's implicit tangent
+    # point derivative adds up to ~1e-7 (OpenSim's iteration stops at a residual of 1e-4 in
+    # scaled units); 1e-6 still fails on any missing term (the tangent-points-fixed
+    # approximation is off by > 1e-3 here)
+    assert np.max(np.abs(g - fd)) < 1e-6, np.max(np.abs(g - fd))
+
+
+def test_forward_mode_gradient_through_multi_object_passes():
+    """Two cylinders and an ellipsoid on one path: OpenSim's passes, the cylinder's axial
+    tangency iteration and the ellipsoid, differentiated as they run."""
+    c1 = W.WrapCylinder(name="c1", body="b", radius=0.01, length=0.2, xyz_body_rotation=(0.3, 0, 0))
+    c2 = W.WrapCylinder(name="c2", body="b", radius=0.01, length=0.2, translation=(0.1, 0.0, 0.0))
+    e = W.WrapEllipsoid(name="e", body="b", dimensions=(0.02, 0.015, 0.3), translation=(0.2, 0, 0))
+    pts = np.array(
+        [[[-0.05, 0.005, 0.03], [0.05, 0.004, -0.02], [0.15, 0.003, 0.01], [0.25, 0.0, 0.0]]]
+    )
+    pws = [W.PathWrap(c1), W.PathWrap(c2), W.PathWrap(e)]
+    res, g, fd = _path_gradient_vs_fd(pws, pts)
+    assert res.wrap_active[0].tolist() == [True, True, True]
+    # as above: 1e-6
+    assert np.max(np.abs(g - fd)) < 1e-6, np.max(np.abs(g - fd))

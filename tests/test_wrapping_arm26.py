@@ -239,3 +239,130 @@ def test_exact_derivative_single_cylinder_muscles(q):
         # h^2/6 L''' ~ 1e-13 plus round-off ~ 1e-16/1e-6; measured <= 1.3e-10 m; 1e-8 m
         assert np.abs(r[1] - ref[col].to_numpy()).max() < 1e-8
         assert np.abs(r[0]).max() < 1e-12  # one-joint muscles: no shoulder moment arm
+
+
+# ---------------------------------------------------------------------------------------------
+# The real pipeline: read_osim + Kinematics + PathGeometry (issue 10)
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def pipeline():
+    from musclesolve.io.osim import read_osim
+    from musclesolve.model import PathGeometry
+
+    model = read_osim(_ref("model.osim"))
+    names = list(model.coordinate_names)
+    assert names == COORDS
+    q = pd.read_csv(_ref("state_q.csv"))[names].to_numpy()
+    u = pd.read_csv(_ref("state_u.csv"))[names].to_numpy()
+    exact = PathGeometry(model)
+    opensim = PathGeometry(model, kinematics=exact.kinematics, moment_arm_method="opensim")
+    return model, q, u, exact, exact.evaluate(q, u), opensim.evaluate(q, u)
+
+
+def _pairs(model, R, ref: pd.DataFrame) -> dict[str, float]:
+    """max |R - ref| per muscle@coordinate column; max |R| where the file has no column."""
+    out = {}
+    for i, c in enumerate(model.coordinate_names):
+        for j, m in enumerate(model.muscle_names):
+            col = f"{m}@{c}"
+            r = R[:, i, j]
+            out[col] = float(
+                np.abs(r - ref[col].to_numpy()).max() if col in ref else np.abs(r).max()
+            )
+    return out
+
+
+@pytest.mark.shared
+def test_pipeline_lengths_match_opensim(pipeline):
+    model, q, _, exact, (L, _, _), (Lo, _, _) = pipeline
+    ref = pd.read_csv(_ref("mtu_length_m.csv"))[list(model.muscle_names)].to_numpy()
+    # issue target 1e-6 m; OpenSim's algorithms reproduced step by step: measured 3.1e-16 m
+    assert np.abs(L - ref).max() < 1e-12
+    # lengths() runs the same algorithms without derivatives (einsum instead of sums for the
+    # frame changes): round-off only
+    np.testing.assert_allclose(Lo, L, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(exact.lengths(q), L, rtol=0, atol=1e-15)
+    act = exact.wrapping_active(q)
+    assert act[:, list(model.muscle_names).index("BIClong")].all()
+    assert 20 < act[:, list(model.muscle_names).index("BRA")].sum() < 121  # both states occur
+
+
+@pytest.mark.shared
+def test_pipeline_exact_moment_arms_match_central_differences(pipeline):
+    """−∂L/∂q by forward-mode AD through the wrapping vs OpenSim's −dL/dq (h = 1e-6)."""
+    model, _, _, _, (_, _, R), _ = pipeline
+    err = _pairs(model, R, pd.read_csv(_ref("moment_arms_fd_m.csv")))
+    # issue bar 1e-5 m. Measured: <= 1.4e-10 m for every pair, the central differences' own
+    # noise (lengths agree to 3e-16 m, / 1e-6 rad, times a few): the derivative runs through
+    # every step of OpenSim's iterations (ellipsoid Gauss-Newton included). 1e-9 m fails on
+    # any missing term (tangent points held fixed: 2.6e-4 m; the implicit-function derivative
+    # of the exact ellipsoid tangency instead of OpenSim's truncated iteration: 1.4e-8 m).
+    assert max(err.values()) < 1e-9, err
+    assert err["BIClong@r_shoulder_elev"] > 1e-12  # guard: the column is compared
+
+
+@pytest.mark.shared
+def test_pipeline_opensim_method_reproduces_compute_moment_arm(pipeline):
+    """moment_arm_method="opensim" (tangent points fixed on the wrap body) is OpenSim's
+    computeMomentArm and getLengtheningSpeed; the exact method differs by up to 2.6e-4 m."""
+    model, _, u, _, (_, V, R), (_, Vo, Ro) = pipeline
+    ref = pd.read_csv(_ref("moment_arms_m.csv"))
+    err = _pairs(model, Ro, ref)
+    # the same geometry and the same chain rule: round-off, measured 1.4e-15 m
+    assert max(err.values()) < 1e-12, err
+    diff = _pairs(model, R, ref)
+    assert 2e-4 < diff["BIClong@r_shoulder_elev"] < 3e-4  # README: 0.000263 m
+    mus = list(model.muscle_names)
+    vref = pd.read_csv(_ref("mtu_lengthening_speed_mps.csv"))[mus].to_numpy()
+    # OpenSim's speeds = velocities of the current path points: round-off, measured 1.5e-15
+    assert np.abs(Vo - vref).max() < 1e-12
+    # the exact speed dL/dt = ∂L/∂q·u differs from OpenSim's by (r_opensim − r_exact)·u: the
+    # README's check of −r_fd·u against OpenSim's speeds gives 1.54e-4 m/s; unwrapped BICshort
+    # agrees to round-off
+    dv = np.abs(V - vref).max(axis=0)
+    assert 1e-4 < dv.max() < 2e-4 and dv[mus.index("BICshort")] < 1e-12
+    np.testing.assert_allclose(V, -np.einsum("fim,fi->fm", R, u), rtol=0, atol=1e-15)
+
+
+@pytest.mark.shared
+def test_pipeline_moment_arm_across_wrap_activation(pipeline):
+    """BRA's cylinder (TRI) activates between frames 59 and 60: find the activation point on
+    the line between them and check the moment arm on both sides, close to it."""
+    model, q, _, exact, _, _ = pipeline
+    j = list(model.muscle_names).index("BRA")
+    act = exact.wrapping_active(q)[:, j]
+    k = int(np.flatnonzero(act[1:] != act[:-1])[0])
+    q0, q1 = q[k], q[k + 1]
+
+    def active(s: float) -> bool:
+        return bool(exact.wrapping_active(q0 + s * (q1 - q0))[0, j])
+
+    lo, hi = 0.0, 1.0
+    a_lo = active(lo)
+    for _ in range(40):  # bisection to 1e-12 in s
+        mid = 0.5 * (lo + hi)
+        if active(mid) == a_lo:
+            lo = mid
+        else:
+            hi = mid
+    # 1e-9 in s is ~1e-11 rad from the boundary; central differences with h = 1e-12 rad
+    # stay on one side
+    step = np.linalg.norm(q1 - q0)
+    rs = []
+    for s in (lo - 1e-5 / step, hi + 1e-5 / step):
+        qs = (q0 + s * (q1 - q0))[None]
+        r = exact.moment_arms(qs)[0, 1, j]
+        h = 1e-7
+        qp, qm = qs.copy(), qs.copy()
+        qp[0, 1] += h
+        qm[0, 1] -= h
+        fd = -(exact.lengths(qp)[0, j] - exact.lengths(qm)[0, j]) / (2 * h)
+        # truncation h^2 L'''/6 with L''' ~ 1e2 m near the activation, round-off 1e-16/h: 1e-8
+        assert abs(r - fd) < 1e-8, (s, r, fd)
+        rs.append(r)
+    assert active(hi) != active(lo)
+    # the wrapped path leaves the straight one tangentially (C1 length): the moment arm is
+    # continuous, |Δr| <= |∂r/∂q| * 2e-5 rad with |∂r/∂q| < 0.1 m (measured 2e-7 m)
+    assert abs(rs[1] - rs[0]) < 2e-6

@@ -20,10 +20,17 @@ the activity of a conditional point is a piecewise-constant switch (zero derivat
 
 with ∂L/∂q from CasADi's automatic differentiation — exact, not finite differences.
 
-Wrapping is not computed here (its own module). A path with a ``PathWrap`` raises
-:class:`~musclesolve.errors.ModelError` unless ``ignore_wrapping=True`` (straight lines, with a
-:class:`~musclesolve.errors.MuscleSolveWarning`) or a ``wrap_segment`` hook is given (see
-:class:`PathGeometry`).
+Wrapped paths (a ``PathWrap`` on the path) are computed as OpenSim computes them
+(``GeometryPath::applyWrapObjects`` with ``WrapCylinder``, ``WrapSphere``, ``WrapEllipsoid``;
+:mod:`musclesolve.model.wrapping`): CasADi gives the active points, the wrap bodies' poses and
+their Jacobians ∂/∂q for all frames, and the wrapping runs in numpy with forward-mode automatic
+differentiation (exact derivatives of OpenSim's constructions and iterations, see
+:func:`~musclesolve.model.wrapping.wrapped_path_length`). ``moment_arm_method="opensim"``
+instead holds the tangent points fixed on their wrap objects, as OpenSim's
+``computeMomentArm`` and ``getLengtheningSpeed`` do (they differ from −∂L/∂q by up to 2.6e-4 m on
+arm26). ``ignore_wrapping=True`` uses straight lines (with a
+:class:`~musclesolve.errors.MuscleSolveWarning`); a ``wrap_segment`` hook replaces the
+wrapping by a per-segment CasADi expression (see :class:`PathGeometry`).
 """
 
 from __future__ import annotations
@@ -229,10 +236,17 @@ class PathGeometry:
         A prebuilt :class:`~musclesolve.model.skeleton.Kinematics` (built when omitted).
     ignore_wrapping
         Compute wrapped paths as straight lines between their points (with a warning) instead
-        of raising :class:`~musclesolve.errors.ModelError`.
+        of wrapping them.
     wrap_segment
         A :data:`WrapSegmentHook` applied to each segment of a path inside a ``PathWrap``'s
-        point range (the first PathWrap covering the segment is used).
+        point range (the first PathWrap covering the segment is used), instead of OpenSim's
+        wrapping; the whole path is then one CasADi expression.
+    moment_arm_method
+        ``"exact"`` (default): moment arms r = −∂L/∂q and speeds ∂L/∂q·u of the wrapped length.
+        ``"opensim"``: for wrapped paths, the derivative with the tangent points held fixed on
+        their wrap objects' bodies — OpenSim's ``computeMomentArm`` (MomentArmSolver) and
+        ``getLengtheningSpeed``, and the moment arms OpenSim's static optimisation uses.
+        Identical for paths without wrapping.
     muscles
         Names of the muscles to include (default: all, in model order).
     jit
@@ -250,6 +264,7 @@ class PathGeometry:
         wrap_segment: WrapSegmentHook | None = None,
         muscles: tuple[str, ...] | None = None,
         jit: bool = False,
+        moment_arm_method: str = "exact",
     ) -> None:
         self.model = model
         self.kinematics = kinematics if kinematics is not None else Kinematics(model)
@@ -266,29 +281,41 @@ class PathGeometry:
         self.muscle_names = tuple(m.name for m in self.muscles)
         wrapped = [(m.name, [w.wrap_object for w in m.path.wraps]) for m in self.muscles]
         wrapped = [(n, w) for n, w in wrapped if w]
+        if moment_arm_method not in ("exact", "opensim"):
+            raise InputError(
+                f"moment_arm_method {moment_arm_method!r} is not one of 'exact', 'opensim'"
+            )
+        self.moment_arm_method = moment_arm_method
         self._wrap_segment = wrap_segment
         self._straight_wraps = False
+        self._wraps = {w.name: w for w in model.wrap_objects}
+        self._wrapped: list[int] = []  # indices (in self.muscles) computed by _WrappedPaths
         if wrapped and wrap_segment is None:
             desc = "; ".join(f"{n} (wrap objects: {', '.join(w)})" for n, w in wrapped)
-            if not ignore_wrapping:
-                raise ModelError(
-                    f"model {model.name!r}: {len(wrapped)} muscle paths use wrapping, which is "
-                    f"not computed yet: {desc}. Pass ignore_wrapping=True to use straight "
-                    "lines between the path points instead."
+            if ignore_wrapping:
+                warnings.warn(
+                    f"model {model.name!r}: wrapping ignored, straight-line paths used for {desc}",
+                    MuscleSolveWarning,
+                    stacklevel=2,
                 )
-            warnings.warn(
-                f"model {model.name!r}: wrapping ignored, straight-line paths used for {desc}",
-                MuscleSolveWarning,
-                stacklevel=2,
-            )
-            self._straight_wraps = True
-        self._wraps = {w.name: w for w in model.wrap_objects}
+                self._straight_wraps = True
+            else:
+                self._wrapped = [i for i, m in enumerate(self.muscles) if m.path.wraps]
+        self._wrap_paths = (
+            _WrappedPaths(self, [self.muscles[i] for i in self._wrapped]) if self._wrapped else None
+        )
 
         n = len(model.coordinates)
         q = ca.SX.sym("q", n)
         u = ca.SX.sym("u", n)
         tr = self.kinematics.symbolic(q)
-        L = ca.vertcat(*[self._length_expr(m, q, tr) for m in self.muscles])
+        skip = set(self._wrapped)  # computed numerically (wrapping), 0 in the CasADi part
+        L = ca.vertcat(
+            *[
+                ca.SX(0) if i in skip else self._length_expr(m, q, tr)
+                for i, m in enumerate(self.muscles)
+            ]
+        )
         if L.shape[0] == 0:
             L = ca.SX(0, 1)
         J = ca.jacobian(L, q)  # (n_muscles, n_coords)
@@ -407,7 +434,20 @@ class PathGeometry:
     def lengths(self, q: ArrayLike) -> FloatArray:
         """Muscle–tendon (path) lengths, (n_frames, n_muscles) [m]."""
         qa = self._q(q)
-        return np.asarray(self._mapped(self.length_function, qa.shape[0])(qa.T)).T.copy()
+        L = np.asarray(self._mapped(self.length_function, qa.shape[0])(qa.T)).T.copy()
+        if self._wrap_paths is not None:
+            Lw, _ = self._wrap_paths.evaluate(qa, derivative=False)
+            L[:, self._wrapped] = Lw
+        return L
+
+    def wrapping_active(self, q: ArrayLike) -> NDArray[np.bool_]:
+        """Whether any wrap object of each muscle's path is wrapped, (n_frames, n_muscles)."""
+        qa = self._q(q)
+        out = np.zeros((qa.shape[0], len(self.muscles)), dtype=bool)
+        if self._wrap_paths is not None:
+            self._wrap_paths.evaluate(qa, derivative=False)
+            out[:, self._wrapped] = self._wrap_paths.last_active
+        return out
 
     def moment_arms(self, q: ArrayLike) -> FloatArray:
         """Moment arms r = −∂L/∂q (total along couplers), (n_frames, n_coords, n_muscles) [m].
@@ -418,7 +458,19 @@ class PathGeometry:
         qa = self._q(q)
         nf, n, m = qa.shape[0], qa.shape[1], len(self.muscles)
         R = np.asarray(self._mapped(self._ma_function, nf)(qa.T))
-        return np.ascontiguousarray(R.reshape(n, nf, m).transpose(1, 0, 2))
+        Ra = np.ascontiguousarray(R.reshape(n, nf, m).transpose(1, 0, 2))
+        if self._wrap_paths is not None:
+            _, G = self._wrapped_derivatives(qa)
+            Ra[:, :, self._wrapped] = -np.einsum(
+                "fjm,fji->fim", G, self.kinematics.coupling_matrix(qa)
+            )
+        return Ra
+
+    def _wrapped_derivatives(self, qa: FloatArray) -> tuple[FloatArray, FloatArray]:
+        assert self._wrap_paths is not None
+        Lw, G = self._wrap_paths.evaluate(qa, derivative=True, method=self.moment_arm_method)
+        assert G is not None
+        return Lw, G.transpose(0, 2, 1)  # (n_frames, n_coords, n_wrapped): ∂L/∂q_j
 
     def evaluate(self, q: ArrayLike, u: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Lengths [m], lengthening speeds [m/s] (n_frames, n_muscles) and moment arms [m]
@@ -429,5 +481,204 @@ class PathGeometry:
             raise InputError(f"u has shape {ua.shape}, q has {qa.shape}: they must match")
         nf, n, m = qa.shape[0], qa.shape[1], len(self.muscles)
         L, V, R = self._mapped(self.geometry_function, nf)(qa.T, ua.T)
-        Ra = np.asarray(R).reshape(n, nf, m).transpose(1, 0, 2)
-        return np.asarray(L).T.copy(), np.asarray(V).T.copy(), np.ascontiguousarray(Ra)
+        Ra = np.ascontiguousarray(np.asarray(R).reshape(n, nf, m).transpose(1, 0, 2))
+        La, Va = np.asarray(L).T.copy(), np.asarray(V).T.copy()
+        if self._wrap_paths is not None:
+            Lw, G = self._wrapped_derivatives(qa)
+            La[:, self._wrapped] = Lw
+            Va[:, self._wrapped] = np.einsum("fjm,fj->fm", G, ua)
+            Ra[:, :, self._wrapped] = -np.einsum(
+                "fjm,fji->fim", G, self.kinematics.coupling_matrix(qa)
+            )
+        return La, Va, Ra
+
+
+class _WrappedPaths:
+    """Wrapped muscle paths: CasADi kinematics (points, wrap-body poses and their Jacobians)
+    feeding :func:`musclesolve.model.wrapping.wrapped_path_length` (numpy, OpenSim's
+    algorithms, exact forward-mode derivatives)."""
+
+    def __init__(self, geo: PathGeometry, muscles: list[Muscle]) -> None:
+        from musclesolve.model import wrapping as W
+
+        self.geo = geo
+        self.muscles = muscles
+        model = geo.model
+        q = ca.SX.sym("q", len(model.coordinates))
+        tr = geo.kinematics.symbolic(q)
+        xs: list[Any] = []
+        acts: list[Any] = []
+        self._layout: list[dict[str, Any]] = []
+        body_off: dict[str, int] = {}
+        body_x: list[Any] = []
+        n_pos = sum(3 * len(m.path.points) for m in muscles)
+        for m in muscles:
+            pts = m.path.points
+            if len(pts) < 2:
+                raise ModelError(f"muscle {m.name!r}: a path needs ≥ 2 points, has {len(pts)}")
+            off = sum(x.shape[0] for x in xs)
+            for pt in pts:
+                xs.append(geo._point_expr(pt, q, tr, m.name))
+            a_off = len(acts)
+            acts.extend(geo._activity(pt, q) for pt in pts)
+            wraps = []
+            for pw in m.path.wraps:
+                if pw.wrap_object not in geo._wraps:
+                    raise ModelError(f"muscle {m.name!r}: wrap object {pw.wrap_object!r} not found")
+                wo = geo._wraps[pw.wrap_object]
+                obj = W.from_model_wrap_object(wo)
+                if obj.body not in tr:
+                    raise ModelError(
+                        f"wrap object {obj.name!r} of muscle {m.name!r}: unknown body {obj.body!r}"
+                    )
+                if obj.body not in body_off:
+                    R_b, p_b = tr[obj.body]
+                    body_off[obj.body] = n_pos + 12 * len(body_x)
+                    body_x.append(ca.vertcat(*[R_b[i, j] for i in range(3) for j in range(3)], p_b))
+                wraps.append((W.PathWrap(obj, pw.method, (-1, -1)), pw.range, body_off[obj.body]))
+            self._layout.append({"off": off, "n": len(pts), "act": a_off, "wraps": wraps})
+        X = ca.vertcat(*xs, *body_x)
+        A = ca.vertcat(*[ca.SX(a) if isinstance(a, int) else a for a in acts])
+        self.n_x = X.shape[0]
+        self.n_a = A.shape[0]
+        self._fun = ca.Function("wrap_inputs", [q], [X, A, ca.jacobian(X, q)])
+        self._fun_value = ca.Function("wrap_inputs_value", [q], [X, A])
+
+    def evaluate(
+        self, qa: FloatArray, derivative: bool, method: str = "exact"
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """Lengths (n_frames, n_wrapped) [m] and, if asked, ∂L/∂q (n_frames, n_wrapped, n):
+        ``method="exact"`` the derivative of the length, ``"opensim"`` with the tangent points
+        held fixed on their wrap objects (see :func:`_fixed_tangent_gradient`)."""
+        from musclesolve.model import wrapping as W
+
+        nf, n = qa.shape
+        if derivative:
+            Xm, Am, Jm = self.geo._mapped(self._fun, nf)(qa.T)
+            J = np.asarray(Jm).reshape(self.n_x, nf, n).transpose(1, 0, 2)
+        else:
+            Xm, Am = self.geo._mapped(self._fun_value, nf)(qa.T)
+            J = None
+        X = np.asarray(Xm).T
+        A = np.asarray(Am).T > 0.5
+        L = np.zeros((nf, len(self.muscles)))
+        self.last_active = np.zeros((nf, len(self.muscles)), dtype=bool)
+        G = np.zeros((nf, len(self.muscles), n)) if derivative else None
+        for mi, lay in enumerate(self._layout):
+            npts, off = lay["n"], lay["off"]
+            P = X[:, off : off + 3 * npts].reshape(nf, npts, 3)
+            act = A[:, lay["act"] : lay["act"] + npts]
+            rows = [off + i for i in range(3 * npts)]
+            for _, _, boff in lay["wraps"]:
+                rows.extend(range(boff, boff + 12))
+            cols: Any = []
+            if J is not None:
+                cols = np.flatnonzero(np.any(J[:, rows, :] != 0.0, axis=(0, 1)))
+            patterns, inverse = np.unique(act, axis=0, return_inverse=True)
+            for pi, pattern in enumerate(patterns):
+                frames = np.flatnonzero(inverse.ravel() == pi)
+                active = np.flatnonzero(pattern)
+                pws, rots, poss, drots, dposs = [], [], [], [], []
+                for pw, rng, boff in lay["wraps"]:
+                    rr = _active_range(rng, npts, pattern)
+                    if rr is None:
+                        continue
+                    pws.append(W.PathWrap(pw.wrap_object, pw.method, rr))
+                    rots.append(X[frames, boff : boff + 9].reshape(-1, 3, 3))
+                    poss.append(X[frames, boff + 9 : boff + 12])
+                    if J is not None:
+                        drots.append(
+                            J[frames, boff : boff + 9][:, :, cols].reshape(-1, 3, 3, len(cols))
+                        )
+                        dposs.append(J[frames, boff + 9 : boff + 12][:, :, cols])
+                pf = P[frames][:, active]
+                if J is None or len(cols) == 0:
+                    res = W.wrapped_path_length(pf, pws, rots, poss)
+                elif method == "opensim":
+                    res = W.wrapped_path_length(pf, pws, rots, poss)
+                    dP = J[frames, off : off + 3 * npts][:, :, cols].reshape(-1, npts, 3, len(cols))
+                    assert G is not None
+                    G[np.ix_(frames, np.array([mi]), cols)] = _fixed_tangent_gradient(
+                        res, pf, dP[:, active], rots, poss, drots, dposs
+                    )[:, None, :]
+                else:
+                    dP = J[frames, off : off + 3 * npts][:, :, cols].reshape(-1, npts, 3, len(cols))
+                    res = W.wrapped_path_length(
+                        pf,
+                        pws,
+                        rots,
+                        poss,
+                        points_derivative=dP[:, active],
+                        rotations_derivative=drots,
+                        positions_derivative=dposs,
+                    )
+                    assert G is not None and res.length_gradient is not None
+                    G[np.ix_(frames, np.array([mi]), cols)] = res.length_gradient[:, None, :]
+                L[frames, mi] = res.length
+                self.last_active[frames, mi] = res.wrap_active.any(axis=1)
+        return L, G
+
+
+def _active_range(rng: tuple[int, int], n_points: int, active: Any) -> tuple[int, int] | None:
+    """A PathWrap's 1-based point range mapped to the active points (OpenSim's
+    GeometryPath::applyWrapObjects: the first active point at or after the start, the last
+    active point at or before the end); None when none is active."""
+    start = 0 if rng[0] < 1 else rng[0] - 1
+    end = n_points - 1 if rng[1] < 1 else rng[1] - 1
+    act = [i for i in range(start, end + 1) if active[i]]
+    if not act:
+        return None
+    pos = np.cumsum(active) - 1  # index of each point among the active ones
+    return int(pos[act[0]]) + 1, int(pos[act[-1]]) + 1
+
+
+def _fixed_tangent_gradient(
+    res: Any,
+    pts: FloatArray,
+    dpts: FloatArray,
+    rots: list[FloatArray],
+    poss: list[FloatArray],
+    drots: list[FloatArray],
+    dposs: list[FloatArray],
+) -> FloatArray:
+    """∂L/∂q with every tangent point held fixed on its wrap object's body (n_frames, k).
+
+    This is what OpenSim's ``computeMomentArm`` (MomentArmSolver: the generalized forces of a
+    unit tension applied along the current path, ``GeometryPath::addInEquivalentForces``) and
+    ``getLengtheningSpeed`` compute: Σ over straight segments A→B of e_AB·(∂A/∂q − ∂B/∂q),
+    e_AB = (A − B)/|A − B|, the two tangent points of one wrap moving with its body
+    (∂r/∂q = ∂R_b/∂q·R_bᵀ(r − p_b) + ∂p_b/∂q) and the surface part between them skipped.
+    It equals −(moment arm) of the exact length only where OpenSim's wrap solution is
+    stationary in the tangent points.
+    """
+    nf, npts, _ = pts.shape
+    k = dpts.shape[-1]
+    G = np.zeros((nf, k))
+    seqs = res.extras.get("sequence")
+    for f in range(nf):
+        if seqs is not None:
+            seq = seqs[f]
+        else:
+            seq = [(i, -1) for i in range(npts)]
+            if res.wrap_active[f, 0]:
+                j = int(res.segment[f, 0]) + 1
+                seq[j:j] = [(-1, 0), (-1, 0)]
+        seen: set[int] = set()
+        xs, ds = [], []
+        for idx, w in seq:
+            if idx >= 0:
+                xs.append(pts[f, idx])
+                ds.append(dpts[f, idx])
+                continue
+            r = res.r2[f, w] if w in seen else res.r1[f, w]
+            seen.add(w)
+            rel = rots[w][f].T @ (r - poss[w][f])  # in the body frame
+            xs.append(r)
+            ds.append(np.einsum("ijk,j->ik", drots[w][f], rel) + dposs[w][f])
+        for a in range(len(seq) - 1):
+            if seq[a][1] >= 0 and seq[a][1] == seq[a + 1][1]:
+                continue
+            e = xs[a] - xs[a + 1]
+            e = e / np.linalg.norm(e)
+            G[f] += e @ (ds[a] - ds[a + 1])
+    return G

@@ -359,6 +359,365 @@ def _ca_ops() -> _Ops:
 
 
 # ---------------------------------------------------------------------------------------------
+# Forward-mode automatic differentiation (exact derivatives of the iterative methods)
+# ---------------------------------------------------------------------------------------------
+
+
+def _expand_index(idx: Any, ndim: int) -> tuple[Any, ...]:
+    """An index of the value array, made explicit so it never touches the gradient axis
+    (an Ellipsis is replaced by the slices it stands for in the value's dimensions)."""
+    if not isinstance(idx, tuple):
+        idx = (idx,)
+    if any(i is Ellipsis for i in idx):
+        used = sum(
+            (np.ndim(i) if isinstance(i, np.ndarray) and i.dtype == bool else 1)
+            for i in idx
+            if i is not None and i is not Ellipsis
+        )
+        pos = next(j for j, i in enumerate(idx) if i is Ellipsis)
+        idx = idx[:pos] + (slice(None),) * (ndim - used) + idx[pos + 1 :]
+    return idx
+
+
+class _Jet:
+    """A value ``v`` (any shape) with its gradient ``d`` (shape ``v.shape + (k,)``).
+
+    Forward-mode automatic differentiation, vectorised with numpy: every arithmetic operation
+    and elementary function propagates the k directional derivatives by the chain rule, so an
+    algorithm written for numpy arrays gives, run on jets, the exact derivative of what it
+    computes (iterations included, unrolled as they run). Comparisons act on the values.
+    """
+
+    __slots__ = ("d", "v")
+    __array_ufunc__ = None  # ndarray (op) jet -> the jet's reflected operator
+
+    def __init__(self, v: Any, d: Any) -> None:
+        self.v = np.asarray(v, dtype=np.float64)
+        self.d = np.asarray(d, dtype=np.float64)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self.v.shape
+
+    @property
+    def ndim(self) -> int:
+        return self.v.ndim
+
+    def __len__(self) -> int:
+        return len(self.v)
+
+    def copy(self) -> _Jet:
+        return _Jet(self.v.copy(), self.d.copy())
+
+    def __getitem__(self, idx: Any) -> _Jet:
+        ix = _expand_index(idx, self.v.ndim)
+        return _Jet(self.v[ix], self.d[ix])
+
+    def __setitem__(self, idx: Any, val: Any) -> None:
+        ix = _expand_index(idx, self.v.ndim)
+        if not self.v.flags.writeable:
+            self.v = self.v.copy()
+        if not self.d.flags.writeable:
+            self.d = self.d.copy()
+        if isinstance(val, _Jet):
+            self.v[ix] = val.v
+            self.d[ix] = val.d
+        else:
+            self.v[ix] = val
+            self.d[ix] = 0.0
+
+    def _grad_of(self, shape: tuple[int, ...]) -> FloatArray:
+        return np.broadcast_to(self.d, shape + self.d.shape[-1:])
+
+    # arithmetic ---------------------------------------------------------------------------
+    def __add__(self, o: Any) -> _Jet:
+        if isinstance(o, _Jet):
+            return _Jet(self.v + o.v, self.d + o.d)
+        v = self.v + o
+        return _Jet(v, self._grad_of(v.shape))
+
+    __radd__ = __add__
+
+    def __sub__(self, o: Any) -> _Jet:
+        if isinstance(o, _Jet):
+            return _Jet(self.v - o.v, self.d - o.d)
+        v = self.v - o
+        return _Jet(v, self._grad_of(v.shape))
+
+    def __rsub__(self, o: Any) -> _Jet:
+        v = o - self.v
+        return _Jet(v, -self._grad_of(v.shape))
+
+    def __neg__(self) -> _Jet:
+        return _Jet(-self.v, -self.d)
+
+    def __pos__(self) -> _Jet:
+        return self
+
+    def __mul__(self, o: Any) -> _Jet:
+        if isinstance(o, _Jet):
+            return _Jet(self.v * o.v, self.d * o.v[..., None] + self.v[..., None] * o.d)
+        c = np.asarray(o, dtype=np.float64)
+        return _Jet(self.v * c, self.d * c[..., None])
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, o: Any) -> _Jet:
+        if isinstance(o, _Jet):
+            return self * o.reciprocal()
+        c = np.asarray(o, dtype=np.float64)
+        return _Jet(self.v / c, self.d / c[..., None])
+
+    def __rtruediv__(self, o: Any) -> _Jet:
+        return self.reciprocal() * o
+
+    def reciprocal(self) -> _Jet:
+        r = 1.0 / self.v
+        return _Jet(r, -self.d * (r * r)[..., None])
+
+    def __pow__(self, p: float) -> _Jet:
+        if isinstance(p, _Jet):  # pragma: no cover - not used
+            raise TypeError("jet ** jet is not supported")
+        if p == 2:
+            return self * self
+        return _Jet(self.v**p, self.d * (p * self.v ** (p - 1))[..., None])
+
+    def __abs__(self) -> _Jet:
+        return _Jet(np.abs(self.v), self.d * np.sign(self.v)[..., None])
+
+    # in-place operators update this jet object (its arrays are replaced, so a jet taken as a
+    # view of another one is not written through; the wrapping code copies before updating)
+    def __iadd__(self, o: Any) -> _Jet:
+        r = self + o
+        self.v, self.d = r.v, r.d
+        return self
+
+    def __isub__(self, o: Any) -> _Jet:
+        r = self - o
+        self.v, self.d = r.v, r.d
+        return self
+
+    def __matmul__(self, o: Any) -> _Jet:
+        return _matmul(self, o)
+
+    def __rmatmul__(self, o: Any) -> _Jet:
+        return _matmul(o, self)
+
+    # comparisons act on values ------------------------------------------------------------
+    def __lt__(self, o: Any) -> Any:
+        return self.v < _val(o)
+
+    def __le__(self, o: Any) -> Any:
+        return self.v <= _val(o)
+
+    def __gt__(self, o: Any) -> Any:
+        return self.v > _val(o)
+
+    def __ge__(self, o: Any) -> Any:
+        return self.v >= _val(o)
+
+    def __eq__(self, o: object) -> Any:
+        return self.v == _val(o)
+
+    def __ne__(self, o: object) -> Any:
+        return self.v != _val(o)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __float__(self) -> float:  # only for control flow; never used on a result
+        return float(self.v)
+
+    def sum(self, axis: int | None = None, keepdims: bool = False) -> _Jet:
+        if axis is None:
+            return _Jet(self.v.sum(), self.d.reshape(-1, self.d.shape[-1]).sum(axis=0))
+        ax = axis % self.v.ndim
+        return _Jet(self.v.sum(axis=ax, keepdims=keepdims), self.d.sum(axis=ax, keepdims=keepdims))
+
+    @property
+    def T(self) -> _Jet:
+        n = self.v.ndim
+        return _Jet(self.v.T, np.transpose(self.d, (*tuple(range(n - 1, -1, -1)), n)))
+
+
+def _val(x: Any) -> Any:
+    """The value of a jet (or x itself)."""
+    return x.v if isinstance(x, _Jet) else x
+
+
+def _matmul(a: Any, b: Any) -> Any:
+    av, bv = _val(a), _val(b)
+    v = av @ bv
+    d: Any = 0.0
+    if isinstance(a, _Jet):
+        d = np.moveaxis(np.moveaxis(a.d, -1, 0) @ bv, 0, -1)
+    if isinstance(b, _Jet):
+        if b.v.ndim == 1:
+            d = d + av @ b.d
+        else:
+            d = d + np.moveaxis(av @ np.moveaxis(b.d, -1, 0), 0, -1)
+    return _Jet(v, d)
+
+
+def _sqrt(x: Any) -> Any:
+    if not isinstance(x, _Jet):
+        return np.sqrt(x)
+    v = np.sqrt(x.v)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.where(v > 0.0, 0.5 / np.where(v > 0.0, v, 1.0), 0.0)
+    return _Jet(v, x.d * g[..., None])
+
+
+def _acos(x: Any) -> Any:
+    if not isinstance(x, _Jet):
+        return np.arccos(x)
+    s = 1.0 - x.v * x.v
+    g = np.where(s > 0.0, -1.0 / np.sqrt(np.where(s > 0.0, s, 1.0)), 0.0)
+    return _Jet(np.arccos(x.v), x.d * g[..., None])
+
+
+def _asin(x: Any) -> Any:
+    if not isinstance(x, _Jet):
+        return np.arcsin(x)
+    s = 1.0 - x.v * x.v
+    g = np.where(s > 0.0, 1.0 / np.sqrt(np.where(s > 0.0, s, 1.0)), 0.0)
+    return _Jet(np.arcsin(x.v), x.d * g[..., None])
+
+
+def _atan2(y: Any, x: Any) -> Any:
+    if not isinstance(y, _Jet) and not isinstance(x, _Jet):
+        return np.arctan2(y, x)
+    yv, xv = _val(y), _val(x)
+    v = np.arctan2(yv, xv)
+    r2 = xv * xv + yv * yv
+    r2 = np.where(r2 > 0.0, r2, 1.0)
+    d: Any = 0.0
+    if isinstance(y, _Jet):
+        d = y.d * (xv / r2)[..., None]
+    if isinstance(x, _Jet):
+        d = d - x.d * (yv / r2)[..., None]
+    return _Jet(v, np.broadcast_to(d, np.shape(v) + np.shape(d)[-1:]))
+
+
+def _cos(x: Any) -> Any:
+    if not isinstance(x, _Jet):
+        return np.cos(x)
+    return _Jet(np.cos(x.v), -x.d * np.sin(x.v)[..., None])
+
+
+def _sin(x: Any) -> Any:
+    if not isinstance(x, _Jet):
+        return np.sin(x)
+    return _Jet(np.sin(x.v), x.d * np.cos(x.v)[..., None])
+
+
+def _fabs(x: Any) -> Any:
+    return abs(x) if isinstance(x, _Jet) else np.abs(x)
+
+
+def _width(*xs: Any) -> int:
+    return next(x.d.shape[-1] for x in xs if isinstance(x, _Jet))
+
+
+def _where(c: Any, a: Any, b: Any) -> Any:
+    """np.where for values and jets (constants have zero gradient)."""
+    if not isinstance(a, _Jet) and not isinstance(b, _Jet):
+        return np.where(c, a, b)
+    k = _width(a, b)
+    v = np.where(c, _val(a), _val(b))
+    da = a.d if isinstance(a, _Jet) else np.zeros((*np.shape(a), k))
+    db = b.d if isinstance(b, _Jet) else np.zeros((*np.shape(b), k))
+    return _Jet(v, np.where(np.asarray(c)[..., None], da, db))
+
+
+def _stack(xs: Sequence[Any], axis: int = 0) -> Any:
+    """np.stack (after broadcasting) for values and jets."""
+    if not any(isinstance(x, _Jet) for x in xs):
+        return np.stack(np.broadcast_arrays(*xs), axis=axis)
+    k = _width(*xs)
+    shape = np.broadcast_shapes(*(np.shape(_val(x)) for x in xs))
+    ax = axis % (len(shape) + 1)
+    vs = [np.broadcast_to(_val(x), shape) for x in xs]
+    ds = [
+        np.broadcast_to(x.d, (*shape, k)) if isinstance(x, _Jet) else np.zeros((*shape, k))
+        for x in xs
+    ]
+    return _Jet(np.stack(vs, axis=ax), np.stack(ds, axis=ax))
+
+
+def _concat(xs: Sequence[Any], axis: int = 0) -> Any:
+    if not any(isinstance(x, _Jet) for x in xs):
+        return np.concatenate(xs, axis=axis)
+    k = _width(*xs)
+    ax = axis % np.ndim(_val(xs[0]))
+    ds = [x.d if isinstance(x, _Jet) else np.zeros((*np.shape(x), k)) for x in xs]
+    return _Jet(np.concatenate([_val(x) for x in xs], axis=ax), np.concatenate(ds, axis=ax))
+
+
+def _sum(x: Any, axis: int | None = None, keepdims: bool = False) -> Any:
+    if isinstance(x, _Jet):
+        return x.sum(axis=axis, keepdims=keepdims)
+    return np.sum(x, axis=axis, keepdims=keepdims)
+
+
+def _norm(x: Any, axis: int = -1, keepdims: bool = False) -> Any:
+    """Euclidean norm along ``axis`` (np.linalg.norm for values)."""
+    if not isinstance(x, _Jet):
+        return np.linalg.norm(x, axis=axis, keepdims=keepdims)
+    return _sqrt(_sum(x * x, axis=axis, keepdims=keepdims))
+
+
+def _cross(a: Any, b: Any) -> Any:
+    """Cross product along the last axis."""
+    if not isinstance(a, _Jet) and not isinstance(b, _Jet):
+        return np.cross(a, b)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return _stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _inv(a: Any) -> Any:
+    if not isinstance(a, _Jet):
+        return np.linalg.inv(a)
+    ai = np.linalg.inv(a.v)
+    d = -np.moveaxis(ai @ np.moveaxis(a.d, -1, 0) @ ai, 0, -1)
+    return _Jet(ai, d)
+
+
+def _copy(x: Any) -> Any:
+    return x.copy()
+
+
+def _full_like(x: Any, fill: float) -> Any:
+    if isinstance(x, _Jet):
+        return _Jet(np.full_like(x.v, fill), np.full_like(x.d, fill))
+    return np.full_like(x, fill)
+
+
+def _zeros_like_jet(shape: tuple[int, ...], like: Any) -> Any:
+    """Zeros of ``shape``: a jet when ``like`` is one (so items can be set to jets)."""
+    if isinstance(like, _Jet):
+        return _Jet(np.zeros(shape), np.zeros((*shape, like.d.shape[-1])))
+    return np.zeros(shape)
+
+
+def _jet_ops() -> _Ops:
+    return _Ops(
+        where=_where,
+        sqrt=_sqrt,
+        acos=_acos,
+        atan2=_atan2,
+        fabs=_fabs,
+        logical_and=np.logical_and,
+        logical_or=np.logical_or,
+        logical_not=np.logical_not,
+    )
+
+
+def _ops_for(*xs: Any) -> _Ops:
+    return _jet_ops() if any(isinstance(x, _Jet) for x in xs) else _np_ops()
+
+
+# ---------------------------------------------------------------------------------------------
 # Results
 # ---------------------------------------------------------------------------------------------
 
@@ -378,6 +737,11 @@ class SegmentWrap:
         Length on the surface between r1 and r2 [m] (0 where not wrapped).
     length : ndarray, (n_frames,)
         ``|P - r1| + surface_length + |r2 - S|`` where wrapped, else ``|P - S|`` [m].
+    length_gradient : ndarray, (n_frames, k), or None
+        When the points were given with derivatives (internal forward-mode jets): the exact
+        derivative of ``length`` along those k directions.
+    jets : tuple or None
+        Internal: (r1, r2, surface_length) with their derivatives, for the path-level code.
     """
 
     status: NDArray[np.int64]
@@ -385,6 +749,8 @@ class SegmentWrap:
     r2: FloatArray
     surface_length: FloatArray
     length: FloatArray
+    length_gradient: FloatArray | None = None
+    jets: Any = None
 
     @property
     def active(self) -> NDArray[np.bool_]:
@@ -404,18 +770,30 @@ def _as_points(x: Any, what: str) -> FloatArray:
     return a
 
 
-def _finish(status: Any, r1: Any, r2: Any, surf: Any, p: FloatArray, s: FloatArray) -> SegmentWrap:
+def _points_or_jet(x: Any, what: str) -> Any:
+    """(n_frames, 3) points: a validated array, or a jet (validated on its value)."""
+    if isinstance(x, _Jet):
+        if x.v.ndim == 1:
+            x = x[None, :]
+        _as_points(x.v, what)
+        return x
+    return _as_points(x, what)
+
+
+def _finish(status: Any, r1: Any, r2: Any, surf: Any, p: Any, s: Any) -> SegmentWrap:
     status = np.asarray(status, dtype=np.int64)
     act = status >= WRAPPED
-    r1a = np.where(act[:, None], np.stack(r1, axis=-1) if isinstance(r1, tuple) else r1, p)
-    r2a = np.where(act[:, None], np.stack(r2, axis=-1) if isinstance(r2, tuple) else r2, s)
-    surf = np.where(act, np.asarray(surf, dtype=np.float64), 0.0)
-    straight = np.linalg.norm(p - s, axis=1)
-    wrapped = np.linalg.norm(p - r1a, axis=1) + surf + np.linalg.norm(r2a - s, axis=1)
-    length = np.where(act, wrapped, straight)
-    if not np.all(np.isfinite(length)):
-        bad = int(np.argwhere(~np.isfinite(length))[0][0])
+    r1a = _where(act[:, None], _stack(r1, axis=-1) if isinstance(r1, tuple) else r1, p)
+    r2a = _where(act[:, None], _stack(r2, axis=-1) if isinstance(r2, tuple) else r2, s)
+    surf = _where(act, surf if isinstance(surf, _Jet) else np.asarray(surf, np.float64), 0.0)
+    straight = _norm(p - s, axis=1)
+    wrapped = _norm(p - r1a, axis=1) + surf + _norm(r2a - s, axis=1)
+    length = _where(act, wrapped, straight)
+    if not np.all(np.isfinite(_val(length))):
+        bad = int(np.argwhere(~np.isfinite(_val(length)))[0][0])
         raise ModelError(f"wrapping produced a non-finite length at frame {bad}")
+    if isinstance(length, _Jet):
+        return SegmentWrap(status, r1a.v, r2a.v, _val(surf), length.v, length.d, (r1a, r2a, surf))
     return SegmentWrap(status, r1a, r2a, surf, length)
 
 
@@ -628,20 +1006,25 @@ def cylinder_wrap(cyl: WrapCylinder, p: Any, s: Any, *, single_wrap: bool = True
     -------
     SegmentWrap
     """
-    pa, sa = _as_points(p, "cylinder_wrap p"), _as_points(s, "cylinder_wrap s")
-    o = _np_ops()
+    pa, sa = _points_or_jet(p, "cylinder_wrap p"), _points_or_jet(s, "cylinder_wrap s")
+    o = _ops_for(pa, sa)
     pt = (pa[:, 0], pa[:, 1], pa[:, 2])
     st = (sa[:, 0], sa[:, 1], sa[:, 2])
     with np.errstate(all="ignore"):
         status, r1, r2, long_wrap, surf = _cylinder_core(
             o, pt, st, cyl.radius, cyl.length, cyl.wrap_axis, cyl.wrap_sign
         )
-    r1a = np.stack(np.broadcast_arrays(*r1), axis=-1).astype(np.float64)
-    r2a = np.stack(np.broadcast_arrays(*r2), axis=-1).astype(np.float64)
-    surf = np.asarray(surf, dtype=np.float64)
+    r1a = _stack(r1, axis=-1)
+    r2a = _stack(r2, axis=-1)
+    if not isinstance(surf, _Jet):
+        surf = np.asarray(surf, dtype=np.float64)
+        r1a = r1a.astype(np.float64)
+        r2a = r2a.astype(np.float64)
     status = np.asarray(status, dtype=np.int64)
     if not single_wrap:
         long_wrap = np.broadcast_to(np.asarray(long_wrap, dtype=bool), status.shape)
+        if not isinstance(surf, _Jet):
+            surf = np.array(np.broadcast_to(surf, status.shape))
         for k in np.flatnonzero(status >= WRAPPED):
             r1a[k], r2a[k], surf[k] = _spiral_adjust(
                 pa[k], sa[k], r1a[k].copy(), r2a[k].copy(), cyl.radius, bool(long_wrap[k])
@@ -682,51 +1065,52 @@ def _assemble_casadi(o: _Ops, pt: Any, st: Any, status: Any, r1: Any, r2: Any, s
     return o.where(active, wrapped, straight), o.where(active, 1.0, 0.0)
 
 
-def _rotate_about(v: FloatArray, axis: FloatArray, angle: float) -> FloatArray:
+def _rotate_about(v: Any, axis: FloatArray, angle: Any) -> Any:
     """Rodrigues rotation of v about a unit axis by angle [rad]."""
-    c, sn = math.cos(angle), math.sin(angle)
-    return v * c + np.cross(axis, v) * sn + axis * float(axis @ v) * (1.0 - c)
+    c, sn = _cos(angle), _sin(angle)
+    return v * c + _cross(axis, v) * sn + axis * _sum(axis * v) * (1.0 - c)
 
 
-def _closest_on_line(pt: FloatArray, line_pt: FloatArray, line: FloatArray) -> FloatArray:
+def _closest_on_line(pt: Any, line_pt: Any, line: Any) -> Any:
     """WrapMath::GetClosestPointOnLineToPoint (``line`` need not be unit)."""
-    v2 = line / np.linalg.norm(line)
-    return line_pt + float((pt - line_pt) @ v2) * v2
+    v2 = line / _norm(line)
+    return line_pt + _sum((pt - line_pt) * v2) * v2
 
 
-def _intersect_lines_np(p1, p2, p3, p4) -> FloatArray | None:
+def _intersect_lines_np(p1: Any, p2: Any, p3: Any, p4: Any) -> Any:
     vec1 = p2 - p1
-    vec1 = vec1 / np.linalg.norm(vec1)
+    vec1 = vec1 / _norm(vec1)
     vec2 = p4 - p3
-    n2 = np.linalg.norm(vec2)
+    n2 = _norm(vec2)
     if n2 == 0.0:
         return None
     vec2 = vec2 / n2
-    cp = np.cross(vec1, vec2)
-    denom = float(cp @ cp)
-    if abs(denom) <= _ROUNDOFF_ERROR:
+    cp = _cross(vec1, vec2)
+    denom = _sum(cp * cp)
+    if abs(float(_val(denom))) <= _ROUNDOFF_ERROR:
         return None
-    t = float((p3 - p1) @ np.cross(vec1, cp)) / denom
+    t = _sum((p3 - p1) * _cross(vec1, cp)) / denom
     return p3 + t * vec2
 
 
 def _spiral_adjust(
-    p: FloatArray, s: FloatArray, r1: FloatArray, r2: FloatArray, radius: float, long_wrap: bool
-) -> tuple[FloatArray, FloatArray, float]:
-    """``_make_spiral_path`` with tangent adjustment (multi-object paths), one frame."""
+    p: Any, s: Any, r1: Any, r2: Any, radius: float, long_wrap: bool
+) -> tuple[Any, Any, Any]:
+    """``_make_spiral_path`` with tangent adjustment (multi-object paths), one frame.
+
+    ``p``, ``s``, ``r1``, ``r2`` are (3,) arrays or jets; r1 and r2 are adjusted in place.
+    """
     dn = np.array([0.0, 0.0, 1.0])
     sense = -1.0 if long_wrap else 1.0
     threshold = 0.1 * math.pi / 180.0  # TANGENCY_THRESHOLD
-    length = 0.0
+    length: Any = 0.0
     for iterations in range(101):  # MAX_ITERATIONS = 100 adjustments
-        axial_dist = float(r2[2] - r1[2])
-        uu = np.array([r1[0], r1[1], 0.0])
-        vv = np.array([r2[0], r2[1], 0.0])
-        theta = math.atan2(float(np.cross(uu, vv)[2]), float(uu @ vv))
+        axial_dist = r2[2] - r1[2]
+        theta = _atan2(r1[0] * r2[1] - r1[1] * r2[0], r1[0] * r2[0] + r1[1] * r2[1])
         if long_wrap:
             theta = 2.0 * math.pi - theta
-        length = math.sqrt((radius * theta) ** 2 + axial_dist**2)
-        n_seg = max(int(length / 0.002), 1)
+        length = _sqrt((radius * theta) ** 2 + axial_dist**2)
+        n_seg = max(int(float(_val(length)) / 0.002), 1)
         if n_seg < 2 or iterations >= 100:
             break
         t = 1.0 / n_seg
@@ -743,15 +1127,15 @@ def _spiral_adjust(
     return r1, r2, length
 
 
-def _adjust_tangent_point(
-    pt1: FloatArray, dn: FloatArray, r1: FloatArray, w1: FloatArray, threshold: float
-) -> bool:
+def _normalize_or_zero3(v: Any) -> Any:
+    n = _norm(v)
+    return v / n if float(_val(n)) >= _DBL_EPS else v * 0.0
+
+
+def _adjust_tangent_point(pt1: Any, dn: FloatArray, r1: Any, w1: Any, threshold: float) -> bool:
     """WrapCylinder::_adjust_tangent_point: slide r1 axially (in place) if not tangent."""
-    pr = r1 - pt1
-    rw = w1 - r1
-    npr, nrw = np.linalg.norm(pr), np.linalg.norm(rw)
-    pr = pr / npr if npr >= _DBL_EPS else np.zeros(3)
-    rw = rw / nrw if nrw >= _DBL_EPS else np.zeros(3)
+    pr = _normalize_or_zero3(_val(r1) - _val(pt1))
+    rw = _normalize_or_zero3(_val(w1) - _val(r1))
     alpha = math.acos(min(1.0, max(-1.0, float(pr @ dn))))
     omega = math.acos(min(1.0, max(-1.0, float(rw @ dn))))
     if abs(alpha - omega) <= threshold:
@@ -871,8 +1255,8 @@ def sphere_wrap(sph: WrapSphere, p: Any, s: Any) -> SegmentWrap:
     ``p``, ``s`` (n_frames, 3) in the sphere's frame [m]. The surface part is the great-circle
     arc ``r * angle(r1, r2)`` between the exact tangent points in the plane (P, S, centre).
     """
-    pa, sa = _as_points(p, "sphere_wrap p"), _as_points(s, "sphere_wrap s")
-    o = _np_ops()
+    pa, sa = _points_or_jet(p, "sphere_wrap p"), _points_or_jet(s, "sphere_wrap s")
+    o = _ops_for(pa, sa)
     with np.errstate(all="ignore"):
         status, r1, r2, surf = _sphere_core(
             o,
@@ -882,9 +1266,7 @@ def sphere_wrap(sph: WrapSphere, p: Any, s: Any) -> SegmentWrap:
             sph.wrap_axis,
             sph.wrap_sign,
         )
-    r1a = np.stack(np.broadcast_arrays(*r1), axis=-1).astype(np.float64)
-    r2a = np.stack(np.broadcast_arrays(*r2), axis=-1).astype(np.float64)
-    return _finish(status, r1a, r2a, surf, pa, sa)
+    return _finish(status, _stack(r1, axis=-1), _stack(r2, axis=-1), surf, pa, sa)
 
 
 def sphere_wrap_casadi(sph: WrapSphere, p: Any, s: Any) -> tuple[Any, Any]:
@@ -905,9 +1287,14 @@ _MU_BLEND_MAX = 0.9
 _NUM_FAN_SAMPLES = 300
 _SV_BOUNDARY_BLEND = 0.3
 _ELLIPSOID_TINY = 1e-8
+#: Differentiate the ellipsoid's tangent-point iteration step by step (the exact derivative of
+#: the length computed, as central differences of OpenSim's see it) rather than by the implicit
+#: function theorem at its result (2x faster; off by up to ~1e-6 in dL/dx because OpenSim stops
+#: the iteration at a squared residual of 1e-8).
+_UNROLL_TANGENT_ITERATION = True
 
 
-def _closest_point_to_ellipse(a: float, b: float, u: float, v: float) -> tuple[float, float]:
+def _closest_point_to_ellipse(a: float, b: float, u: Any, v: Any) -> tuple[Any, Any]:
     """Graphics Gems IV point-to-ellipse (``WrapEllipsoid::closestPointToEllipse``)."""
     a2, b2 = a * a, b * b
     a2u2, b2v2 = a2 * u * u, b2 * v * v
@@ -922,18 +1309,19 @@ def _closest_point_to_ellipse(a: float, b: float, u: float, v: float) -> tuple[f
             return u, (b if v >= 0 else -b)
         y = b2 * v / (b2 - a2)
         ydb = y / b
-        return a * math.sqrt(abs(1 - ydb * ydb)), y
+        return a * _sqrt(abs(1 - ydb * ydb)), y
     if near_y:
         if b >= a or abs(u) >= a - b2 / a:
             return (a if u >= 0 else -a), v
         x = a2 * u / (a2 - b2)
         xda = x / a
-        return x, b * math.sqrt(abs(1 - xda * xda))
+        return x, b * _sqrt(abs(1 - xda * xda))
     if (u / a) ** 2 + (v / b) ** 2 < 1.0:
-        t = 0.0
+        t: Any = 0.0
     else:
-        t = max(a, b) * math.sqrt(u * u + v * v)
-    pp = qq = 0.0
+        t = max(a, b) * _sqrt(u * u + v * v)
+    pp: Any = 0.0
+    qq: Any = 0.0
     for _ in range(64):
         pp = t + a2
         qq = t + b2
@@ -942,30 +1330,65 @@ def _closest_point_to_ellipse(a: float, b: float, u: float, v: float) -> tuple[f
         if abs(f) < 1e-09:
             break
         fp = 2.0 * (pp * qq * (pp + qq) - a2u2 * qq - b2v2 * pp)
-        if fp == 0.0:
+        if _val(fp) == 0.0:
             break
-        t -= f / fp
+        t = t - f / fp
     return a2 * u / pp, b2 * v / qq
 
 
-def _closest_point_general(a: FloatArray, uvw: FloatArray) -> tuple[FloatArray, FloatArray]:
+def _closest_point_general(a: FloatArray, uvw: Any) -> tuple[Any, NDArray[np.bool_]]:
     """General case of ``WrapEllipsoid::findClosestPoint``, vectorised over rows of uvw.
 
     Returns ``(points, converged)``; rows that do not converge in 64 Newton steps keep NaN (in
     OpenSim they keep stale values; never seen in practice).
     """
+    if isinstance(uvw, _Jet):
+        return _closest_point_general_jet(a, uvw)
+    out, done, _ = _closest_point_general_t(a, uvw)
+    return out, done
+
+
+def _closest_point_general_jet(a: FloatArray, uvw: _Jet) -> tuple[_Jet, NDArray[np.bool_]]:
+    """Jet version: the Newton iteration on values, then the implicit function theorem at the
+    converged multiplier t (f(t; u) = 0  =>  dt = -f_u du / f_t), so x = a² u / (t + a²) gets
+    the derivative of the converged closest point (exact to the iteration's convergence)."""
+    out_v, done, t_v = _closest_point_general_t(a, uvw.v)
+    a2 = a * a
+    u, v, w = uvw[:, 0], uvw[:, 1], uvw[:, 2]
+    P, Q, R = t_v + a2[0], t_v + a2[1], t_v + a2[2]
+    P2, Q2, R2 = P * P, Q * Q, R * R
+    a2u2, b2v2, c2w2 = a2[0] * u * u, a2[1] * v * v, a2[2] * w * w
+    f = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2  # jet through u only
+    PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
+    fp = 2.0 * (
+        PQR * (QR + PR + PQ)
+        - _val(a2u2) * QR * (Q + R)
+        - _val(b2v2) * PR * (P + R)
+        - _val(c2w2) * PQ * (P + Q)
+    )
+    with np.errstate(all="ignore"):
+        t = _Jet(t_v, -f.d / fp[:, None])
+        x = _stack([a2[0] * u / (t + a2[0]), a2[1] * v / (t + a2[1]), a2[2] * w / (t + a2[2])], -1)
+    out = _Jet(out_v, np.where(done[:, None, None], x.d, np.nan))
+    return out, done
+
+
+def _closest_point_general_t(
+    a: FloatArray, uvw: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+    """The Newton iteration of findClosestPoint on values; also returns the final t."""
     a2 = a * a
     u, v, w = uvw[:, 0], uvw[:, 1], uvw[:, 2]
     a2u2, b2v2, c2w2 = a2[0] * u * u, a2[1] * v * v, a2[2] * w * w
     inside = (u / a[0]) ** 2 + (v / a[1]) ** 2 + (w / a[2]) ** 2 < 1.0
-    t = np.where(inside, 0.0, a.max() * np.sqrt(u * u + v * v + w * w))
-    out = np.full_like(uvw, np.nan)
+    t = _where(inside, 0.0, a.max() * _sqrt(u * u + v * v + w * w))
+    out = _full_like(uvw, np.nan)
     done = np.zeros(len(u), dtype=bool)
     for _ in range(64):
         P, Q, R = t + a2[0], t + a2[1], t + a2[2]
         P2, Q2, R2 = P * P, Q * Q, R * R
         f = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2
-        conv = (np.abs(f) < 1e-09) & ~done
+        conv = (_fabs(f) < 1e-09) & ~done
         if np.any(conv):
             out[conv, 0] = a2[0] * u[conv] / P[conv]
             out[conv, 1] = a2[1] * v[conv] / Q[conv]
@@ -978,13 +1401,11 @@ def _closest_point_general(a: FloatArray, uvw: FloatArray) -> tuple[FloatArray, 
             PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q)
         )
         with np.errstate(all="ignore"):
-            t = np.where(done, t, t - f / fp)
-    return out, done
+            t = _where(done, t, t - f / fp)
+    return out, done, t
 
 
-def _find_closest_point(
-    a: FloatArray, dims: FloatArray, uvw: FloatArray, special_axis: int = -1
-) -> FloatArray:
+def _find_closest_point(a: FloatArray, dims: FloatArray, uvw: Any, special_axis: int = -1) -> Any:
     """``WrapEllipsoid::findClosestPoint`` for one point (normalised units)."""
     if special_axis < 0:
         best = math.inf
@@ -995,82 +1416,89 @@ def _find_closest_point(
                     special_axis, best = i, rs
     if special_axis == 0:
         y, z = _closest_point_to_ellipse(a[1], a[2], uvw[1], uvw[2])
-        return np.array([uvw[0], y, z])
+        return _stack([uvw[0], y, z])
     if special_axis == 1:
         z, x = _closest_point_to_ellipse(a[2], a[0], uvw[2], uvw[0])
-        return np.array([x, uvw[1], z])
+        return _stack([x, uvw[1], z])
     if special_axis == 2:
         x, y = _closest_point_to_ellipse(a[0], a[1], uvw[0], uvw[1])
-        return np.array([x, y, uvw[2]])
+        return _stack([x, y, uvw[2]])
     pts, _ = _closest_point_general(a, uvw[None, :])
     return pts[0]
 
 
-def _find_closest_points_fan(a: FloatArray, dims: FloatArray, pts: FloatArray) -> FloatArray:
+def _find_closest_points_fan(a: FloatArray, dims: FloatArray, pts: Any) -> Any:
     """findClosestPoint (specialCaseAxis = -1) for many points; general case vectorised."""
-    near = np.abs(pts) <= _ROUNDOFF_ERROR
+    near = _fabs(pts) <= _ROUNDOFF_ERROR
     out, _ = _closest_point_general(a, pts)
     for k in np.flatnonzero(near.any(axis=1)):
         out[k] = _find_closest_point(a, dims, pts[k])
     return out
 
 
-def _normalize3(v: FloatArray) -> FloatArray:
-    n = float(np.linalg.norm(v))
-    return v / n if n > 0.0 else v * 0.0
+def _normalize3(v: Any) -> Any:
+    n = _norm(v)
+    return v / n if _val(n) > 0.0 else v * 0.0
 
 
-def _tangent_residuals(r1, d1, p1, m, a, vs, vs4) -> tuple[FloatArray, FloatArray]:
+def _tangent_residuals(r1: Any, d1: Any, p1: Any, m: Any, a: Any, vs: Any, vs4: Any) -> Any:
     nr1 = 2.0 * (r1 - m) / (a * a)
-    ee = np.array(
+    return _stack(
         [
-            float(vs @ r1) + vs4,
-            float(np.sum(((r1 - m) / a) ** 2)) - 1.0,
-            float(nr1 @ r1) + d1,
-            float(nr1 @ p1) + d1,
+            vs @ r1 + vs4,
+            _sum(((r1 - m) / a) ** 2) - 1.0,
+            nr1 @ r1 + d1,
+            nr1 @ p1 + d1,
         ]
     )
-    return ee, nr1
 
 
 def _calc_tangent_point(
-    p1e: float, r1: FloatArray, p1: FloatArray, m: FloatArray, a: FloatArray, vs, vs4: float
-) -> FloatArray:
-    """``WrapEllipsoid::calcTangentPoint``: damped Gauss-Newton for the tangent point."""
+    p1e: Any, r1: Any, p1: Any, m: FloatArray, a: FloatArray, vs: Any, vs4: Any
+) -> Any:
+    """``WrapEllipsoid::calcTangentPoint``: damped Gauss-Newton for the tangent point.
+
+    With jets, the iteration runs on values and the derivative comes from the implicit
+    function theorem applied to its four equations at the point it returns (see
+    :func:`_tangent_point_jet`).
+    """
     if abs(p1e) < 0.0001:
-        return p1.copy()
-    r1 = r1.copy()
+        return _copy(p1)
+    if not _UNROLL_TANGENT_ITERATION and any(isinstance(x, _Jet) for x in (r1, p1, vs, vs4)):
+        return _tangent_point_jet(p1e, r1, p1, m, a, vs, vs4)
+    r1 = _copy(r1)
     alpha = 0.01
     nr1 = 2.0 * (r1 - m) / (a * a)
-    d1 = -float(nr1 @ r1)
-    ee, _ = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
-    ssqo = ssq = float(ee @ ee)
+    d1 = -(nr1 @ r1)
+    ee = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
+    ssqo = ssq = float(_val(ee @ ee))
     nit = 0
     a2 = a * a
     p1m = _normalize3(p1 - m)
+    diag_ix = (np.arange(4), np.arange(4))
     while ssq > _ELLIPSOID_TINY and nit < 50:
         nit += 1
-        dedth = np.zeros((4, 4))
+        dedth = _zeros_like_jet((4, 4), r1)
         dedth[:3, 0] = vs
         dedth[:3, 1] = 2.0 * (r1 - m) / a2
         dedth[:3, 2] = 2.0 * (2.0 * r1 - m) / a2
         dedth[:3, 3] = 2.0 * p1 / a2
         dedth[3] = (0.0, 0.0, 1.0, 1.0)
-        pcos = float(_normalize3(p1 - r1) @ p1m)
+        pcos = _normalize3(p1 - r1) @ p1m
         dd = 1.0 - pcos**100 if pcos > 0.1 else 1.0
         v = -(dedth @ ee)
         dedth2 = dedth @ dedth.T
-        diag = np.diag(dedth2).copy()
-        vt = np.zeros(4)
+        diag = dedth2[diag_ix]
+        vt: Any = np.zeros(4)
         nit2 = 0
         while ssq >= ssqo and nit2 < 1000:
-            np.fill_diagonal(dedth2, diag * (1.0 + alpha))
-            vt = dd * (np.linalg.inv(dedth2) @ v) / 16.0
+            dedth2[diag_ix] = diag * (1.0 + alpha)
+            vt = dd * (_inv(dedth2) @ v) / 16.0
             r1 += vt[:3]
             d1 += vt[3]
-            ee, _ = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
+            ee = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
             ssqo = ssq
-            ssq = float(ee @ ee)
+            ssq = float(_val(ee @ ee))
             alpha *= 4.0
             nit2 += 1
         alpha /= 8.0
@@ -1080,65 +1508,99 @@ def _calc_tangent_point(
             fakt *= 2.0
             r1 += vt[:3] * fakt
             d1 += vt[3] * fakt
-            ee, _ = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
+            ee = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
             ssqo = ssq
-            ssq = float(ee @ ee)
+            ssq = float(_val(ee @ ee))
             nit2 += 1
         r1 -= vt[:3] * fakt
         d1 -= vt[3] * fakt
-        ee, _ = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
-        ssq = ssqo = float(ee @ ee)
+        ee = _tangent_residuals(r1, d1, p1, m, a, vs, vs4)
+        ssq = ssqo = float(_val(ee @ ee))
     return r1
 
 
+def _tangent_point_jet(
+    p1e: Any, r1: Any, p1: Any, m: FloatArray, a: FloatArray, vs: Any, vs4: Any
+) -> Any:
+    """Tangent point with its derivative: F(x; y) = 0 for x = (r1, d1) (plane, surface,
+    tangent plane through r1 and through p1), dx = -F_x⁻¹ F_y dy at the iteration's result.
+
+    OpenSim stops at a squared residual below 1e-8 (scaled units); F is not exactly 0 there,
+    so this is the derivative of the exact tangent point, not of the truncated iteration: on
+    arm26's BIClong the moment arm differs from central differences of OpenSim's length by up
+    to 1.4e-8 m (unrolling the iteration with jets instead gives 1.4e-10 m, the differences'
+    own noise, at twice the cost).
+    """
+    r1v = _calc_tangent_point(_val(p1e), _val(r1), _val(p1), m, _val(a), _val(vs), _val(vs4))
+    nr1 = 2.0 * (r1v - m) / (a * a)
+    d1v = -float(nr1 @ r1v)
+    k = _width(r1, p1, vs, vs4)
+    # x as a jet along 4 extra directions, the inputs along the first k
+    xj = _Jet(np.append(r1v, d1v), np.hstack([np.zeros((4, k)), np.eye(4)]))
+
+    def ext(y: Any) -> Any:
+        if not isinstance(y, _Jet):
+            return y
+        return _Jet(y.v, np.concatenate([y.d, np.zeros((*y.v.shape, 4))], axis=-1))
+
+    ee = _tangent_residuals(xj[:3], xj[3], ext(p1), m, a, ext(vs), ext(vs4))
+    fy, fx = ee.d[:, :k], ee.d[:, k:]
+    dx = -np.linalg.solve(fx, fy)
+    return _Jet(r1v, dx[:3])
+
+
+def _clip_unit(x: Any) -> Any:
+    return _where(x > 1.0, 1.0, _where(x < -1.0, -1.0, x))
+
+
 def _distance_on_ellipsoid(
-    r1: FloatArray,
-    r2: FloatArray,
+    r1: Any,
+    r2: Any,
     m: FloatArray,
     a: FloatArray,
-    vs,
-    vs4: float,
+    vs: Any,
+    vs4: Any,
     far_side: bool,
     factor: float,
-) -> tuple[float, int, FloatArray, FloatArray]:
+) -> tuple[Any, int, Any, Any]:
     """``WrapEllipsoid::CalcDistanceOnEllipsoid``: polyline on the plane section (normalised).
 
     Returns ``(length, n_points, second point, second-to-last point)``.
     """
     desired = 0.001
-    chord = float(np.linalg.norm(r1 - r2)) / factor
+    chord = _norm(r1 - r2) / factor
     if chord < desired:
         return chord * factor, 2, r2, r1
-    n_seg = int(chord / desired)
+    n_seg = int(float(_val(chord)) / desired)
     n_seg = min(n_seg, 499)
-    imax = int(np.argmax(np.abs(vs)))  # first index of the largest |vs| (strict >)
+    imax = int(np.argmax(np.abs(_val(vs))))  # first index of the largest |vs| (strict >)
     u = np.zeros(3)
     u[imax] = 1.0
-    mu = (-float(vs @ m) - vs4) / float(vs @ u)
+    mu = (-(vs @ m) - vs4) / (vs @ u)
     a0 = m + mu * u
     ar1 = _normalize3(r1 - a0)
     ar2 = _normalize3(r2 - a0)
-    phi0 = math.acos(min(1.0, max(-1.0, float(ar1 @ ar2))))
+    phi0 = _acos(_clip_unit(ar1 @ ar2))
     dphi = -(2 * math.pi - phi0) / n_seg if far_side else phi0 / n_seg
-    vsz = _normalize3(np.cross(ar1, ar2))
-    vsy = np.cross(vsz, ar1)
+    vsz = _normalize3(_cross(ar1, ar2))
+    vsy = _cross(vsz, ar1)
     phi = np.arange(1, n_seg) * dphi
-    rr = np.cos(phi)[:, None] * ar1 + np.sin(phi)[:, None] * vsy
+    rr = _cos(phi)[:, None] * ar1 + _sin(phi)[:, None] * vsy
     f1 = rr / a
     f2 = (a0 - m) / a
-    aa = np.sum(f1 * f1, axis=1)
+    aa = _sum(f1 * f1, axis=1)
     bb = 2.0 * (f1 @ f2)
-    cc = float(f2 @ f2) - 1.0
-    mu3 = (-bb + np.sqrt(bb * bb - 4.0 * aa * cc)) / (2.0 * aa)
+    cc = f2 @ f2 - 1.0
+    mu3 = (-bb + _sqrt(bb * bb - 4.0 * aa * cc)) / (2.0 * aa)
     interior = a0 + mu3[:, None] * rr
-    pts = np.vstack([r1[None, :], interior, r2[None, :]])
-    length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+    pts = _concat([r1[None, :], interior, r2[None, :]])
+    length = _sum(_norm(pts[1:] - pts[:-1], axis=1))
     return length, len(pts), pts[1], pts[-2]
 
 
 def _ellipsoid_one(
-    ell: WrapEllipsoid, method: str, point1: FloatArray, point2: FloatArray
-) -> tuple[int, FloatArray, FloatArray, float]:
+    ell: WrapEllipsoid, method: str, point1: Any, point2: Any
+) -> tuple[int, Any, Any, Any]:
     """``WrapEllipsoid::wrapLine`` for one frame. Returns (status, r1, r2, surface length)."""
     dims = np.asarray(ell.dimensions, dtype=np.float64)
     axis, sign = ell.wrap_axis, ell.wrap_sign
@@ -1147,24 +1609,24 @@ def _ellipsoid_one(
     p2 = point2 * factor
     m = np.zeros(3)
     a = dims * factor
-    p1e = float(np.sum(((p1 - m) / a) ** 2)) - 1.0
-    p2e = float(np.sum(((p2 - m) / a) ** 2)) - 1.0
+    p1e = _sum(((p1 - m) / a) ** 2) - 1.0
+    p2e = _sum(((p2 - m) / a) ** 2) - 1.0
     if p1e < -0.0001 or p2e < -0.0001:
         return INSIDE_RADIUS, point1, point2, 0.0
     p1p2 = p1 - p2
-    ppm = float(_normalize3(p1 - m) @ _normalize3(p2 - m)) - 1.0
+    ppm = float(_val(_normalize3(p1 - m) @ _normalize3(p2 - m))) - 1.0
     if abs(ppm) < 0.0001:
         return NO_WRAP, point1, point2, 0.0
     f1 = p1p2 / a
     f2 = (p2 - m) / a
-    aa = float(f1 @ f1)
-    bb = 2.0 * float(f1 @ f2)
-    cc = float(f2 @ f2) - 1.0
+    aa = f1 @ f1
+    bb = 2.0 * (f1 @ f2)
+    cc = f2 @ f2 - 1.0
     disc = bb * bb - 4.0 * aa * cc
     if disc < 0.0:
         return NO_WRAP, point1, point2, 0.0
-    l1 = (-bb + math.sqrt(disc)) / (2.0 * aa)
-    l2 = (-bb - math.sqrt(disc)) / (2.0 * aa)
+    l1 = (-bb + _sqrt(disc)) / (2.0 * aa)
+    l2 = (-bb - _sqrt(disc)) / (2.0 * aa)
     if not (0.0 < l1 < 1.0) or not (0.0 < l2 < 1.0):
         return NO_WRAP, point1, point2, 0.0
     r1 = p2 + l1 * p1p2
@@ -1172,23 +1634,23 @@ def _ellipsoid_one(
     r1r2 = r2 - r1
 
     # ---- wrapping plane: Frans technique and fan ----
-    mu = np.abs(_normalize3(p1p2))
+    mu = _fabs(_normalize3(p1p2))
     with np.errstate(divide="ignore", invalid="ignore"):
         tpar = (m - r1) / r1r2
-    t_sv = [r1 + tpar[i] * r1r2 for i in range(3)]
-    t_c1 = [_find_closest_point(a, dims, t_sv[i], i) for i in range(3)]
+        t_sv = [r1 + tpar[i] * r1r2 for i in range(3)]
+        t_c1 = [_find_closest_point(a, dims, t_sv[i], i) for i in range(3)]
     best = 0
     for i in (1, 2):
         if mu[i] > mu[best]:
             best = i
-    c1 = np.zeros(3)
-    sv = np.zeros(3)
-    fan_weight = -math.inf
-    mub = float(mu[best])
+    c1: Any = np.zeros(3)
+    sv: Any = np.zeros(3)
+    fan_weight: Any = -math.inf
+    mub = mu[best]
     if method in ("hybrid", "axial"):
         if method == "hybrid" and mub > _MU_BLEND_MIN:
-            tb = float(tpar[best])
-            s_ = 1.0
+            tb = tpar[best]
+            s_: Any = 1.0
             if tb < 0.0 or tb > 1.0:
                 s_ = 0.0
             elif tb < _SV_BOUNDARY_BLEND:
@@ -1198,19 +1660,23 @@ def _ellipsoid_one(
             if s_ < 1.0:
                 mub = _MU_BLEND_MIN + s_ * (mub - _MU_BLEND_MIN)
         if method == "axial" or mub > _MU_BLEND_MIN:
-            c1 = t_c1[best].copy()
-            sv = t_sv[best].copy()
+            c1 = _copy(t_c1[best])
+            sv = _copy(t_sv[best])
         if method == "hybrid" and mub < _MU_BLEND_MAX:
             mid = r1 + 0.5 * r1r2
             tt = np.arange(1, _NUM_FAN_SAMPLES - 1) / _NUM_FAN_SAMPLES
             svs = r1[None, :] + tt[:, None] * r1r2[None, :]
             cps = _find_closest_points_fan(a, dims, svs)
             blades = cps - svs
-            nb = np.linalg.norm(blades, axis=1, keepdims=True)
-            blades = np.where(nb > 0.0, blades / np.where(nb > 0.0, nb, 1.0), 0.0)
-            v_sum = np.zeros(3)
-            for bl in blades:  # sequential sum, as OpenSim
-                v_sum += bl
+            nb = _norm(blades, axis=1, keepdims=True)
+            pos = _val(nb) > 0.0
+            blades = _where(pos, blades / _where(pos, nb, 1.0), 0.0)
+            v_acc = np.zeros(3)
+            for bl in _val(blades):  # sequential sum, as OpenSim
+                v_acc += bl
+            v_sum: Any = v_acc
+            if isinstance(blades, _Jet):
+                v_sum = _Jet(v_acc, blades.d.sum(axis=0))
             v_sum = _normalize3(v_sum)
             fan_c1 = mid + v_sum
             if mub <= _MU_BLEND_MIN:
@@ -1230,18 +1696,19 @@ def _ellipsoid_one(
 
     use_c1 = True
     if method == "axial":
-        use_c1 = bool(0.0 < float(tpar[best]) < 1.0)
+        use_c1 = bool(0.0 < float(_val(tpar[best])) < 1.0)
     if use_c1:
-        r1 = c1.copy()
-        r2 = c1.copy()
+        r1 = _copy(c1)
+        r2 = _copy(c1)
 
     if sign != 0:
         dist = c1[axis] - m[axis]
         if (1 if dist >= 0.0 else -1) != sign:
-            orig = c1.copy()
+            orig = _copy(c1)
+            c1 = _copy(c1)
             c1[axis] = -c1[axis]
-            r1 = c1.copy()
-            r2 = c1.copy()
+            r1 = _copy(c1)
+            r2 = _copy(c1)
             # OpenSim tests EQUAL_WITHIN_ERROR(fanWeight, -Infinity) here to fill in a fan
             # weight for the pure-Frans case; |-inf - -inf| is NaN, so that test is never true
             # and the weight stays -inf (no blending). Reproduced as is.
@@ -1249,11 +1716,11 @@ def _ellipsoid_one(
             if fan_weight > 0.0:
                 bis = (orig[axis] + c1[axis]) / 2.0
                 c1[axis] = c1[axis] + fan_weight * (bis - c1[axis])
-                c1 = _find_closest_point(a, dims, c1.copy())
+                c1 = _find_closest_point(a, dims, _copy(c1))
 
     p1c1 = p1 - c1
-    vs = _normalize3(np.cross(p1p2, p1c1))
-    vs4 = -float(vs @ c1)
+    vs = _normalize3(_cross(p1p2, p1c1))
+    vs4 = -(vs @ c1)
     r1 = _calc_tangent_point(p1e, r1, p1, m, a, vs, vs4)
     r2 = _calc_tangent_point(p2e, r2, p2, m, a, vs, vs4)
 
@@ -1264,7 +1731,7 @@ def _ellipsoid_one(
         r1w1 = _normalize3(w1 - r1)
         r2p2 = _normalize3(p2 - r2)
         r2w2 = _normalize3(w2 - r2)
-        if float(r1p1 @ r1w1) > 0.0 or float(r2p2 @ r2w2) > 0.0:
+        if r1p1 @ r1w1 > 0.0 or r2p2 @ r2w2 > 0.0:
             far_side = True
             length = _distance_on_ellipsoid(r1, r2, m, a, vs, vs4, far_side, factor)[0]
     return MANDATORY_WRAP, r1 / factor, r2 / factor, length / factor
@@ -1291,23 +1758,24 @@ def ellipsoid_wrap(ell: WrapEllipsoid, p: Any, s: Any, method: str = "hybrid") -
     ``3 / sum(dimensions)``); the surface length is the polyline of ``int(|r1 - r2| / 1 mm)``
     (<= 499) segments of the plane section. This is not a geodesic; it is OpenSim's number.
     """
-    pa, sa = _as_points(p, "ellipsoid_wrap p"), _as_points(s, "ellipsoid_wrap s")
+    pa, sa = _points_or_jet(p, "ellipsoid_wrap p"), _points_or_jet(s, "ellipsoid_wrap s")
     if method not in _METHODS:
         raise ModelError(f"ellipsoid {ell.name!r}: method {method!r} not one of {_METHODS}")
     n = len(pa)
     status = np.zeros(n, dtype=np.int64)
-    r1 = pa.copy()
-    r2 = sa.copy()
-    surf = np.zeros(n)
+    r1 = _copy(pa)
+    r2 = _copy(sa)
+    surf = _zeros_like_jet((n,), pa)
     # vectorised pre-screen with the same tests as the start of wrapLine (inside, line misses
     # the ellipsoid); only the remaining frames run the per-frame method
+    pv, sv = _val(pa), _val(sa)
     dims = np.asarray(ell.dimensions, dtype=np.float64)
     inv_a = 1.0 / dims
-    pe = np.sum((pa * inv_a) ** 2, axis=1) - 1.0
-    se = np.sum((sa * inv_a) ** 2, axis=1) - 1.0
+    pe = np.sum((pv * inv_a) ** 2, axis=1) - 1.0
+    se = np.sum((sv * inv_a) ** 2, axis=1) - 1.0
     inside = (pe < -0.0001) | (se < -0.0001)
-    f1 = (pa - sa) * inv_a
-    f2 = sa * inv_a
+    f1 = (pv - sv) * inv_a
+    f2 = sv * inv_a
     aa = np.sum(f1 * f1, axis=1)
     bb = 2.0 * np.sum(f1 * f2, axis=1)
     cc = np.sum(f2 * f2, axis=1) - 1.0
@@ -1366,6 +1834,12 @@ class WrappedPath:
         in the original path points (-1 where not wrapped).
     r1, r2 : ndarray, (n_frames, n_wraps, 3)
         Tangent points in ground [m] (NaN where not wrapped).
+    length_gradient : ndarray, (n_frames, k), or None
+        The exact derivative of ``length`` along the k directions of the derivatives given to
+        :func:`wrapped_path_length` (None when none were given).
+    extras : dict
+        ``"sequence"`` (paths with several wrap objects): per frame, the final path as
+        ``(point index or -1, wrap index or -1)`` pairs, tangent points in path order.
     """
 
     length: FloatArray
@@ -1374,36 +1848,51 @@ class WrappedPath:
     r1: FloatArray
     r2: FloatArray
     extras: dict[str, Any] = field(default_factory=dict)
+    length_gradient: FloatArray | None = None
 
 
-def _to_local(obj: WrapObject, rot: FloatArray, pos: FloatArray, x: FloatArray) -> FloatArray:
+def _to_local(obj: WrapObject, rot: Any, pos: Any, x: Any) -> Any:
     """Ground points x (n,3) -> object frame, given body pose rot (n,3,3), pos (n,3)."""
-    xb = np.einsum("nji,nj->ni", rot, x - pos)  # body frame: R^T (x - p)
+    if isinstance(rot, _Jet) or isinstance(pos, _Jet) or isinstance(x, _Jet):
+        xb = _sum(rot * (x - pos)[:, :, None], axis=1)
+    else:
+        xb = np.einsum("nji,nj->ni", rot, x - pos)  # body frame: R^T (x - p)
     rw = obj.rotation
     return (xb - np.asarray(obj.translation)) @ rw  # R_w^T (xb - t)
 
 
-def _to_ground(obj: WrapObject, rot: FloatArray, pos: FloatArray, x: FloatArray) -> FloatArray:
+def _to_ground(obj: WrapObject, rot: Any, pos: Any, x: Any) -> Any:
     xb = x @ obj.rotation.T + np.asarray(obj.translation)
+    if isinstance(rot, _Jet) or isinstance(pos, _Jet) or isinstance(xb, _Jet):
+        return _sum(rot * xb[:, None, :], axis=2) + pos
     return np.einsum("nij,nj->ni", rot, xb) + pos
 
 
 @dataclass
 class _PathPoint:
-    pos: FloatArray  # ground (3,)
+    pos: Any  # ground (3,), array or jet
     index: int  # original index, or -1 for a wrap point
     wrap: int = -1  # PathWrap index owning this wrap point
-    surface: float = 0.0  # for a second wrap point: the surface length before it
+    surface: Any = 0.0  # for a second wrap point: the surface length before it
 
 
-def _path_len(path: list[_PathPoint]) -> float:
-    total = 0.0
+def _path_len(path: list[_PathPoint]) -> Any:
+    total: Any = 0.0
     for a, b in itertools.pairwise(path):
         if a.wrap >= 0 and a.wrap == b.wrap:
-            total += b.surface
+            total = total + b.surface
         else:
-            total += float(np.linalg.norm(a.pos - b.pos))
+            total = total + _norm(a.pos - b.pos)
     return total
+
+
+def _seed(x: Any, dx: Any, what: str) -> Any:
+    if dx is None:
+        return x
+    dxa = np.asarray(dx, dtype=np.float64)
+    if dxa.shape[:-1] != np.shape(x):
+        raise InputError(f"{what}: derivative of shape {dxa.shape}, expected {np.shape(x)} + (k,)")
+    return _Jet(np.asarray(x, dtype=np.float64), dxa)
 
 
 def wrapped_path_length(
@@ -1411,6 +1900,10 @@ def wrapped_path_length(
     path_wraps: Sequence[PathWrap],
     wrap_body_rotations: Sequence[Any],
     wrap_body_positions: Sequence[Any],
+    *,
+    points_derivative: Any = None,
+    rotations_derivative: Sequence[Any] | None = None,
+    positions_derivative: Sequence[Any] | None = None,
 ) -> WrappedPath:
     """Length of a muscle path with wrap objects, as ``GeometryPath::applyWrapObjects``.
 
@@ -1425,6 +1918,11 @@ def wrapped_path_length(
         (``v_ground = R @ v_body``).
     wrap_body_positions : sequence of array_like, each (n_frames, 3)
         For each PathWrap, the origin of the wrap object's body in ground [m].
+    points_derivative : array_like, (n_frames, n_points, 3, k), optional
+        Derivatives of the points along k directions (e.g. ∂P/∂q, [m/rad]). When given (with
+        ``rotations_derivative`` (each (n_frames, 3, 3, k)) and ``positions_derivative``
+        (each (n_frames, 3, k)), zero when omitted), the result's ``length_gradient``
+        (n_frames, k) is the exact derivative of the length along them.
 
     Returns
     -------
@@ -1438,6 +1936,12 @@ def wrapped_path_length(
     passes (at most 8, stopping when the length changes by less than 0.5 mm, each object
     re-wrapped on the path that includes the other objects' tangent points) are run per frame.
     Conditional/moving path points must be resolved by the caller (pass the active points).
+
+    Derivatives are forward-mode automatic differentiation of this very computation (every
+    step of OpenSim's iterations — closest points, the ellipsoid's Gauss-Newton tangent points
+    and polyline, the cylinder's axial tangency adjustments — differentiated as it runs), so
+    they are the exact derivative of the returned length wherever the discrete choices
+    (which segment wraps, iteration counts, polyline sizes) do not change.
     """
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 3 or pts.shape[2] != 3:
@@ -1449,33 +1953,47 @@ def wrapped_path_length(
             f"wrapped_path_length: {n_w} path wraps but {len(wrap_body_rotations)} rotations and "
             f"{len(wrap_body_positions)} positions"
         )
-    rots = [
-        np.broadcast_to(np.asarray(r, dtype=np.float64), (n_frames, 3, 3))
+    rots: list[Any] = [
+        np.ascontiguousarray(np.broadcast_to(np.asarray(r, dtype=np.float64), (n_frames, 3, 3)))
         for r in wrap_body_rotations
     ]
-    poss = [
-        np.broadcast_to(np.asarray(p, dtype=np.float64), (n_frames, 3)) for p in wrap_body_positions
+    poss: list[Any] = [
+        np.ascontiguousarray(np.broadcast_to(np.asarray(p, dtype=np.float64), (n_frames, 3)))
+        for p in wrap_body_positions
     ]
+    jet = points_derivative is not None
+    if jet:
+        dp = np.asarray(points_derivative, dtype=np.float64)
+        k = dp.shape[-1]
+        ptsj: Any = _seed(pts, dp, "points_derivative")
+        for i in range(n_w):
+            dr = None if rotations_derivative is None else rotations_derivative[i]
+            dq = None if positions_derivative is None else positions_derivative[i]
+            rots[i] = _seed(rots[i], np.zeros((n_frames, 3, 3, k)) if dr is None else dr, "rot")
+            poss[i] = _seed(poss[i], np.zeros((n_frames, 3, k)) if dq is None else dq, "pos")
+    else:
+        ptsj = pts
     for pw in path_wraps:
         if isinstance(pw.wrap_object, WrapTorus) or not isinstance(
             pw.wrap_object, (WrapCylinder, WrapSphere, WrapEllipsoid)
         ):
             wrap_segment(pw.wrap_object, np.zeros((1, 3)), np.ones((1, 3)))  # raises ModelError
-    straight = np.sum(np.linalg.norm(np.diff(pts, axis=1), axis=2), axis=1)
+    straight = _sum(_norm(ptsj[:, 1:] - ptsj[:, :-1], axis=2), axis=1)
     active_w = np.zeros((n_frames, n_w), dtype=bool)
     seg = np.full((n_frames, n_w), -1, dtype=np.int64)
     r1g = np.full((n_frames, n_w, 3), np.nan)
     r2g = np.full((n_frames, n_w, 3), np.nan)
     if n_w == 0 or n_points < 2:
-        return WrappedPath(straight, active_w, seg, r1g, r2g)
+        return _wrapped_path(straight, active_w, seg, r1g, r2g)
     if n_w == 1:
-        return _single_wrap(pts, path_wraps[0], rots[0], poss[0], straight)
-    return _multi_wrap(
-        pts,
-        path_wraps,
-        [np.ascontiguousarray(r) for r in rots],
-        [np.ascontiguousarray(p) for p in poss],
-    )
+        return _single_wrap(ptsj, path_wraps[0], rots[0], poss[0], straight)
+    return _multi_wrap(ptsj, path_wraps, rots, poss)
+
+
+def _wrapped_path(length: Any, act: Any, seg: Any, r1: Any, r2: Any) -> WrappedPath:
+    if isinstance(length, _Jet):
+        return WrappedPath(length.v, act, seg, _val(r1), _val(r2), length_gradient=length.d)
+    return WrappedPath(length, act, seg, _val(r1), _val(r2))
 
 
 def _range_indices(pw: PathWrap, n_points: int) -> tuple[int, int]:
@@ -1489,51 +2007,56 @@ def _range_indices(pw: PathWrap, n_points: int) -> tuple[int, int]:
     return start, end
 
 
-def _single_wrap(
-    pts: FloatArray, pw: PathWrap, rot: FloatArray, pos: FloatArray, straight: FloatArray
-) -> WrappedPath:
+def _seg_jets(res: SegmentWrap) -> tuple[Any, Any, Any, Any]:
+    """(length, r1, r2, surface) of a segment wrap, as jets when it carries derivatives."""
+    if res.jets is None:
+        return res.length, res.r1, res.r2, res.surface_length
+    r1, r2, surf = res.jets
+    return _Jet(res.length, res.length_gradient), r1, r2, surf
+
+
+def _single_wrap(pts: Any, pw: PathWrap, rot: Any, pos: Any, straight: Any) -> WrappedPath:
     n_frames = pts.shape[0]
     obj = pw.wrap_object
-    empty = WrappedPath(
-        straight,
-        np.zeros((n_frames, 1), dtype=bool),
-        np.full((n_frames, 1), -1, dtype=np.int64),
-        np.full((n_frames, 1, 3), np.nan),
-        np.full((n_frames, 1, 3), np.nan),
-    )
     if not obj.active:
-        return empty
+        return _wrapped_path(
+            straight,
+            np.zeros((n_frames, 1), dtype=bool),
+            np.full((n_frames, 1), -1, dtype=np.int64),
+            np.full((n_frames, 1, 3), np.nan),
+            np.full((n_frames, 1, 3), np.nan),
+        )
     start, end = _range_indices(pw, pts.shape[1])
     best_seg = np.full(n_frames, -1, dtype=np.int64)
     best_change = np.full(n_frames, np.inf)
-    best_len = np.zeros(n_frames)
-    best_r1 = np.full((n_frames, 3), np.nan)
-    best_r2 = np.full((n_frames, 3), np.nan)
+    best_len: Any = np.zeros(n_frames)
+    best_r1: Any = np.zeros((n_frames, 3))
+    best_r2: Any = np.zeros((n_frames, 3))
     mandatory_found = np.zeros(n_frames, dtype=bool)
     for j in range(start, end):
         pl = _to_local(obj, rot, pos, pts[:, j])
         sl = _to_local(obj, rot, pos, pts[:, j + 1])
         res = wrap_segment(obj, pl, sl, method=pw.method, single_wrap=True)
-        seg_straight = np.linalg.norm(pts[:, j] - pts[:, j + 1], axis=1)
-        change = res.length - seg_straight
+        length, r1, r2, _ = _seg_jets(res)
+        change = length - _norm(pts[:, j] - pts[:, j + 1], axis=1)
         take_m = (res.status == MANDATORY_WRAP) & ~mandatory_found
         take_w = (res.status == WRAPPED) & ~mandatory_found & (change < best_change)
         take = take_m | take_w
         best_seg = np.where(take, j, best_seg)
-        best_change = np.where(take_w, change, best_change)
-        best_len = np.where(take, change, best_len)
-        best_r1 = np.where(take[:, None], res.r1, best_r1)
-        best_r2 = np.where(take[:, None], res.r2, best_r2)
+        best_change = np.where(take_w, _val(change), best_change)
+        best_len = _where(take, change, best_len)
+        best_r1 = _where(take[:, None], r1, best_r1)
+        best_r2 = _where(take[:, None], r2, best_r2)
         mandatory_found |= take_m
     act = best_seg >= 0
-    length = straight + np.where(act, best_len, 0.0)
-    r1g = np.where(act[:, None], _to_ground(obj, rot, pos, np.nan_to_num(best_r1)), np.nan)
-    r2g = np.where(act[:, None], _to_ground(obj, rot, pos, np.nan_to_num(best_r2)), np.nan)
-    return WrappedPath(length, act[:, None], best_seg[:, None], r1g[:, None], r2g[:, None])
+    length = straight + _where(act, best_len, 0.0)
+    r1g = np.where(act[:, None], _val(_to_ground(obj, rot, pos, best_r1)), np.nan)
+    r2g = np.where(act[:, None], _val(_to_ground(obj, rot, pos, best_r2)), np.nan)
+    return _wrapped_path(length, act[:, None], best_seg[:, None], r1g[:, None], r2g[:, None])
 
 
 def _multi_wrap(
-    pts: FloatArray, path_wraps: Sequence[PathWrap], rots: list[FloatArray], poss: list[FloatArray]
+    pts: Any, path_wraps: Sequence[PathWrap], rots: list[Any], poss: list[Any]
 ) -> WrappedPath:
     """applyWrapObjects with several wrap objects: per-frame paths, batched geometry.
 
@@ -1544,7 +2067,7 @@ def _multi_wrap(
     n_frames, n_pts, _ = pts.shape
     n_w = len(path_wraps)
     paths: list[list[_PathPoint]] = [
-        [_PathPoint(pts[k, i].copy(), i) for i in range(n_pts)] for k in range(n_frames)
+        [_PathPoint(_copy(pts[k, i]), i) for i in range(n_pts)] for k in range(n_frames)
     ]
     orders = [list(range(n_w)) for _ in range(n_frames)]
     results = np.zeros((n_frames, n_w), dtype=np.int64)
@@ -1572,8 +2095,8 @@ def _multi_wrap(
                 obj = pw.wrap_object
                 cand_k: list[int] = []
                 cand_j: list[int] = []
-                a_pos: list[FloatArray] = []
-                b_pos: list[FloatArray] = []
+                a_pos: list[Any] = []
+                b_pos: list[Any] = []
                 for k in fr:
                     results[k, i] = NO_WRAP
                     path = paths[k]
@@ -1594,18 +2117,20 @@ def _multi_wrap(
                 if not cand_k:
                     continue
                 ck = np.asarray(cand_k)
-                pa = np.asarray(a_pos)
-                pb = np.asarray(b_pos)
+                pa = _stack(a_pos)
+                pb = _stack(b_pos)
+                rk, pk = rots[wi][ck], poss[wi][ck]
                 res = wrap_segment(
                     obj,
-                    _to_local(obj, rots[wi][ck], poss[wi][ck], pa),
-                    _to_local(obj, rots[wi][ck], poss[wi][ck], pb),
+                    _to_local(obj, rk, pk, pa),
+                    _to_local(obj, rk, pk, pb),
                     method=pw.method,
                     single_wrap=False,
                 )
-                change = res.length - np.linalg.norm(pa - pb, axis=1)
-                r1g = _to_ground(obj, rots[wi][ck], poss[wi][ck], res.r1)
-                r2g = _to_ground(obj, rots[wi][ck], poss[wi][ck], res.r2)
+                length, r1l, r2l, surfl = _seg_jets(res)
+                change = _val(length) - np.linalg.norm(_val(pa) - _val(pb), axis=1)
+                r1g = _to_ground(obj, rk, pk, r1l)
+                r2g = _to_ground(obj, rk, pk, r2l)
                 # per frame, in segment order: first mandatory wins, else least change
                 best: dict[int, int] = {}
                 best_change: dict[int, float] = {}
@@ -1623,24 +2148,25 @@ def _multi_wrap(
                         best_change[k] = float(change[c])
                 for k, c in best.items():
                     j = cand_j[c]
-                    surf = float(res.surface_length[c])
                     paths[k].insert(j + 1, _PathPoint(r1g[c], -1, wi, 0.0))
-                    paths[k].insert(j + 2, _PathPoint(r2g[c], -1, wi, surf))
+                    paths[k].insert(j + 2, _PathPoint(r2g[c], -1, wi, surfl[c]))
         for k in frames:
-            length = _path_len(paths[k])
-            if abs(length - last_length[k]) < 0.0005:
+            length_k = float(_val(_path_len(paths[k])))
+            if abs(length_k - last_length[k]) < 0.0005:
                 running[k] = False
                 continue
-            last_length[k] = length
+            last_length[k] = length_k
             if kk == 0 and n_w > 1 and results[k, 0] == NO_WRAP and results[k, 1] == INSIDE_RADIUS:
                 orders[k][0], orders[k][1] = 1, 0
                 remove(paths[k], 0)
 
-    length_out = np.array([_path_len(p) for p in paths])
+    lengths = [_path_len(p) for p in paths]
+    length_out = _stack(lengths) if isinstance(pts, _Jet) else np.array(lengths)
     act = np.zeros((n_frames, n_w), dtype=bool)
     seg = np.full((n_frames, n_w), -1, dtype=np.int64)
     r1o = np.full((n_frames, n_w, 3), np.nan)
     r2o = np.full((n_frames, n_w, 3), np.nan)
+    sequence = [[(pp.index, pp.wrap) for pp in path] for path in paths]
     for k, path in enumerate(paths):
         last_orig = -1
         for j, pp in enumerate(path):
@@ -1649,9 +2175,11 @@ def _multi_wrap(
             elif j + 1 < len(path) and path[j + 1].wrap == pp.wrap and not act[k, pp.wrap]:
                 act[k, pp.wrap] = True
                 seg[k, pp.wrap] = last_orig
-                r1o[k, pp.wrap] = pp.pos
-                r2o[k, pp.wrap] = path[j + 1].pos
-    return WrappedPath(length_out, act, seg, r1o, r2o)
+                r1o[k, pp.wrap] = _val(pp.pos)
+                r2o[k, pp.wrap] = _val(path[j + 1].pos)
+    out = _wrapped_path(length_out, act, seg, r1o, r2o)
+    out.extras["sequence"] = sequence
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
