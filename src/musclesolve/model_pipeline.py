@@ -110,8 +110,10 @@ def actuator_matrix(model: Any, actuators: Sequence[Any], q: FloatArray, idyn: A
     CoordinateActuator: a unit generalized force on its coordinate. PointActuator: the force
     along ``direction`` (ground or body frame) at ``point`` (body or ground frame) on ``body``.
     TorqueActuator: the torque about ``axis`` on ``body_a`` and its opposite on ``body_b``.
-    Point and torque actuators are mapped with the model's own Jacobians: G = −[τ(q, 0, 0,
-    unit load) − τ(q, 0, 0, no load)] (inverse dynamics subtracts applied loads).
+    Point and torque actuators are mapped with the model's own partial velocities (one call of
+    :meth:`~musclesolve.model.dynamics.InverseDynamics.load_jacobians` for all of them):
+    G = J0ᵀ·d + Jwᵀ·(P × d) for a unit force along d at P, G = Jwᵀ·(±axis) for a torque
+    (all in ground, moments about the ground origin).
     """
     from musclesolve.model.dynamics import BodyLoad
 
@@ -119,8 +121,6 @@ def actuator_matrix(model: Any, actuators: Sequence[Any], q: FloatArray, idyn: A
     nf, n = q.shape
     names = tuple(model.coordinate_names)
     G = np.zeros((nf, n, len(actuators)))
-    zero = np.zeros_like(q)
-    base = None
     ground = model.ground_name
     bodies = set(model.body_names)
 
@@ -132,6 +132,7 @@ def actuator_matrix(model: Any, actuators: Sequence[Any], q: FloatArray, idyn: A
             )
         return b
 
+    per_actuator: list[tuple[int, list[BodyLoad]]] = []
     for k, act in enumerate(actuators):
         if act.class_name == "CoordinateActuator":
             if act.coordinate not in names:
@@ -161,31 +162,29 @@ def actuator_matrix(model: Any, actuators: Sequence[Any], q: FloatArray, idyn: A
             bb = body_ok(act.body_b, act)
             ax = np.broadcast_to(np.asarray(act.axis, float), (nf, 3))
             frame = ground if act.torque_is_global else a
-            if a != ground:
-                loads.append(
-                    BodyLoad(
-                        body=a,
-                        torque=np.array(ax),
-                        force_frame=frame,
-                        point_frame=ground,
-                        name=act.name,
+            for body, sign in ((a, 1.0), (bb, -1.0)):
+                if body != ground:
+                    loads.append(
+                        BodyLoad(
+                            body=body,
+                            torque=sign * np.array(ax),
+                            force_frame=frame,
+                            point_frame=ground,
+                            name=act.name,
+                        )
                     )
-                )
-            if bb != ground:
-                loads.append(
-                    BodyLoad(
-                        body=bb,
-                        torque=-np.array(ax),
-                        force_frame=frame,
-                        point_frame=ground,
-                        name=act.name,
-                    )
-                )
         else:
             raise InputError(f"actuator {act.name!r}: unsupported class {act.class_name!r}")
-        if base is None:
-            base = idyn.generalized_forces(q, zero, zero, [])
-        G[:, :, k] = -(idyn.generalized_forces(q, zero, zero, loads) - base)
+        per_actuator.append((k, loads))
+    if per_actuator and nf:
+        # partial velocities (n_frames, n_bodies, 3, n_coords) and body poses, one call
+        J0, Jw, R, p = idyn.load_jacobians(q, transforms=True)
+        for k, loads in per_actuator:
+            if loads:
+                W = idyn.body_wrenches(q, loads, (R, p))  # (n_frames, n_bodies, 6)
+                G[:, :, k] = np.einsum("fbin,fbi->fn", J0, W[:, :, 0:3]) + np.einsum(
+                    "fbin,fbi->fn", Jw, W[:, :, 3:6]
+                )
     return G
 
 
@@ -222,6 +221,7 @@ def build_model_problem(
     projection: str = "opensim46",
     dynamics: Any = None,
     geometry: Any = None,
+    moment_arm_method: str = "exact",
 ):
     """Everything static optimisation needs from a model trial, and the problem itself.
 
@@ -247,6 +247,9 @@ def build_model_problem(
         Strength projection on the tendon: ``"opensim46"`` (what OpenSim 4.6's static
         optimisation does, the default to reproduce it) or ``"true"`` (the true pennation
         angle); see :func:`musclesolve.muscles.strength.muscle_strength`.
+    moment_arm_method
+        ``"exact"`` (−∂L/∂q) or ``"opensim"`` (wrap tangent points held fixed, as OpenSim's
+        static optimisation); the same for paths without wrapping.
     dynamics, geometry
         A prebuilt :class:`~musclesolve.model.dynamics.InverseDynamics` and
         :class:`~musclesolve.model.paths.PathGeometry` of ``model`` (built when omitted; reuse
@@ -271,7 +274,9 @@ def build_model_problem(
     geo = (
         geometry
         if geometry is not None
-        else PathGeometry(model, idyn.kin, ignore_wrapping=ignore_wrapping)
+        else PathGeometry(
+            model, idyn.kin, ignore_wrapping=ignore_wrapping, moment_arm_method=moment_arm_method
+        )
     )
     L, V, R = geo.evaluate(kin.q, kin.u)
     params = [m.parameters for m in model.muscles]
@@ -379,6 +384,7 @@ def solve_model_trial(setup: Setup) -> TrialResults:
         reserves=setup.reserves,  # type: ignore[arg-type]
         activation_bounds=setup.activation_bounds,
         ignore_wrapping=setup.ignore_wrapping,
+        moment_arm_method=setup.moment_arm_method,
     )
     sol = solve(
         problem,

@@ -20,6 +20,8 @@ Example::
 
     [model]
     file = "subject01.osim"
+    moment_arm_method = "exact"      # −∂L/∂q; "opensim": wrap tangent points held fixed, as
+                                     # OpenSim's computeMomentArm (differs on wrapped paths only)
 
     [inputs]
     coordinates = "walk1_ik.mot"
@@ -62,7 +64,7 @@ CRITERIA = ("sum_squares", "power", "stress", "volume", "minmax", "linear", "com
 
 _SECTIONS = {
     "trial": {"name", "task"},
-    "model": {"file", "ignore_wrapping"},
+    "model": {"file", "ignore_wrapping", "moment_arm_method"},
     "inputs": {
         "coordinates",
         "external_loads",
@@ -98,6 +100,7 @@ class Setup:
     task: str = "static_optimization"
     model: Path | None = None
     ignore_wrapping: bool = False
+    moment_arm_method: str = "exact"
     coordinates: Path | None = None
     external_loads: Path | None = None
     moments: Path | None = None
@@ -178,6 +181,10 @@ def setup_from_dict(raw: Mapping[str, Any], *, base: Path, source: Path | None =
     if "file" in model:
         kw["model"] = _path(base, model["file"], f"{where} [model] file")
     kw["ignore_wrapping"] = bool(model.get("ignore_wrapping", False))
+    if "moment_arm_method" in model:
+        if model["moment_arm_method"] not in ("exact", "opensim"):
+            raise InputError(f"{where}: [model] moment_arm_method must be 'exact' or 'opensim'")
+        kw["moment_arm_method"] = model["moment_arm_method"]
     for key in (
         "coordinates",
         "external_loads",

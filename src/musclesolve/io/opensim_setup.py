@@ -111,6 +111,7 @@ def read_opensim_setup(path: str | os.PathLike[str]) -> Setup:
         external_loads=loads,
         lowpass_hz=cutoff if cutoff > 0 else None,
         processing_method="opensim",
+        moment_arm_method="opensim",  # OpenSim's SO uses its MomentArmSolver's generalized forces
         output_folder=results,
     )
     if tool.tag == "InverseDynamicsTool":
