@@ -19,7 +19,7 @@ Example::
     task = "static_optimization"     # or "inverse_dynamics", "joint_reaction"
 
     [model]
-    file = "subject01.osim"
+    file = "subject01.osim"          # or "bundled:gait10dof18musc" (musclesolve.bundled)
     moment_arm_method = "exact"      # −∂L/∂q; "opensim": wrap tangent points held fixed, as
                                      # OpenSim's computeMomentArm (differs on wrapped paths only)
 
@@ -179,7 +179,13 @@ def setup_from_dict(raw: Mapping[str, Any], *, base: Path, source: Path | None =
     kw["task"] = task
     kw["source"] = source
     if "file" in model:
-        kw["model"] = _path(base, model["file"], f"{where} [model] file")
+        f = model["file"]
+        if isinstance(f, str) and f.startswith("bundled:"):
+            from musclesolve.bundled import bundled_model_path
+
+            kw["model"] = bundled_model_path(f)
+        else:
+            kw["model"] = _path(base, f, f"{where} [model] file")
     kw["ignore_wrapping"] = bool(model.get("ignore_wrapping", False))
     if "moment_arm_method" in model:
         if model["moment_arm_method"] not in ("exact", "opensim"):
