@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from musclesolve.bundled import bundled_model_path
 from musclesolve import demo_trial
+from musclesolve.bundled import bundled_model_path
 from musclesolve.cli import main
 from musclesolve.demo import swing_distribution, swing_posture
 from musclesolve.io.model_file import read_model_file
@@ -120,7 +120,9 @@ def test_generated_trial_is_consistent_and_reproducible(tmp_path):
         demo_trial.stance_progress(loads.time / demo_trial.read_gait_fourier().period_s, _events())
     )
     assert np.all(loads.force[swing] == 0)
-    bw = 9.80665 * sum(b.mass for b in read_model_file(bundled_model_path("gait10dof18musc")).bodies)
+    bw = 9.80665 * sum(
+        b.mass for b in read_model_file(bundled_model_path("gait10dof18musc")).bodies
+    )
     assert 1.0 * bw < loads.force[:, :, 1].sum(axis=1).max() < 1.4 * bw
 
 
