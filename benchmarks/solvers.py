@@ -3,28 +3,44 @@
 Problems shaped like gait10dof18musc (6 dofs × 18 muscles) and gait2392 (23 dofs × 92 muscles):
 each muscle crosses 1–3 dofs with moment arms of 1–6 cm varying smoothly over the frames,
 strengths 300–5000 N, and τ = R·(a₀·F) from known activations a₀ ∈ [0, 0.6], so every frame is
-feasible. For each backend: µs per frame (wall time of ``solve`` / frames), the largest activation
-deviation from the reference (the batched solver; its own deviation is measured against
-quadprog, an exact active-set method), the largest KKT residual, and the frames not optimal.
+feasible. For each backend: µs per frame (wall time of the whole ``solve`` call / frames, best of
+several runs, the worst run beside it), the largest activation deviation from the reference (the
+batched solver; its own deviation is measured against quadprog, an exact active-set method), the
+largest KKT residual, and the frames not optimal. Then, per problem, the batched solver's speed-up
+over the fastest qpsolvers backend (the issue-3 target: ≥ 20×, same answer to 1e-8, < 20 µs per
+frame on the 18-muscle problem) and where the time of its ``solve`` call goes (criterion →
+FrameProblem, the backend itself, the rest: objective, KKT and moment residuals, Solution).
 
-Run:  python benchmarks/solvers.py [--frames N] [--quick] [--backends a,b,…]
+The machine may be shared: every figure is the best of ``--repeat`` runs (the qpsolvers and CasADi
+backends: of ``--repeat-slow`` runs when one run takes less than ``--slow-s`` seconds, else one
+run), and the worst run is reported too.
+
+Run:  python benchmarks/solvers.py [--frames N] [--quick] [--backends a,b,…] [--repeat N]
 Writes benchmarks/results/solvers.csv and solvers.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import os
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from musclesolve.staticopt import StaticOptimizationProblem, available_backends, solve
+from musclesolve.staticopt import StaticOptimizationProblem, SumSquares, available_backends, solve
+from musclesolve.staticopt.backends import get_backend
 from musclesolve.staticopt.backends.qpsolvers_ import SETTINGS as QP_SETTINGS
 
 SHAPES = {"gait10dof18musc-like": (6, 18), "gait2392-like": (23, 92)}
+TARGET_SPEEDUP = 20.0
+TARGET_DEV = 1e-8
+TARGET_US_18 = 20.0
 
 
 def make_problem(
@@ -47,12 +63,43 @@ def make_problem(
     return StaticOptimizationProblem.create(R, tau, F)
 
 
+def _timed(fn: Callable[[], Any], repeat: int) -> tuple[Any, float, float]:
+    """(last result, best wall time [s], worst wall time [s]) of ``repeat`` calls."""
+    times = []
+    out = None
+    for _ in range(max(repeat, 1)):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, min(times), max(times)
+
+
+def _breakdown(p: StaticOptimizationProblem, repeat: int) -> dict[str, float]:
+    """Best wall times [s] of the parts of ``solve(p)`` with the batched solver."""
+    crit = SumSquares()
+    fp, t_build, _ = _timed(lambda: crit.build(p), repeat)
+    backend = get_backend("batched")
+    res, t_backend, _ = _timed(lambda: backend.solve(fp), repeat)
+    _, t_total, _ = _timed(lambda: solve(p), repeat)
+    return {
+        "build_s": t_build,
+        "backend_s": t_backend,
+        "rest_s": max(t_total - t_build - t_backend, 0.0),
+        "total_s": t_total,
+        "mean_newton_steps": float(np.mean(res.iterations)),
+        "max_newton_steps": float(np.max(res.iterations)),
+    }
+
+
 def main(argv: list[str] | None = None) -> pd.DataFrame:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1000)
     ap.add_argument("--quick", action="store_true", help="50 frames (a smoke run)")
     ap.add_argument("--seed", type=int, default=20240601)
     ap.add_argument("--backends", default="", help="comma-separated subset")
+    ap.add_argument("--repeat", type=int, default=15, help="runs of the batched solver")
+    ap.add_argument("--repeat-slow", type=int, default=3, help="runs of the other backends")
+    ap.add_argument("--slow-s", type=float, default=3.0, help="run those once above this [s]")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     n_frames = 50 if args.quick else args.frames
@@ -62,20 +109,23 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     if "batched" not in backends:
         backends.insert(0, "batched")
     rows = []
+    parts = {}
     for shape, (nd, nm) in SHAPES.items():
         p = make_problem(nd, nm, n_frames, args.seed)
         solve(p)  # warm-up (imports, caches)
-        ref = solve(p)
-        t_ref = min(ref.wall_time_s, *(solve(p).wall_time_s for _ in range(4)))
+        ref, t_ref, t_ref_worst = _timed(functools.partial(solve, p), args.repeat)
+        parts[shape] = _breakdown(p, args.repeat)
         exact = solve(p, solver="quadprog") if "quadprog" in available_backends() else None
         for name in backends:
             if name == "batched":
-                sol, wall = ref, t_ref
+                sol, wall, worst = ref, t_ref, t_ref_worst
                 dev = np.nan if exact is None else np.abs(ref.activations - exact.activations).max()
             else:
-                t0 = time.perf_counter()
-                sol = solve(p, solver=name)
-                wall = time.perf_counter() - t0
+                run = functools.partial(solve, p, solver=name)
+                sol, wall, worst = _timed(run, 1)
+                if wall < args.slow_s and args.repeat_slow > 1:
+                    _, w2, worst2 = _timed(run, args.repeat_slow - 1)
+                    wall, worst = min(wall, w2), max(worst, worst2)
                 dev = float(np.abs(sol.activations - ref.activations).max())
             rows.append(
                 {
@@ -85,6 +135,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
                     "frames": n_frames,
                     "backend": name,
                     "us_per_frame": wall / n_frames * 1e6,
+                    "us_per_frame_worst": worst / n_frames * 1e6,
                     "max_activation_dev": dev,
                     "reference": "quadprog" if name == "batched" else "batched",
                     "max_kkt_residual": float(np.nanmax(sol.kkt_residuals)),
@@ -93,11 +144,15 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
                 }
             )
     df = pd.DataFrame(rows)
+    fastest_names = {}
     for shape in SHAPES:
         sub = df[(df.problem == shape) & df.backend.isin(QP_SETTINGS)]
-        fastest = sub.us_per_frame.min()
         b = df[(df.problem == shape) & (df.backend == "batched")].us_per_frame.iloc[0]
-        df.loc[df.problem == shape, "speedup_vs_fastest_qpsolvers"] = fastest / b
+        if len(sub):
+            k = int(np.argmin(sub.us_per_frame.to_numpy()))
+            fastest_names[shape] = str(sub.backend.iloc[k])
+            fastest_us = float(sub.us_per_frame.iloc[k])
+            df.loc[df.problem == shape, "speedup_vs_fastest_qpsolvers"] = fastest_us / b
         df.loc[df.problem == shape, "ratio_to_batched"] = df.us_per_frame / b
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -106,31 +161,62 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
         "problem",
         "backend",
         "us_per_frame",
+        "us_per_frame_worst",
         "ratio_to_batched",
         "max_activation_dev",
         "reference",
         "max_kkt_residual",
         "frames_not_optimal",
     ]
-    md = (
+    table = df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}")
+    md_table = (
         df[cols].to_markdown(index=False, floatfmt=".3g")
         if _has_tabulate()
-        else df[cols].to_string()
+        else f"```\n{table}\n```"
     )
-    header = (
-        f"# Static-optimisation solvers ({n_frames} frames, seed {args.seed}, "
-        f"{platform.processor() or platform.machine()}, numpy {np.__version__})\n\n"
-    )
-    (out / "solvers.md").write_text(header + md + "\n", encoding="utf-8")
-    with pd.option_context("display.width", 200, "display.max_columns", 20):
-        print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    env = {k: os.environ[k] for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE") if k in os.environ}
+    lines = []
     for shape in SHAPES:
         r = df[(df.problem == shape) & (df.backend == "batched")].iloc[0]
-        print(
-            f"{shape}: batched {r.us_per_frame:.1f} µs/frame, "
-            f"{r.speedup_vs_fastest_qpsolvers:.1f}× faster than the fastest qpsolvers backend, "
-            f"max |Δa| vs quadprog {r.max_activation_dev:.2g}"
+        bd = parts[shape]
+        ratio = r.get("speedup_vs_fastest_qpsolvers", np.nan)
+        ok = [
+            f"speed-up {'≥' if ratio >= TARGET_SPEEDUP else '<'} {TARGET_SPEEDUP:g}×",
+            f"|Δa| vs quadprog {'≤' if r.max_activation_dev <= TARGET_DEV else '>'} {TARGET_DEV:g}",
+            f"KKT {'≤' if r.max_kkt_residual <= 1e-9 else '>'} 1e-9",
+        ]
+        if shape == "gait10dof18musc-like":
+            ok.append(f"{'<' if r.us_per_frame < TARGET_US_18 else '≥'} {TARGET_US_18:g} µs/frame")
+        lines.append(
+            f"{shape}: batched {r.us_per_frame:.2f} µs/frame (worst run {r.us_per_frame_worst:.2f})"
+            f", {ratio:.1f}× faster than the fastest qpsolvers backend "
+            f"({fastest_names.get(shape, '—')}), max |Δa| vs quadprog {r.max_activation_dev:.2g}, "
+            f"max KKT residual {r.max_kkt_residual:.2g} — targets: {', '.join(ok)}"
         )
+        n = n_frames / 1e6
+        lines.append(
+            f"  solve() breakdown per frame (best of {args.repeat}): criterion → FrameProblem "
+            f"{bd['build_s'] / n:.2f} µs, batched backend {bd['backend_s'] / n:.2f} µs, rest "
+            f"(objective, KKT/moment residuals, Solution) {bd['rest_s'] / n:.2f} µs; total "
+            f"{bd['total_s'] / n:.2f} µs; Newton steps mean {bd['mean_newton_steps']:.2f}, "
+            f"max {bd['max_newton_steps']:.0f}"
+        )
+    header = (
+        f"# Static-optimisation solvers ({n_frames} frames, seed {args.seed}, "
+        f"{platform.processor() or platform.machine()}, numpy {np.__version__}"
+        f"{', ' + str(env) if env else ''})\n\n"
+    )
+    (out / "solvers.md").write_text(
+        header
+        + md_table
+        + "\n\n"
+        + "\n".join(f"  - {s.strip()}" if s.startswith("  ") else f"- {s}" for s in lines)
+        + "\n",
+        encoding="utf-8",
+    )
+    print(table)
+    for s in lines:
+        print(s)
     print(f"written: {out / 'solvers.csv'}, {out / 'solvers.md'}")
     return df
 

@@ -37,3 +37,13 @@ def shared_path(*parts: str) -> Path:
 def shared():
     """The function :func:`shared_path`, as a fixture."""
     return shared_path
+
+
+# Property tests are derandomized (a fixed sequence of examples, no example database), so that a
+# run is reproducible on any machine and CI judges the same examples every time. Set
+# HYPOTHESIS_PROFILE=explore locally to search with fresh random examples.
+from hypothesis import settings as _hypothesis_settings  # noqa: E402
+
+_hypothesis_settings.register_profile("deterministic", derandomize=True, database=None)
+_hypothesis_settings.register_profile("explore", derandomize=False)
+_hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))

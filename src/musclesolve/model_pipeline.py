@@ -111,7 +111,8 @@ def actuator_matrix(model: Any, actuators: Sequence[Any], q: FloatArray, idyn: A
     along ``direction`` (ground or body frame) at ``point`` (body or ground frame) on ``body``.
     TorqueActuator: the torque about ``axis`` on ``body_a`` and its opposite on ``body_b``.
     Point and torque actuators are mapped with the model's own partial velocities (one call of
-    :meth:`~musclesolve.model.dynamics.InverseDynamics.load_jacobians` for all of them):
+    :meth:`~musclesolve.model.dynamics.InverseDynamics.applied_generalized_forces_each` for
+    all of them):
     G = J0ᵀ·d + Jwᵀ·(P × d) for a unit force along d at P, G = Jwᵀ·(±axis) for a torque
     (all in ground, moments about the ground origin).
     """
@@ -176,15 +177,11 @@ def actuator_matrix(model: Any, actuators: Sequence[Any], q: FloatArray, idyn: A
         else:
             raise InputError(f"actuator {act.name!r}: unsupported class {act.class_name!r}")
         per_actuator.append((k, loads))
-    if per_actuator and nf:
-        # partial velocities (n_frames, n_bodies, 3, n_coords) and body poses, one call
-        J0, Jw, R, p = idyn.load_jacobians(q, transforms=True)
-        for k, loads in per_actuator:
-            if loads:
-                W = idyn.body_wrenches(q, loads, (R, p))  # (n_frames, n_bodies, 6)
-                G[:, :, k] = np.einsum("fbin,fbi->fn", J0, W[:, :, 0:3]) + np.einsum(
-                    "fbin,fbi->fn", Jw, W[:, :, 3:6]
-                )
+    if per_actuator:
+        # one evaluation of the partial velocities for every point and torque actuator
+        Q = idyn.applied_generalized_forces_each(q, [loads for _, loads in per_actuator])
+        for g, (k, _) in enumerate(per_actuator):
+            G[:, :, k] = Q[:, :, g]
     return G
 
 

@@ -80,7 +80,9 @@ class Storage:
         """The table as a :class:`pandas.DataFrame` indexed by ``time``."""
         import pandas as pd
 
-        return pd.DataFrame(self.data, columns=list(self.labels), index=pd.Index(self.time, name="time"))
+        return pd.DataFrame(
+            self.data, columns=list(self.labels), index=pd.Index(self.time, name="time")
+        )
 
 
 def read_storage(path: str | os.PathLike[str]) -> Storage:
@@ -215,7 +217,9 @@ def write_storage(
         )
     for c in comments:
         if "=" in c or c.strip().lower() == "endheader":
-            raise InputError(f"write_storage: a comment may not contain '=' or be 'endheader': {c!r}")
+            raise InputError(
+                f"write_storage: a comment may not contain '=' or be 'endheader': {c!r}"
+            )
     p = Path(path)
     with atomic_write(p) as fh:
         fh.write(f"{name or p.stem}\n")

@@ -5,19 +5,26 @@ each body's centre of mass c_b(q), angular velocity ω_b = J_ω,b(q)·u and the 
 J_c,b = ∂c_b/∂q, J_ω,b = ∂ω_b/∂u,
 
     τ = Σ_b J_c,bᵀ · m_b (a_c,b − g) + J_ω,bᵀ · (I_b·α_b + ω_b × I_b·ω_b)
-        − Σ_loads (J_P,kᵀ · F_k + J_ω,bkᵀ · T_k)
+        − Σ_b (J_0,bᵀ · F_b + J_ω,bᵀ · M_b)
 
-where a_c = J_c·u̇ + (∂(J_c·u)/∂q)·u, α = J_ω·u̇ + (∂(J_ω·u)/∂q)·u, I_b the inertia about the
-COM rotated to ground, g the model's gravity, F_k a force applied at the point P_k fixed in its
-body (J_P its Jacobian) and T_k a free torque. The result is the set of generalized forces that
-the coordinates' actuators must supply — OpenSim's
+where a_c = c̈, α_b = vee(R̈_b R_bᵀ) (R_b the body's rotation, ω_b = vee(Ṙ_b R_bᵀ)), I_b the
+inertia about the COM rotated to ground, g the model's gravity, and (F_b, M_b) the resultant
+of the external loads on body b as a force and a moment about the ground origin, in ground
+(a force F at a point P with a free torque T: M = P × F + T). J_0,b is the Jacobian of the
+velocity of the point of body b at the ground origin, v_0 = ċ − ω × c. The result is the set
+of generalized forces that the coordinates' actuators must supply — OpenSim's
 ``SimbodyMatterSubsystem::calcResidualForceIgnoringConstraints`` as its InverseDynamicsSolver
 uses it: constraints (couplers, locks) are ignored, every coordinate (dependent ones included)
 has its own q, u = q̇ and u̇ and gets its own generalized force. u = q̇ holds for the joints the
 model reader supports (CustomJoint and the joints it maps to a SpatialTransform).
 
-The whole computation is one CasADi function built once per model (and per set of load
-frames), evaluated for all frames with ``Function.map``.
+How it is computed (one CasADi SX function, built once per model): X(q) stacks every body's
+rotation and COM; Ẋ = (∂X/∂q)·u and Ẍ = (∂Ẋ/∂q)·u + (∂X/∂q)·u̇ are forward-mode directional
+derivatives; the virtual power P = Σ_b ċ_b*·(…) + ω_b*·(…) is linear in the virtual rates
+Ẋ* = (∂X/∂q)·u*, so τ = (∂X/∂q)ᵀ·∂P/∂Ẋ* is one reverse-mode sweep — the recursive
+Newton–Euler algorithm, derived by automatic differentiation, with no Jacobian matrix formed.
+The function is evaluated for all frames with ``Function.map``; ``compile=True`` (or
+``MUSCLESOLVE_COMPILE=1``) runs it as compiled C (:mod:`musclesolve.compiled`).
 """
 
 from __future__ import annotations
@@ -99,6 +106,18 @@ def _skew_vee(W: Any) -> Any:
     )
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise a × b of (…, 3) arrays (faster than np.cross for small arrays)."""
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
+
+
 class InverseDynamics:
     """Generalized inverse dynamics of a model, vectorized over frames.
 
@@ -108,6 +127,18 @@ class InverseDynamics:
         A :class:`musclesolve.model.Model` (from :func:`musclesolve.io.osim.read_osim`).
     kinematics
         Its :class:`musclesolve.model.skeleton.Kinematics` (built if not given).
+    compile
+        Evaluate the CasADi functions as compiled C (:mod:`musclesolve.compiled`; cached on
+        disk, the first build of a model takes seconds to a minute). None: the environment
+        variable ``MUSCLESOLVE_COMPILE``. Results are the same to round-off.
+
+    Attributes
+    ----------
+    function : casadi.Function
+        ``inverse_dynamics(q, u, udot, W) → τ`` for one frame: q, u, udot (n_coords, 1) in
+        ``model.coordinate_names`` order, W (6, n_bodies) the external force [N] (rows 0–2) and
+        moment about the ground origin [N·m] (rows 3–5), in ground, on each body of
+        :attr:`body_names` (the model's bodies, ground excluded).
 
     Notes
     -----
@@ -123,7 +154,10 @@ class InverseDynamics:
         "ScapulothoracicJoint",
     )
 
-    def __init__(self, model: Any, kinematics: Any | None = None) -> None:
+    def __init__(
+        self, model: Any, kinematics: Any | None = None, *, compile: bool | None = None
+    ) -> None:
+        from musclesolve.compiled import compile_requested
         from musclesolve.model.skeleton import Kinematics
 
         for j in model.joints:
@@ -138,92 +172,136 @@ class InverseDynamics:
         self.n = len(model.coordinates)
         self.coordinate_names: tuple[str, ...] = tuple(model.coordinate_names)
         self.ground = model.ground_name
-        self.body_names = tuple(model.body_names)
+        self.compile = compile_requested(compile)
         self._q = ca.SX.sym("q", self.n)
-        self._u = ca.SX.sym("u", self.n)
-        self._a = ca.SX.sym("udot", self.n)
         self._tr = self.kin.symbolic(self._q)
-        self._omega: dict[str, tuple[Any, Any, Any]] = {}
-        self._tau_inertial = self._build_inertial()
-        self._cache: dict[tuple[Any, ...], ca.Function] = {}
+        #: Bodies that can carry loads, in ``model.body_names`` order (ground excluded).
+        self.body_names: tuple[str, ...] = tuple(
+            b for b in model.body_names if b != self.ground and b in self._tr
+        )
+        self._body_index = {b: k for k, b in enumerate(self.body_names)}
+        self._maps: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+        self._jac_fns: dict[tuple[str, ...], ca.Function] = {}
+        self._fk_fn: ca.Function | None = None
+        self.function = self._maybe_compile(self._build())
 
     # -------------------------------------------------------------------- building
-    def _angular(self, body: str) -> tuple[Any, Any, Any]:
-        """(ω, J_ω, α) of a body in ground as SX."""
-        if body not in self._omega:
-            q, u, a = self._q, self._u, self._a
-            R = self._tr[body][0]
-            Rdot = ca.reshape(ca.jtimes(ca.reshape(R, 9, 1), q, u), 3, 3)
-            w = _skew_vee(ca.mtimes(Rdot, R.T))
-            Jw = ca.jacobian(w, u)
-            alpha = ca.mtimes(Jw, a) + ca.jtimes(w, q, u)
-            self._omega[body] = (w, Jw, alpha)
-        return self._omega[body]
+    def _maybe_compile(self, f: ca.Function) -> ca.Function:
+        if not self.compile:
+            return f
+        from musclesolve.compiled import compile_function
 
-    def _build_inertial(self) -> Any:
-        q, u, a = self._q, self._u, self._a
+        return compile_function(f)
+
+    def _stack(self, bodies: Sequence[str]) -> tuple[Any, list[tuple[Any, Any]]]:
+        """X(q): each body's rotation (9, column-major) and COM (3), and (R, c) per body."""
+        parts, where = [], []
+        for b in bodies:
+            body = self.model.bodies[self.model.body_index(b)]
+            R, p = self._tr[b]
+            c = p + ca.mtimes(R, ca.DM(np.asarray(body.mass_center, dtype=np.float64)))
+            parts += [ca.reshape(R, 9, 1), c]
+            where.append((R, c))
+        return (ca.vertcat(*parts) if parts else ca.SX(0, 1)), where
+
+    def _build(self) -> ca.Function:
+        q = self._q
+        n, nb = self.n, len(self.body_names)
+        u = ca.SX.sym("u", self.n)
+        a = ca.SX.sym("udot", self.n)
+        W = ca.SX.sym("W", 6, nb)
+        X, where = self._stack(self.body_names)
+        Xd = ca.jtimes(X, q, u)  # Ẋ = ∂X/∂q·u
+        Xdd = ca.jtimes(Xd, q, u) + ca.jtimes(X, q, a)  # Ẍ
+        Y = ca.SX.sym("Xstar", X.shape[0])  # virtual rates Ẋ* = ∂X/∂q·u*
         g = ca.DM(np.asarray(self.model.gravity, dtype=np.float64).reshape(3, 1))
-        tau = ca.SX.zeros(self.n, 1)
-        for b in self.model.bodies:
-            if b.name == self.ground or b.name not in self._tr:
-                continue
-            m = float(b.mass)
-            I_loc = np.asarray(b.inertia, dtype=np.float64)
+        power: Any = ca.SX(0)
+        for k, b in enumerate(self.body_names):
+            body = self.model.bodies[self.model.body_index(b)]
+            R, c = where[k]
+            s = 12 * k
+            Rd = ca.reshape(Xd[s : s + 9], 3, 3)
+            Rdd = ca.reshape(Xdd[s : s + 9], 3, 3)
+            Rs = ca.reshape(Y[s : s + 9], 3, 3)
+            cs = Y[s + 9 : s + 12]
+            ws = _skew_vee(ca.mtimes(Rs, R.T))  # ω* (linear in the virtual rates)
+            # external loads: v0* = ċ* − ω* × c (the body point at the ground origin)
+            power = power - ca.dot(cs - ca.cross(ws, c), W[0:3, k]) - ca.dot(ws, W[3:6, k])
+            m = float(body.mass)
+            I_loc = np.asarray(body.inertia, dtype=np.float64)
             if m == 0.0 and not np.any(I_loc):
                 continue
-            R, p = self._tr[b.name]
-            c = p + ca.mtimes(R, ca.DM(np.asarray(b.mass_center, dtype=np.float64)))
-            Jc = ca.jacobian(c, q)
-            vc = ca.mtimes(Jc, u)
-            ac = ca.mtimes(Jc, a) + ca.jtimes(vc, q, u)
-            F = m * (ac - g)
-            w, Jw, alpha = self._angular(b.name)
+            w = _skew_vee(ca.mtimes(Rd, R.T))
+            alpha = _skew_vee(ca.mtimes(Rdd, R.T))  # antisymmetric part of R̈Rᵀ is [α]×
+            ac = Xdd[s + 9 : s + 12]
             Ig = ca.mtimes(ca.mtimes(R, ca.DM(I_loc)), R.T)
             M = ca.mtimes(Ig, alpha) + ca.cross(w, ca.mtimes(Ig, w))
-            tau = tau + ca.mtimes(Jc.T, F) + ca.mtimes(Jw.T, M)
-        return tau
+            power = power + ca.dot(cs, m * (ac - g)) + ca.dot(ws, M)
+        lam = ca.gradient(power, Y) if X.shape[0] else ca.SX(0, 1)
+        tau = ca.jtimes(X, q, lam, True) if X.shape[0] else ca.SX.zeros(n, 1)  # (∂X/∂q)ᵀ·λ
+        tau = ca.cse(ca.densify(tau))
+        return ca.Function(
+            "inverse_dynamics", [q, u, a, W], [tau], ["q", "u", "udot", "W"], ["tau"]
+        )
 
-    def _frame(self, name: str, what: str) -> tuple[Any, Any]:
-        if name == self.ground:
-            return ca.DM.eye(3), ca.DM.zeros(3, 1)
-        if name not in self._tr:
-            raise InputError(
-                f"{what}: {name!r} is not a body of model {self.model.name!r}; bodies are: "
-                f"{', '.join(self.body_names)} (or {self.ground!r})"
+    def _jacobian_function(self, bodies: tuple[str, ...]) -> ca.Function:
+        """``load_jacobians(q) → (J0 (3·n_b, n), Jw (3·n_b, n), R (3, 3·n_b), p (3, n_b))`` for
+        ``bodies``."""
+        if bodies not in self._jac_fns:
+            q = self._q
+            us = ca.SX.sym("ustar", self.n)
+            X, where = self._stack(bodies)
+            Y = ca.jtimes(X, q, us)
+            v0, ws = [], []
+            for k, (R, c) in enumerate(where):
+                s = 12 * k
+                w = _skew_vee(ca.mtimes(ca.reshape(Y[s : s + 9], 3, 3), R.T))
+                v0.append(Y[s + 9 : s + 12] - ca.cross(w, c))
+                ws.append(w)
+            nb = len(bodies)
+            J0 = ca.jacobian(ca.vertcat(*v0), us) if nb else ca.SX(0, self.n)
+            Jw = ca.jacobian(ca.vertcat(*ws), us) if nb else ca.SX(0, self.n)
+            Rs = [self._tr[b][0] for b in bodies]
+            ps = [self._tr[b][1] for b in bodies]
+            R_all = ca.horzcat(*Rs) if nb else ca.SX(3, 0)
+            p_all = ca.horzcat(*ps) if nb else ca.SX(3, 0)
+            f = ca.Function(
+                "load_jacobians",
+                [q],
+                [ca.cse(ca.densify(J0)), ca.cse(ca.densify(Jw)), R_all, p_all],
+                ["q"],
+                ["J0", "Jw", "R", "p"],
             )
-        return self._tr[name]
+            self._jac_fns[bodies] = self._maybe_compile(f)
+        return self._jac_fns[bodies]
 
-    def _function(self, key: tuple[tuple[str, str, str, bool, bool, bool], ...]) -> ca.Function:
-        if key in self._cache:
-            return self._cache[key]
-        q = self._q
-        tau = self._tau_inertial
-        extra = []
-        for k, (body, fframe, pframe, has_f, has_p, has_t) in enumerate(key):
-            what = f"external load {k} on {body!r}"
-            if body == self.ground:
-                extra += [ca.SX.sym(f"F{k}", 3), ca.SX.sym(f"P{k}", 3), ca.SX.sym(f"T{k}", 3)]
-                continue  # a load on the ground does nothing
-            Rb, pb = self._frame(body, what)
-            Rf, _ = self._frame(fframe, what)
-            Fin, Pin, Tin = ca.SX.sym(f"F{k}", 3), ca.SX.sym(f"P{k}", 3), ca.SX.sym(f"T{k}", 3)
-            extra += [Fin, Pin, Tin]
-            if has_f:
-                F = ca.mtimes(Rf, Fin)
-                if has_p:
-                    Rp, pp = self._frame(pframe, what)
-                    r_val = ca.mtimes(Rb.T, pp + ca.mtimes(Rp, Pin) - pb)  # in the body frame
-                else:
-                    r_val = ca.SX.zeros(3, 1)
-                r = ca.SX.sym(f"r{k}", 3)
-                JP = ca.jacobian(pb + ca.mtimes(Rb, r), q)  # point fixed in the body
-                tau = tau - ca.substitute(ca.mtimes(JP.T, F), r, r_val)
-            if has_t:
-                _, Jw, _ = self._angular(body)
-                tau = tau - ca.mtimes(Jw.T, ca.mtimes(Rf, Tin))
-        fn = ca.Function("inverse_dynamics", [self._q, self._u, self._a, *extra], [tau])
-        self._cache[key] = fn
-        return fn
+    def _transforms(self, qa: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Rotations (n_frames, n_b, 3, 3) and origins (n_frames, n_b, 3) of :attr:`body_names`."""
+        if self._fk_fn is None:
+            Rs = [self._tr[b][0] for b in self.body_names]
+            ps = [self._tr[b][1] for b in self.body_names]
+            nb = len(self.body_names)
+            f = ca.Function(
+                "body_transforms",
+                [self._q],
+                [ca.horzcat(*Rs) if nb else ca.SX(3, 0), ca.horzcat(*ps) if nb else ca.SX(3, 0)],
+            )
+            self._fk_fn = self._maybe_compile(f)
+        nf = qa.shape[0]
+        R_all, p_all = self._eval(self._fk_fn, nf, qa)
+        return self._unpack_transforms(R_all, p_all, nf, len(self.body_names))
+
+    def _unpack_transforms(
+        self, R_all: FloatArray, p_all: FloatArray, nf: int, nb: int
+    ) -> tuple[FloatArray, FloatArray]:
+        R = R_all.reshape(nf, 3, nb, 3).transpose(0, 2, 1, 3)
+        p = p_all.reshape(nf, 3, nb).transpose(0, 2, 1)
+        return R, p
+
+    def _eval(self, f: ca.Function, nf: int, *args: Any) -> tuple[FloatArray, ...]:
+        from musclesolve.compiled import evaluate
+
+        return evaluate(f, nf, *args, cache=self._maps)
 
     # -------------------------------------------------------------------- evaluation
     def _check(self, x: npt.ArrayLike, name: str) -> FloatArray:
@@ -241,6 +319,101 @@ class InverseDynamics:
                 f"{name}: non-finite value at frame {i}, coordinate {self.coordinate_names[j]!r}"
             )
         return a
+
+    def _check_frame(self, name: str, what: str) -> None:
+        if name != self.ground and name not in self._body_index:
+            raise InputError(
+                f"{what}: {name!r} is not a body of model {self.model.name!r}; bodies are: "
+                f"{', '.join(self.model.body_names)} (or {self.ground!r})"
+            )
+
+    def _load_array(self, ld: BodyLoad, nm: str, v: Any, nf: int) -> FloatArray | None:
+        if v is None:
+            return None
+        va = np.asarray(v, dtype=np.float64)
+        if va.shape != (nf, 3):
+            raise InputError(
+                f"external load {ld.name or ld.body!r}: {nm} has shape {va.shape}, "
+                f"expected ({nf}, 3)"
+            )
+        if not np.all(np.isfinite(va)):
+            i = int(np.argwhere(~np.isfinite(va))[0][0])
+            raise InputError(f"external load {ld.name or ld.body!r}: non-finite {nm} at frame {i}")
+        return va
+
+    def body_wrenches(
+        self,
+        q: npt.ArrayLike,
+        loads: Sequence[BodyLoad],
+        transforms: tuple[FloatArray, FloatArray] | None = None,
+        *,
+        bodies: Sequence[str] | None = None,
+    ) -> FloatArray:
+        """The loads' resultants on each body: W (n_frames, n_bodies, 6), force [N] then moment
+        about the ground origin [N·m], in ground, for ``bodies`` (default :attr:`body_names`;
+        every body and frame the loads use must be among them).
+
+        A force F at a point P with a free torque T gives (F, P × F + T); P defaults to the
+        body origin. Loads on the ground are ignored. ``transforms``: the bodies' rotations
+        and origins of ``bodies`` (as :meth:`load_jacobians` returns them with
+        ``transforms=True``), computed when needed and not given.
+        """
+        qa = self._check(q, "q")
+        names = self.body_names if bodies is None else tuple(bodies)
+        index = {b: k for k, b in enumerate(names)}
+        nf, nb = qa.shape[0], len(names)
+        W = np.zeros((nf, nb, 6))
+        checked: list[tuple[BodyLoad, FloatArray | None, FloatArray | None, FloatArray | None]]
+        checked = []
+        for k, ld in enumerate(loads):
+            what = f"external load {ld.name or k} on {ld.body!r}"
+            self._check_frame(ld.body, what)
+            self._check_frame(ld.force_frame, what)
+            if ld.point is not None:
+                self._check_frame(ld.point_frame, what)
+            checked.append(
+                (
+                    ld,
+                    self._load_array(ld, "force", ld.force, nf),
+                    self._load_array(ld, "point", ld.point, nf),
+                    self._load_array(ld, "torque", ld.torque, nf),
+                )
+            )
+        frames = {ld.body for ld, F, P, T in checked if ld.body != self.ground}
+        frames |= {ld.force_frame for ld, F, P, T in checked if F is not None or T is not None}
+        frames |= {ld.point_frame for ld, F, P, T in checked if P is not None}
+        frames.discard(self.ground)
+        missing = sorted(frames - set(names))
+        if missing:
+            raise InputError(f"body_wrenches: loads use bodies {missing} not in {list(names)}")
+        if frames:
+            if transforms is not None:
+                Rb, pb = transforms
+            elif bodies is None:
+                Rb, pb = self._transforms(qa)
+            else:
+                _, _, Rb, pb = self.load_jacobians(qa, bodies=names, transforms=True)
+        for ld, F, P, T in checked:
+            if ld.body == self.ground:
+                continue  # a load on the ground does nothing
+            k = index[ld.body]
+            if ld.force_frame != self.ground and (F is not None or T is not None):
+                Rf = Rb[:, index[ld.force_frame]]
+                F = None if F is None else np.einsum("fij,fj->fi", Rf, F)
+                T = None if T is None else np.einsum("fij,fj->fi", Rf, T)
+            if F is not None:
+                if P is None:
+                    Pg = pb[:, k]
+                elif ld.point_frame == self.ground:
+                    Pg = P
+                else:
+                    j = index[ld.point_frame]
+                    Pg = pb[:, j] + np.einsum("fij,fj->fi", Rb[:, j], P)
+                W[:, k, 0:3] += F
+                W[:, k, 3:6] += _cross(Pg, F)
+            if T is not None:
+                W[:, k, 3:6] += T
+        return W
 
     def generalized_forces(
         self,
@@ -267,38 +440,76 @@ class InverseDynamics:
         nf = qa.shape[0]
         if ua.shape[0] != nf or aa.shape[0] != nf:
             raise InputError(f"q, u, udot have {nf}, {ua.shape[0]}, {aa.shape[0]} frames")
-        key = []
-        args: list[FloatArray] = [qa.T, ua.T, aa.T]
-        zeros = np.zeros((3, nf))
-        for ld in loads:
-            arrs = []
-            for nm, v in (("force", ld.force), ("point", ld.point), ("torque", ld.torque)):
-                if v is None:
-                    arrs.append(zeros)
-                    continue
-                va = np.asarray(v, dtype=np.float64)
-                if va.shape != (nf, 3):
-                    raise InputError(
-                        f"external load {ld.name or ld.body!r}: {nm} has shape {va.shape}, "
-                        f"expected ({nf}, 3)"
-                    )
-                if not np.all(np.isfinite(va)):
-                    i = int(np.argwhere(~np.isfinite(va))[0][0])
-                    raise InputError(
-                        f"external load {ld.name or ld.body!r}: non-finite {nm} at frame {i}"
-                    )
-                arrs.append(va.T)
-            key.append(
-                (
-                    ld.body,
-                    ld.force_frame,
-                    ld.point_frame,
-                    ld.force is not None,
-                    ld.point is not None,
-                    ld.torque is not None,
+        W = self.body_wrenches(qa, loads)
+        if nf == 0:
+            return np.zeros((0, self.n))
+        (tau,) = self._eval(self.function, nf, qa, ua, aa, W)  # W: (n_frames, n_b, 6) = 6×n_b
+        return tau
+
+    def load_jacobians(
+        self, q: npt.ArrayLike, *, bodies: Sequence[str] | None = None, transforms: bool = False
+    ) -> tuple[FloatArray, ...]:
+        """Partial velocities of ``bodies``: J0, Jw (n_frames, n_bodies, 3, n_coords).
+
+        v_0,b = J0·u is the velocity [m/s] (in ground) of the point of body b at the ground
+        origin, ω_b = Jw·u its angular velocity [rad/s]. A wrench (F, M about the ground origin,
+        in ground) on body b applies the generalized force Q = J0ᵀ·F + Jwᵀ·M. ``bodies``:
+        default :attr:`body_names` (one CasADi function is built per distinct tuple). With
+        ``transforms=True`` also the bodies' rotations R (n_frames, n_bodies, 3, 3, body →
+        ground) and origins p (n_frames, n_bodies, 3) [m] from the same call.
+        """
+        qa = self._check(q, "q")
+        names = self.body_names if bodies is None else tuple(bodies)
+        for b in names:
+            if b not in self._body_index:
+                raise InputError(
+                    f"load_jacobians: {b!r} is not a body of model {self.model.name!r} (the "
+                    f"ground excluded); bodies are: {', '.join(self.body_names)}"
                 )
+        nf, nb = qa.shape[0], len(names)
+        J0, Jw, R_all, p_all = self._eval(self._jacobian_function(names), nf, qa)
+        out = (J0.reshape(nf, nb, 3, self.n), Jw.reshape(nf, nb, 3, self.n))
+        if transforms:
+            return out + self._unpack_transforms(R_all, p_all, nf, nb)
+        return out
+
+    def applied_generalized_forces(
+        self, q: npt.ArrayLike, loads: Sequence[BodyLoad] = ()
+    ) -> FloatArray:
+        """Generalized forces Q (n_frames, n_coords) that ``loads`` apply: Σ_b J0ᵀ·F_b + Jwᵀ·M_b.
+
+        Linear in the loads, so a unit load gives the generalized force per unit load (the
+        Jacobian transpose) — what a point or torque actuator contributes per unit of force.
+        ``generalized_forces(q, u, udot, loads)`` = ``generalized_forces(q, u, udot)`` − Q.
+        """
+        return self.applied_generalized_forces_each(q, [loads])[:, :, 0]
+
+    def applied_generalized_forces_each(
+        self, q: npt.ArrayLike, groups: Sequence[Sequence[BodyLoad]]
+    ) -> FloatArray:
+        """:meth:`applied_generalized_forces` of each group of loads, (n_frames, n_coords,
+        n_groups), with one evaluation of the partial velocities for all groups (e.g. the
+        unit loads of each point and torque actuator)."""
+        qa = self._check(q, "q")
+        nf = qa.shape[0]
+        out = np.zeros((nf, self.n, len(groups)))
+        used: set[str] = set()
+        for loads in groups:
+            for ld in loads:
+                used.add(ld.body)
+                if ld.force is not None or ld.torque is not None:
+                    used.add(ld.force_frame)
+                if ld.point is not None:
+                    used.add(ld.point_frame)
+        names = tuple(b for b in self.body_names if b in used)
+        for b in sorted(used - set(names) - {self.ground}):  # unknown: the message names it
+            self._check_frame(b, "external load")
+        if not names or nf == 0:
+            return out
+        J0, Jw, R, p = self.load_jacobians(qa, bodies=names, transforms=True)
+        for g, loads in enumerate(groups):
+            W = self.body_wrenches(qa, loads, (R, p), bodies=names)
+            out[:, :, g] = np.einsum("fbin,fbi->fn", J0, W[:, :, 0:3]) + np.einsum(
+                "fbin,fbi->fn", Jw, W[:, :, 3:6]
             )
-            args += arrs
-        fn = self._function(tuple(key))
-        out = fn.map(nf)(*args) if nf else ca.DM.zeros(self.n, 0)
-        return np.ascontiguousarray(np.asarray(out, dtype=np.float64).T)
+        return out

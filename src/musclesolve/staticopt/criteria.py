@@ -72,14 +72,14 @@ def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> 
     """
     nf, nd, nm = problem.moment_arms.shape
     na = problem.n_actuators
-    A = np.concatenate(
-        [
-            problem.moment_arms * problem.strength[:, None, :],
-            problem.actuator_matrix * problem.actuator_optimal_force[None, None, :],
-            np.zeros((nf, nd, n_extra)),
-        ],
-        axis=2,
+    A = np.empty((nf, nd, nm + na + n_extra))  # filled in place: no (n_frames, …) temporaries
+    np.multiply(problem.moment_arms, problem.strength[:, None, :], out=A[:, :, :nm])
+    np.multiply(
+        problem.actuator_matrix,
+        problem.actuator_optimal_force[None, None, :],
+        out=A[:, :, nm : nm + na],
     )
+    A[:, :, nm + na :] = 0.0
     b = problem.moments - np.einsum("fdm,fm->fd", problem.moment_arms, problem.passive_force)
     nv = nm + na + n_extra
     P = np.zeros((nf, nv))

@@ -30,7 +30,7 @@ from musclesolve.staticopt.backends import (
     available_backends,
     get_backend,
 )
-from musclesolve.staticopt.criteria import Criterion, SumSquares
+from musclesolve.staticopt.criteria import Criterion, SumSquares, _aux_values
 from musclesolve.staticopt.frameproblem import FrameProblem
 from musclesolve.staticopt.problem import StaticOptimizationProblem
 from musclesolve.staticopt.solution import STATUSES, Solution
@@ -198,11 +198,14 @@ def solve(
     act_forces = x * problem.actuator_optimal_force
     res_mom = np.einsum("fdk,fk->fd", problem.actuator_matrix, act_forces)
     resid = np.einsum("fdm,fm->fd", problem.moment_arms, forces) + res_mom - problem.moments
-    objective = crit.evaluate(problem, a, x)
+    if crit.two_stage:
+        objective = crit.evaluate(problem, a, x)
+    else:  # = crit.evaluate(problem, a, x), without building fp a second time
+        objective = fp.objective(np.concatenate([a, x, _aux_values(crit, problem, a, x)], axis=1))
     kkt = final_fp.kkt_residual(z, lam if not bad.any() else None)
     if elastic_kkt is not None:
         kkt = np.where(bad, elastic_kkt, kkt)
-    status_str = np.array([STATUSES[int(s)] for s in status], dtype=object)
+    status_str = np.array(STATUSES, dtype=object)[status]
     wall = time.perf_counter() - t0
     sol = Solution(
         muscle_names=problem.muscle_names,

@@ -32,12 +32,13 @@ SETTINGS: dict[str, dict[str, Any]] = {
         "polishing": True,
         "polish_refine_iter": 10,
     },
-    # interior point: defaults 1e-8.
+    # interior point: defaults 1e-8. 1e-12 is below what it reaches on some frames (it then
+    # stops with "insufficient progress", found=False); 1e-10 still agrees to ≤ 1e-8.
     "clarabel": {
-        "tol_gap_abs": 1e-12,
-        "tol_gap_rel": 1e-12,
-        "tol_feas": 1e-12,
-        "tol_ktratio": 1e-10,
+        "tol_gap_abs": 1e-10,
+        "tol_gap_rel": 1e-10,
+        "tol_feas": 1e-10,
+        "tol_ktratio": 1e-8,
         "max_iter": 200,
     },
     # dual active set: exact up to its tolerances (default primal_tol 1e-6).

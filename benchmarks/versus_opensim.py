@@ -1,0 +1,368 @@
+"""Benchmark: musclesolve versus OpenSim 4.6, one run, same machine, same trial and settings.
+
+For gait10dof18musc (g10) and gait2392 (../shared/reference/opensim-4.6/{g10,g2392}), with the
+case's ``setup_so_physiology_true.xml`` (AnalyzeTool + StaticOptimization, 6 Hz low-pass,
+reserve actuators) and ``setup_id.xml``:
+
+- inverse dynamics: OpenSim's InverseDynamicsTool run (whole tool / frame) versus our ID
+  evaluation for all frames;
+- geometry: OpenSim's ``getLength`` + ``computeMomentArm`` loop over muscles × coordinates
+  (per frame) versus our lengths, speeds and moment arms for all frames;
+- static optimisation: OpenSim's AnalyzeTool run (whole tool / frame) versus ours; the largest
+  force [N] and activation differences between the two results of this run.
+
+Ours is reported twice, clearly labelled: **whole trial** (reading the files, building the
+CasADi functions, kinematics, ID, geometry, strength, solve) and **per-frame marginal** cost
+with the functions prebuilt, interpreted (CasADi VM) and compiled to C (musclesolve.compiled,
+cached on disk; the compile time of the first build is printed separately). The static
+optimisation step is geometry + strength + actuator matrix + solve.
+
+OpenSim's pip wheel bundles its own CasADi library (for Moco), which cannot be loaded into the
+same process as the ``casadi`` package; so the OpenSim part runs in a child process of this run
+(``--opensim-python``, default: this interpreter if it can import opensim, else
+``/work/venv-bench/bin/python``), on the same machine and the same files, and writes its
+results to a temporary folder. Without a Python that imports ``opensim`` the figures recorded
+in ../shared/DESIGN.md are printed instead, labelled "recorded".
+Run: ``python benchmarks/versus_opensim.py``. Results: benchmarks/results/versus_opensim.{csv,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import tempfile
+import time
+import warnings
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+REF = (ROOT / ".." / "shared" / "reference" / "opensim-4.6").resolve()
+RESULTS = ROOT / "benchmarks" / "results"
+#: OpenSim 4.6 figures recorded in ../shared/DESIGN.md ("Speed"), ms per frame.
+RECORDED_MS = {
+    "g10": {"id": 1.5, "geometry": 10.0, "so": 22.0},
+    "g2392": {"id": 1.5, "geometry": 311.0, "so": 190.0},
+}
+
+
+def _best(fn: Callable[[], Any], repeat: int) -> float:
+    fn()
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return min(out)
+
+
+@contextlib.contextmanager
+def _cwd(path: Path) -> Iterator[None]:
+    old = os.getcwd()
+    os.chdir(path)
+    try:
+        yield
+    finally:
+        os.chdir(old)
+
+
+# ------------------------------------------------------------------------------- OpenSim
+def _opensim_worker(case: str, outdir: Path) -> None:
+    """Child process: OpenSim only (no casadi). Times ID, geometry and SO; writes JSON + .sto."""
+    import json
+
+    import opensim
+    import pandas as pd
+
+    opensim.Logger.setLevelString("error")
+    with contextlib.suppress(Exception):
+        opensim.Logger.removeFileSink()
+    res: dict[str, Any] = {}
+    with _cwd(REF / case):
+        tool = opensim.InverseDynamicsTool("setup_id.xml")
+        tool.setResultsDir(str(outdir))
+        t0 = time.perf_counter()
+        tool.run()
+        res["id_s"] = time.perf_counter() - t0
+        tool = opensim.AnalyzeTool("setup_so_physiology_true.xml")
+        tool.setResultsDir(str(outdir))
+        t0 = time.perf_counter()
+        tool.run()
+        res["so_s"] = time.perf_counter() - t0
+        res["so_name"] = tool.getName()
+    model = opensim.Model(str(REF / case / "model.osim"))
+    s = model.initSystem()
+    muscles = model.getMuscles()
+    coords = model.getCoordinateSet()
+    names = [coords.get(i).getName() for i in range(coords.getSize())]
+    q = pd.read_csv(REF / case / "state_q.csv")[names].to_numpy()
+    n = 5
+    t0 = time.perf_counter()
+    for f in range(n):
+        for i, c in enumerate(names):
+            coords.get(c).setValue(s, float(q[f, i]), False)
+        model.realizePosition(s)
+        for k in range(muscles.getSize()):
+            m = muscles.get(k)
+            m.getLength(s)
+            for i in range(coords.getSize()):
+                m.computeMomentArm(s, coords.get(i))
+    res["geometry_s_per_frame"] = (time.perf_counter() - t0) / n
+    (outdir / "opensim.json").write_text(json.dumps(res))
+
+
+def _opensim_python(explicit: str | None) -> str | None:
+    import subprocess
+    import sys
+
+    cands = [explicit] if explicit else [sys.executable, "/work/venv-bench/bin/python"]
+    for py in cands:
+        if py and Path(py).exists():
+            r = subprocess.run([py, "-c", "import opensim"], capture_output=True, check=False)
+            if r.returncode == 0:
+                return py
+    return None
+
+
+def _opensim(py: str, case: str, n_frames: int) -> tuple[dict[str, float], Any, Any]:
+    """Run the worker; OpenSim's seconds per frame and its SO forces and activations."""
+    import json
+    import subprocess
+
+    from musclesolve.io.storage import read_storage
+
+    with tempfile.TemporaryDirectory() as td:
+        subprocess.run(
+            [py, str(Path(__file__).resolve()), "--opensim-worker", case, td],
+            check=True,
+            cwd=td,
+            stdout=subprocess.DEVNULL,  # OpenSim prints model summaries
+        )
+        res = json.loads((Path(td) / "opensim.json").read_text())
+        name = res["so_name"]
+        f = read_storage(Path(td) / f"{name}_StaticOptimization_force.sto")
+        a = read_storage(Path(td) / f"{name}_StaticOptimization_activation.sto")
+    per_frame = {
+        "id": res["id_s"] / n_frames,
+        "geometry": res["geometry_s_per_frame"],
+        "so": res["so_s"] / n_frames,
+    }
+    return per_frame, f, a
+
+
+# ------------------------------------------------------------------------------- ours
+def _ours(case: str, repeat: int, compile_: bool) -> dict[str, Any]:
+    from musclesolve.compiled import compile_function, evaluate
+    from musclesolve.inverse_dynamics import body_loads
+    from musclesolve.io.osim import read_force_set, read_osim
+    from musclesolve.model.dynamics import InverseDynamics
+    from musclesolve.model.paths import PathGeometry
+    from musclesolve.model_pipeline import actuator_matrix, build_model_problem, trial_kinematics
+    from musclesolve.muscles.strength import muscle_strength
+    from musclesolve.pipeline import read_any_setup
+    from musclesolve.setup import make_criterion
+    from musclesolve.staticopt import solve
+
+    setup_path = REF / case / "setup_so_physiology_true.xml"
+    out: dict[str, Any] = {}
+
+    def whole() -> Any:
+        setup = read_any_setup(setup_path)
+        model = read_osim(setup.model)
+        kin = trial_kinematics(
+            model, setup.coordinates, lowpass_hz=setup.lowpass_hz, time_range=setup.time_range
+        )
+        acts = read_force_set(setup.actuators) if setup.actuators is not None else ()
+        prob, data = build_model_problem(
+            model,
+            kin,
+            external_loads=setup.external_loads,
+            actuators=acts,
+            muscle_mode=setup.muscle_mode,
+        )
+        return setup, model, kin, acts, prob, data, solve(prob, make_criterion(setup.criterion))
+
+    t0 = time.perf_counter()
+    setup, model, kin, acts, prob, _, sol = whole()
+    out["whole_trial_s"] = time.perf_counter() - t0
+    nf = kin.time.size
+    out["n_frames"] = nf
+    out["solution"] = sol
+    crit = make_criterion(setup.criterion)
+
+    # prebuilt functions, interpreted (CasADi VM): the marginal cost of one more trial
+    t0 = time.perf_counter()
+    idyn = InverseDynamics(model, compile=False)
+    geo = PathGeometry(model, idyn.kin)
+    out["build_s"] = time.perf_counter() - t0
+    loads = body_loads(model, setup.external_loads, kin.time)
+    params = [m.parameters for m in model.muscles]
+    L, V, _ = geo.evaluate(kin.q, kin.u)
+    steps: dict[str, Callable[[], Any]] = {
+        "id": lambda: idyn.generalized_forces(kin.q, kin.u, kin.udot, loads),
+        "geometry": lambda: geo.evaluate(kin.q, kin.u),
+        "strength": lambda: muscle_strength(setup.muscle_mode, params, L, V),
+        "actuators": lambda: actuator_matrix(model, acts, kin.q, idyn),
+        "solve": lambda: solve(prob, crit),
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out["vm"] = {k: _best(fn, repeat) / nf for k, fn in steps.items()}
+    if compile_:
+        t0 = time.perf_counter()
+        cid = InverseDynamics(model, compile=True)
+        cid.load_jacobians(kin.q[:1], bodies=cid.body_names[:1])  # compile before timing
+        g_c = compile_function(geo.geometry_function)
+        out["compile_s"] = time.perf_counter() - t0
+        maps: dict[Any, Any] = {}
+        # The geometry as PathGeometry.evaluate would run it with the proposed hook (models
+        # without wrapping: g10, g2392): the compiled function, called through buffers.
+        Lc, Vc, Rc = evaluate(g_c, nf, kin.q, kin.u, cache=maps)
+        L0, V0, R0 = geo.evaluate(kin.q, kin.u)
+        out["compiled_geometry_max_diff"] = float(
+            max(np.abs(Lc - L0).max(), np.abs(Vc - V0).max(), np.abs(Rc - R0).max())
+        )
+        tau_c = cid.generalized_forces(kin.q, kin.u, kin.udot, loads)
+        out["compiled_id_max_diff"] = float(np.abs(tau_c - steps["id"]()).max())
+        csteps = dict(steps)
+        csteps["id"] = lambda: cid.generalized_forces(kin.q, kin.u, kin.udot, loads)
+        csteps["geometry"] = lambda: evaluate(g_c, nf, kin.q, kin.u, cache=maps)
+        csteps["actuators"] = lambda: actuator_matrix(model, acts, kin.q, cid)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out["compiled"] = {k: _best(fn, repeat) / nf for k, fn in csteps.items()}
+    return out
+
+
+# ------------------------------------------------------------------------------- report
+def _fmt_ms(x: float | None) -> str:
+    return "" if x is None else f"{x * 1e3:.4g}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", nargs="*", default=["g10", "g2392"])
+    ap.add_argument("--repeat", type=int, default=7, help="best of N for the marginal timings")
+    ap.add_argument("--no-compile", action="store_true", help="skip the compiled variant")
+    ap.add_argument("--opensim-python", help="a Python that can import opensim")
+    ap.add_argument("--opensim-worker", nargs=2, metavar=("CASE", "OUTDIR"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.opensim_worker:
+        _opensim_worker(args.opensim_worker[0], Path(args.opensim_worker[1]))
+        return
+    osim = _opensim_python(args.opensim_python)
+    rows: list[dict[str, Any]] = []
+    notes: list[str] = []
+    for case in args.cases:
+        ours = _ours(case, args.repeat, not args.no_compile)
+        nf = ours["n_frames"]
+        sol = ours["solution"]
+        names = list(sol.muscle_names)
+        if osim is not None:
+            os_ms, f_os, a_os = _opensim(osim, case, nf)
+            src = "measured"
+            df = float(np.abs(sol.forces - f_os.columns(names)).max())
+            da = float(np.abs(sol.activations - a_os.columns(names)).max())
+            notes.append(
+                f"{case}: {nf} frames; largest difference to OpenSim's SO of this run: "
+                f"force {df:.3g} N, activation {da:.3g}; our SO all optimal: {sol.all_optimal}"
+            )
+        else:
+            os_ms = {k: v / 1e3 for k, v in RECORDED_MS[case].items()}
+            src = "recorded (DESIGN.md)"
+            notes.append(f"{case}: {nf} frames; OpenSim not importable: recorded figures")
+        notes.append(
+            f"{case}: ours whole trial {ours['whole_trial_s']:.3f} s "
+            f"({ours['whole_trial_s'] / nf * 1e3:.3g} ms/frame, incl. reading files and "
+            f"building functions); function build {ours['build_s']:.2f} s"
+            + (
+                f"; compile (first time only, cached after) {ours['compile_s']:.1f} s; "
+                f"compiled − interpreted: ID {ours['compiled_id_max_diff']:.1e}, geometry "
+                f"{ours['compiled_geometry_max_diff']:.1e}"
+                if "compile_s" in ours
+                else ""
+            )
+        )
+        variants = [("prebuilt, interpreted", ours["vm"])]
+        if "compiled" in ours:
+            variants.append(("prebuilt, compiled", ours["compiled"]))
+        for label, t in variants:
+            so = t["geometry"] + t["strength"] + t["actuators"] + t["solve"]
+            for step, mine, theirs in (
+                ("inverse dynamics", t["id"], os_ms["id"]),
+                ("geometry", t["geometry"], os_ms["geometry"]),
+                ("strength", t["strength"], None),
+                ("actuator matrix", t["actuators"], None),
+                ("solve", t["solve"], None),
+                ("SO step (geometry+strength+actuators+solve)", so, os_ms["so"]),
+            ):
+                rows.append(
+                    {
+                        "case": case,
+                        "step": step,
+                        "ours": label,
+                        "ours_ms_per_frame": mine * 1e3,
+                        "opensim_ms_per_frame": None if theirs is None else theirs * 1e3,
+                        "opensim_source": src if theirs is not None else "",
+                        "ratio": None if theirs is None else theirs / mine,
+                    }
+                )
+        rows.append(
+            {
+                "case": case,
+                "step": "whole SO trial (files, build, kinematics, ID, SO)",
+                "ours": "cold, one run",
+                "ours_ms_per_frame": ours["whole_trial_s"] / nf * 1e3,
+                "opensim_ms_per_frame": os_ms["so"] * 1e3,
+                "opensim_source": src,
+                "ratio": os_ms["so"] / (ours["whole_trial_s"] / nf),
+            }
+        )
+    header = (
+        f"{'case':6} {'step':48} {'ours':22} {'ours ms/fr':>11} {'OpenSim ms/fr':>14} {'ratio':>8}"
+    )
+    print(header)
+    lines = []
+    for r in rows:
+        ratio = "" if r["ratio"] is None else f"{r['ratio']:.0f}×"
+        mine_s = _fmt_ms(r["ours_ms_per_frame"] / 1e3)
+        osv = r["opensim_ms_per_frame"]
+        theirs_s = _fmt_ms(None if osv is None else osv / 1e3)
+        line = f"{r['case']:6} {r['step']:48} {r['ours']:22} {mine_s:>11} {theirs_s:>14} {ratio:>8}"
+        print(line)
+        lines.append(r)
+    notes.append(
+        "OpenSim columns: inverse dynamics = InverseDynamicsTool.run() / frames (whole tool, "
+        "incl. its file reading and filtering); geometry = getLength + computeMomentArm over "
+        "muscles × coordinates per frame; SO = AnalyzeTool.run() / frames (whole tool). Ours "
+        "'prebuilt' rows = marginal cost per frame with the functions built (best of --repeat); "
+        "'compiled' geometry = the compiled geometry function called through buffers (the "
+        "proposed PathGeometry hook), 'compiled' strength/solve = the same code as interpreted."
+    )
+    for n in notes:
+        print(n)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    import pandas as pd
+
+    df_out = pd.DataFrame(rows)
+    df_out.to_csv(RESULTS / "versus_opensim.csv", index=False)
+    md = ["# musclesolve versus OpenSim 4.6 (one run, same machine)", ""]
+    md.append("| case | step | ours | ours ms/frame | OpenSim ms/frame | OpenSim | ratio |")
+    md.append("|---|---|---|---|---|---|---|")
+    for r in rows:
+        osv = "" if r["opensim_ms_per_frame"] is None else f"{r['opensim_ms_per_frame']:.4g}"
+        ratio = "" if r["ratio"] is None else f"{r['ratio']:.0f}×"
+        md.append(
+            f"| {r['case']} | {r['step']} | {r['ours']} | {r['ours_ms_per_frame']:.4g} | {osv} "
+            f"| {r['opensim_source']} | {ratio} |"
+        )
+    md += ["", *[f"- {n}" for n in notes], ""]
+    (RESULTS / "versus_opensim.md").write_text("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,270 @@
+"""The batched separable-QP solver (backends/batched_.py): its sparse pieces against dense numpy,
+its answers against quadprog and against the KKT conditions, frame independence, warm starts,
+the safeguards (rows without free variables, infeasible frames) and the structure cache."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from musclesolve.errors import SolverError
+from musclesolve.staticopt import StaticOptimizationProblem, SumSquares, solve
+from musclesolve.staticopt.backends import OPTIMAL, available_backends
+from musclesolve.staticopt.backends import batched_ as bm
+from musclesolve.staticopt.frameproblem import FrameProblem
+
+
+# ---------------------------------------------------------------- named fixtures (size in name)
+def get_sparse_f40e5v14_qp(seed: int = 0, reserves: bool = False) -> FrameProblem:
+    """40 frames, 5 equality rows, 14 variables (12 "muscles" crossing 1–3 rows, +2 free
+    variables on rows 0 and 3 when ``reserves``); a column of zeros (muscle 11) and moment arms
+    that vanish in some frames; feasible (b = A z₀ with z₀ inside the bounds)."""
+    rng = np.random.default_rng(seed)
+    nf, ne, nm = 40, 5, 12
+    mask = np.zeros((ne, nm), dtype=bool)
+    for i in range(nm - 1):
+        mask[rng.choice(ne, rng.integers(1, 4), replace=False), i] = True
+    mask[np.arange(ne), np.arange(ne)] = True
+    A = rng.uniform(-300.0, 300.0, (nf, ne, nm)) * mask
+    A[: nf // 2, 0, 5] = 0.0  # an entry of the pattern that is zero in some frames
+    P = np.tile(2.0 * rng.uniform(0.5, 2.0, nm), (nf, 1))
+    lb, ub = np.zeros((nf, nm)), np.ones((nf, nm))
+    if reserves:
+        G = np.zeros((nf, ne, 2))
+        G[:, 0, 0] = 5.0
+        G[:, 3, 1] = 2.0
+        A = np.concatenate([A, G], axis=2)
+        P = np.concatenate([P, np.full((nf, 2), 2.0)], axis=1)
+        lb = np.concatenate([lb, np.full((nf, 2), -np.inf)], axis=1)
+        ub = np.concatenate([ub, np.full((nf, 2), np.inf)], axis=1)
+    nv = A.shape[2]
+    z0 = rng.uniform(0.0, 0.7, (nf, nv))
+    b = np.einsum("fev,fv->fe", A, z0)
+    q = np.zeros((nf, nv))
+    q[:, 2] = 0.3  # a linear term on one variable
+    return FrameProblem(P=P, q=q, A=A, b=b, lb=lb, ub=ub, n_muscles=nm, n_actuators=nv - nm)
+
+
+def _solve(fp: FrameProblem, **kw):
+    return bm.solve_separable_qp(fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, **kw)
+
+
+def _quadprog(fp: FrameProblem) -> np.ndarray:
+    import qpsolvers
+
+    out = np.empty((fp.n_frames, fp.n_vars))
+    for f in range(fp.n_frames):
+        x = qpsolvers.solve_qp(
+            np.diag(fp.P[f]),
+            fp.q[f],
+            A=fp.A[f],
+            b=fp.b[f],
+            lb=fp.lb[f],
+            ub=fp.ub[f],
+            solver="quadprog",
+        )
+        assert x is not None
+        out[f] = x
+    return out
+
+
+# ---------------------------------------------------------------- the sparse pieces
+def test_structure_operators_match_dense():
+    fp = get_sparse_f40e5v14_qp(1, reserves=True)
+    st = bm._structure(np.any(fp.A != 0, axis=0))
+    assert sorted(st.perm) == list(range(fp.n_eq))  # a permutation of the rows
+    nf, ne, nv = fp.A.shape
+    sizes = (st.row.size, st.pair_a.size, nv, nv, nv, nv, ne, ne, 1, 1)
+    B = bm._Batch(np.zeros((sum(sizes), nf)), sizes, has_q=True)
+    B.val[:] = fp.A[:, st.src_row, st.col].T
+    np.multiply(B.val[st.pair_a], B.val[st.pair_b], out=B.prod)
+    B.inv_p[:] = 1.0 / fp.P.T
+    B.q[:] = fp.q.T
+    ops = bm._Ops(st)
+    rng = np.random.default_rng(2)
+    lam_a = rng.standard_normal((nf, ne))  # in A's row order
+    z = rng.standard_normal((nf, nv))
+    Ap = fp.A[:, st.perm]  # A with its rows in the internal order
+    # 1e-10: sums of ≤ 14 products of entries ≤ 300 in magnitude, rounding only
+    np.testing.assert_allclose(
+        ops.at_lam(B, lam_a.T[st.perm]).T,
+        np.einsum("fev,fe->fv", fp.A, lam_a) - fp.q,
+        rtol=0,
+        atol=1e-10,
+    )
+    np.testing.assert_allclose(
+        ops.a_z(B, z.T).T, np.einsum("fev,fv->fe", Ap, z), rtol=0, atol=1e-10
+    )
+    free = rng.random((nv, nf)) < 0.6
+    h = ops.hessian(B, free)  # lower triangle, internal order
+    dense = np.einsum("fev,fv,fgv->feg", Ap, free.T / fp.P, Ap)
+    # 1e-7 relative to entries up to ~1e5 (products of two 300s over ~10 variables)
+    for f in range(nf):
+        np.testing.assert_allclose(np.tril(h[:, :, f]), np.tril(dense[f]), rtol=0, atol=1e-7)
+        assert np.all(np.triu(h[:, :, f], 1) == 0)
+
+
+@pytest.mark.parametrize("ne", [1, 4, 9])
+def test_sparse_cholesky_solve_matches_numpy(ne):
+    rng = np.random.default_rng(ne)
+    nv, nf = 3 * ne, 25
+    nz = rng.random((ne, nv)) < 0.35
+    nz[np.arange(ne), np.arange(ne)] = True
+    st = bm._Structure(nz)
+    ops = bm._Ops(st)
+    Ap = (rng.standard_normal((nf, ne, nv)) * nz)[:, st.perm]
+    H = np.einsum("fev,fgv->feg", Ap, Ap) + 1e-3 * np.eye(ne)
+    r = rng.standard_normal((nf, ne))
+    x = ops.solve(np.ascontiguousarray(np.tril(H).transpose(1, 2, 0)), r.T.copy(), np.zeros(nf))
+    ref = np.linalg.solve(H, r[:, :, None])[:, :, 0]
+    # relative 1e-9: condition numbers here are below ~1e5, Cholesky is backward stable
+    np.testing.assert_allclose(x.T, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+
+
+def test_structure_cache_reuses_and_distinguishes_patterns():
+    nz = np.array([[True, False, True], [False, True, True]])
+    assert bm._structure(nz) is bm._structure(nz.copy())
+    other = nz.copy()
+    other[0, 1] = True
+    assert bm._structure(other) is not bm._structure(nz)
+
+
+# ---------------------------------------------------------------- answers
+@pytest.mark.parametrize("reserves", [False, True], ids=["muscles", "with-reserves"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_matches_quadprog_and_kkt(seed, reserves):
+    if "quadprog" not in available_backends():
+        pytest.skip("quadprog is not installed")
+    fp = get_sparse_f40e5v14_qp(seed, reserves)
+    z, lam, conv, _iters = _solve(fp)
+    assert conv.all()
+    # the batched solver's promise: KKT residuals ≤ 1e-9 (with its own multipliers)
+    assert fp.kkt_residual(z, lam).max() <= 1e-9
+    # quadprog (dual active set, exact to rounding) agrees to 1e-8, the benchmark's target
+    np.testing.assert_allclose(z, _quadprog(fp), rtol=0, atol=1e-8)
+    assert np.all(z >= fp.lb) and np.all(z <= fp.ub)
+
+
+def test_frames_are_independent():
+    # the shrinking batch must not mix frames: each frame alone gives the same answer
+    fp = get_sparse_f40e5v14_qp(3, reserves=True)
+    z, _lam, _conv, iters = _solve(fp)
+    for f in (0, 7, 39):
+        zf, _lf, _cf, itf = _solve(fp.subset(np.array([f])))
+        # 1e-12: same arithmetic, only the batch composition differs
+        np.testing.assert_allclose(zf[0], z[f], rtol=0, atol=1e-12)
+        assert itf[0] == iters[f]
+
+
+def test_warm_start_from_the_solution_takes_no_step():
+    fp = get_sparse_f40e5v14_qp(4)
+    z, lam, _conv, _iters = _solve(fp)
+    z2, _lam2, conv2, iters2 = _solve(fp, lam0=lam)
+    assert conv2.all() and np.all(iters2 == 0)
+    np.testing.assert_allclose(z2, z, rtol=0, atol=1e-12)
+
+
+def test_public_operator_path_gives_the_same_answer(monkeypatch):
+    # the direct CSR kernel and scipy's public operator must compute the same thing
+    fp = get_sparse_f40e5v14_qp(5, reserves=True)
+    z1, *_ = _solve(fp)
+    monkeypatch.setattr(bm, "_csr_matvecs", None)
+    z2, *_ = _solve(fp)
+    np.testing.assert_allclose(z1, z2, rtol=0, atol=1e-13)
+
+
+def test_row_without_free_variable_at_start():
+    # the unconstrained start puts both variables of row 0 on their bounds (u₀ = −0.06 < 0,
+    # u₁ = 0.39 < 0.5): row 0 of the Newton system has no free variable. Its diagonal must be
+    # |r₀|/δ₀ (δ₀: smallest λ₀ move that frees a variable, plus that variable's 1-D Newton
+    # step), not ε — with ε the step is ~1e12 and takes ~40 halvings to come back
+    A = np.array([[[1.0, -1.0, 0.0, 0.0], [1.0, 0.0, 1.0, 1.0]]]) * 100.0
+    b = np.array([[-45.0, 60.0]])
+    P, q = np.full((1, 4), 2.0), np.zeros((1, 4))
+    lb, ub = np.array([[0.0, 0.5, 0.0, 0.0]]), np.ones((1, 4))
+    fp = FrameProblem(P=P, q=q, A=A, b=b, lb=lb, ub=ub, n_muscles=4)
+    res = bm.batched_solve_problem(fp)
+    assert res.status[0] == OPTIMAL and fp.kkt_residual(res.z, res.lam).max() <= 1e-9
+    # the solution: z₁ on its bound 0.5, z₀ = 0.05, z₂ = z₃ = 0.275 (1e-12: rounding)
+    np.testing.assert_allclose(res.z[0], [0.05, 0.5, 0.275, 0.275], rtol=0, atol=1e-12)
+    assert res.extras["step_halvings"][0] <= 2
+    # the diagonal itself, at the unconstrained start
+    st = bm._structure(np.any(A != 0, axis=0))
+    sizes = (st.row.size, st.pair_a.size, 4, 4, 4, 4, 2, 2, 1, 1)
+    B = bm._Batch(np.zeros((sum(sizes), 1)), sizes, has_q=False)
+    B.val[:] = A[:, st.src_row, st.col].T
+    np.multiply(B.val[st.pair_a], B.val[st.pair_b], out=B.prod)
+    B.inv_p[:], B.lb[:], B.ub[:], B.b[:] = 0.5, lb.T, ub.T, b.T[st.perm]
+    lam0 = np.linalg.solve((A[0] / P[0]) @ A[0].T, b[0])
+    ops = bm._Ops(st)
+    _z, free, r, u = ops.dual(B, lam0[st.perm, None])
+    row0 = int(np.flatnonzero(st.perm == 0)[0])  # row 0 of A in the internal order
+    assert not free[:2, 0].any() and r[row0, 0] != 0.0
+    h = ops.hessian(B, free, u, r)
+    # r₀ = −45 − (0 − 100·0.5) = 5 > 0 moves λ₀ up: z₁ (∂u₁/∂λ₀ = −100/2) goes further below
+    # its bound, z₀ (∂u₀/∂λ₀ = +50) comes free after δ = (0 − u₀)/50; then its 1-D Newton
+    # step is |r₀|·P₀/A₀₀² = |r₀|·2/100²
+    assert r[row0, 0] == pytest.approx(5.0, abs=1e-12)
+    delta = (0.0 - u[0, 0]) / 50.0 + abs(r[row0, 0]) * 2.0 / 100.0**2
+    assert h[row0, row0, 0] == pytest.approx(abs(r[row0, 0]) / delta, rel=1e-12)
+
+
+def test_benchmark_shaped_problem_needs_few_halvings():
+    # 23 rows × 92 variables, 1000 frames, shaped like gait2392 (benchmarks/solvers.py): the
+    # first version of this solver spent 37 step halvings on one frame (a row without free
+    # variables); with the safeguard the whole batch needs only a handful
+    rng = np.random.default_rng(20240601)
+    nd, nm, nf = 23, 92, 1000
+    R0 = np.zeros((nd, nm))
+    for i in range(nm):
+        dofs = np.unique(np.r_[i % nd, rng.integers(0, nd, rng.integers(1, 4) - 1)])
+        R0[dofs, i] = rng.choice([-1.0, 1.0], dofs.size) * rng.uniform(0.01, 0.06, dofs.size)
+    t = np.linspace(0.0, 1.0, nf)[:, None, None]
+    R = R0 * (1.0 + 0.3 * np.sin(2 * np.pi * t + rng.uniform(0, 2 * np.pi, (nd, nm))))
+    F = rng.uniform(300.0, 5000.0, nm)
+    tau = np.einsum("fdm,fm->fd", R, rng.uniform(0.0, 0.6, (nf, nm)) * F)
+    fp = SumSquares().build(StaticOptimizationProblem.create(R, tau, F))
+    res = bm.batched_solve_problem(fp)
+    assert np.all(res.status == OPTIMAL)
+    assert fp.kkt_residual(res.z, res.lam).max() <= 1e-9
+    assert res.extras["step_halvings"].max() <= 5
+    assert res.iterations is not None and res.iterations.max() <= 8
+
+
+def test_infeasible_frame_not_converged_but_finite():
+    # row needs 100 but the variables give at most 50 + 24 = 74
+    A = np.array([[[50.0, 24.0]], [[50.0, 24.0]]])
+    b = np.array([[30.0], [100.0]])
+    P, q = np.full((2, 2), 2.0), np.zeros((2, 2))
+    z, _lam, conv, iters = bm.solve_separable_qp(
+        P, q, A, b, np.zeros((2, 2)), np.ones((2, 2)), max_iter=30
+    )
+    assert list(conv) == [True, False] and iters[1] == 30
+    assert np.all(np.isfinite(z)) and np.all((z >= 0) & (z <= 1))
+
+
+def test_backend_rejects_bad_settings_and_kinds():
+    fp = get_sparse_f40e5v14_qp(0)
+    with pytest.raises(SolverError, match="unknown settings"):
+        bm.batched_solve_problem(fp, {"tolerance": 1e-9})
+    P = fp.P.copy()
+    P[0, 0] = 0.0
+    with pytest.raises(SolverError, match="separable QPs only"):
+        bm.batched_solve_problem(FrameProblem(P=P, q=fp.q, A=fp.A, b=fp.b, lb=fp.lb, ub=fp.ub))
+    res = bm.batched_solve_problem(fp)
+    assert np.all(res.status == OPTIMAL) and res.reasons == [""] * fp.n_frames
+
+
+def test_solve_objective_is_the_criterion_value():
+    # solve() evaluates the objective from the FrameProblem it built (no second build): it must
+    # equal the criterion's own evaluate()
+    rng = np.random.default_rng(6)
+    R = rng.uniform(-0.05, 0.05, (30, 3, 7))
+    F = rng.uniform(500, 3000, 7)
+    tau = np.einsum("fdm,fm->fd", R, rng.uniform(0, 0.5, (30, 7)) * F)
+    p = StaticOptimizationProblem.create(R, tau, F, reserves=[2.0, None, 1.0])
+    sol = solve(p)
+    crit = SumSquares()
+    ref = crit.evaluate(p, sol.activations, sol.actuator_controls)
+    np.testing.assert_array_equal(sol.objective, ref)
+    assert list(sol.status) == ["optimal"] * 30
