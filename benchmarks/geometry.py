@@ -84,12 +84,12 @@ def main() -> None:
         )
         for jit, method in variants:
             t0 = time.perf_counter()
-            geo = PathGeometry(model, jit=jit, moment_arm_method=method)
+            geo = PathGeometry(model, compile=jit, moment_arm_method=method)
             build = time.perf_counter() - t0
             geo.evaluate(q, u)  # warm-up
             repeat = 2 if wrapped else 7
             ours_us = _best(lambda g=geo, q=q, u=u: g.evaluate(q, u), repeat) / len(q) * 1e6
-            tag = f"{case}{'+jit' if jit else ''}{'+' + method if wrapped else ''}"
+            tag = f"{case}{'+compiled' if jit else ''}{'+' + method if wrapped else ''}"
             if ref_ms is None:
                 print(
                     f"{tag:10} {len(q):4d} {len(model.muscles):7d} {len(names):6d} {build:8.2f} "

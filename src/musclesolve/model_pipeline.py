@@ -219,6 +219,7 @@ def build_model_problem(
     dynamics: Any = None,
     geometry: Any = None,
     moment_arm_method: str = "exact",
+    compile: bool | None = None,
 ):
     """Everything static optimisation needs from a model trial, and the problem itself.
 
@@ -247,6 +248,9 @@ def build_model_problem(
     moment_arm_method
         ``"exact"`` (−∂L/∂q) or ``"opensim"`` (wrap tangent points held fixed, as OpenSim's
         static optimisation); the same for paths without wrapping.
+    compile
+        Compile the model's CasADi functions to C (:mod:`musclesolve.compiled`, cached on
+        disk); None: as ``MUSCLESOLVE_COMPILE`` says.
     dynamics, geometry
         A prebuilt :class:`~musclesolve.model.dynamics.InverseDynamics` and
         :class:`~musclesolve.model.paths.PathGeometry` of ``model`` (built when omitted; reuse
@@ -265,14 +269,18 @@ def build_model_problem(
     names = tuple(model.coordinate_names)
     dofs = tuple(model.independent_coordinate_names)
     idx = [names.index(d) for d in dofs]
-    idyn = dynamics if dynamics is not None else InverseDynamics(model)
+    idyn = dynamics if dynamics is not None else InverseDynamics(model, compile=compile)
     loads = body_loads(model, external_loads, kin.time)
     tau_all = idyn.generalized_forces(kin.q, kin.u, kin.udot, loads)
     geo = (
         geometry
         if geometry is not None
         else PathGeometry(
-            model, idyn.kin, ignore_wrapping=ignore_wrapping, moment_arm_method=moment_arm_method
+            model,
+            idyn.kin,
+            ignore_wrapping=ignore_wrapping,
+            moment_arm_method=moment_arm_method,
+            compile=compile,
         )
     )
     L, V, R = geo.evaluate(kin.q, kin.u)
@@ -382,6 +390,7 @@ def solve_model_trial(setup: Setup) -> TrialResults:
         activation_bounds=setup.activation_bounds,
         ignore_wrapping=setup.ignore_wrapping,
         moment_arm_method=setup.moment_arm_method,
+        compile=setup.compile,
     )
     sol = solve(
         problem,

@@ -22,6 +22,7 @@ Example::
     file = "subject01.osim"          # or "bundled:gait10dof18musc" (musclesolve.bundled)
     moment_arm_method = "exact"      # −∂L/∂q; "opensim": wrap tangent points held fixed, as
                                      # OpenSim's computeMomentArm (differs on wrapped paths only)
+    compile = false                  # compile the model's functions to C (cached; needs gcc)
 
     [inputs]
     coordinates = "walk1_ik.mot"
@@ -64,7 +65,7 @@ CRITERIA = ("sum_squares", "power", "stress", "volume", "minmax", "linear", "com
 
 _SECTIONS = {
     "trial": {"name", "task"},
-    "model": {"file", "ignore_wrapping", "moment_arm_method"},
+    "model": {"file", "ignore_wrapping", "moment_arm_method", "compile"},
     "inputs": {
         "coordinates",
         "external_loads",
@@ -101,6 +102,7 @@ class Setup:
     model: Path | None = None
     ignore_wrapping: bool = False
     moment_arm_method: str = "exact"
+    compile: bool | None = None
     coordinates: Path | None = None
     external_loads: Path | None = None
     moments: Path | None = None
@@ -187,6 +189,8 @@ def setup_from_dict(raw: Mapping[str, Any], *, base: Path, source: Path | None =
         else:
             kw["model"] = _path(base, f, f"{where} [model] file")
     kw["ignore_wrapping"] = bool(model.get("ignore_wrapping", False))
+    if "compile" in model:
+        kw["compile"] = bool(model["compile"])
     if "moment_arm_method" in model:
         if model["moment_arm_method"] not in ("exact", "opensim"):
             raise InputError(f"{where}: [model] moment_arm_method must be 'exact' or 'opensim'")

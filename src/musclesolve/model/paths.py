@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from musclesolve.compiled import evaluate as _evaluate
 from musclesolve.errors import InputError, ModelError, MuscleSolveWarning
 from musclesolve.model.functions import Function
 from musclesolve.model.skeleton import Kinematics, Transform
@@ -249,10 +250,11 @@ class PathGeometry:
         Identical for paths without wrapping.
     muscles
         Names of the muscles to include (default: all, in model order).
-    jit
-        Compile the length/speed/moment-arm function to C with CasADi's JIT (needs a C
-        compiler; takes seconds to tens of seconds, then evaluates 2–15× faster than
-        CasADi's virtual machine). Results are identical.
+    compile
+        Compile the length/speed/moment-arm functions to C (:mod:`musclesolve.compiled`:
+        gcc, cached on disk, so only the first use of a model pays seconds to tens of seconds;
+        then ~10× faster than CasADi's virtual machine, identical results). None: as the
+        environment variable ``MUSCLESOLVE_COMPILE`` says (default off).
     """
 
     def __init__(
@@ -263,7 +265,7 @@ class PathGeometry:
         ignore_wrapping: bool = False,
         wrap_segment: WrapSegmentHook | None = None,
         muscles: tuple[str, ...] | None = None,
-        jit: bool = False,
+        compile: bool | None = None,
         moment_arm_method: str = "exact",
     ) -> None:
         self.model = model
@@ -327,21 +329,12 @@ class PathGeometry:
             "mtu_geometry", [q, u], [L, V, R], ["q", "u"], ["L", "V", "R"]
         )
         self._ma_function = ca.Function("moment_arms", [q], [R], ["q"], ["R"])
-        if jit:
-            import tempfile
+        from musclesolve.compiled import maybe_compile
 
-            opts: dict[str, Any] = {
-                "jit": True,
-                "compiler": "shell",
-                "jit_cleanup": True,
-                "jit_temp_suffix": True,
-                "jit_options": {"flags": ["-O1"], "directory": tempfile.gettempdir() + "/"},
-            }
-            self.geometry_function = ca.Function(
-                "mtu_geometry_jit", [q, u], [L, V, R], ["q", "u"], ["L", "V", "R"], opts
-            )
-            self.length_function = ca.Function("mtu_length_jit", [q], [L], ["q"], ["L"], opts)
-            self._ma_function = ca.Function("moment_arms_jit", [q], [R], ["q"], ["R"], opts)
+        self.geometry_function = maybe_compile(self.geometry_function, compile)
+        self.length_function = maybe_compile(self.length_function, compile)
+        self._ma_function = maybe_compile(self._ma_function, compile)
+        self._buffers: dict[Any, Any] = {}
 
     # ------------------------------------------------------------------ symbolic
     def _point_expr(
@@ -434,7 +427,7 @@ class PathGeometry:
     def lengths(self, q: ArrayLike) -> FloatArray:
         """Muscle–tendon (path) lengths, (n_frames, n_muscles) [m]."""
         qa = self._q(q)
-        L = np.asarray(self._mapped(self.length_function, qa.shape[0])(qa.T)).T.copy()
+        (L,) = _evaluate(self.length_function, qa.shape[0], qa, cache=self._buffers)
         if self._wrap_paths is not None:
             Lw, _ = self._wrap_paths.evaluate(qa, derivative=False)
             L[:, self._wrapped] = Lw
@@ -456,9 +449,7 @@ class PathGeometry:
         value is dimensionless.
         """
         qa = self._q(q)
-        nf, n, m = qa.shape[0], qa.shape[1], len(self.muscles)
-        R = np.asarray(self._mapped(self._ma_function, nf)(qa.T))
-        Ra = np.ascontiguousarray(R.reshape(n, nf, m).transpose(1, 0, 2))
+        (Ra,) = _evaluate(self._ma_function, qa.shape[0], qa, cache=self._buffers)
         if self._wrap_paths is not None:
             _, G = self._wrapped_derivatives(qa)
             Ra[:, :, self._wrapped] = -np.einsum(
@@ -479,10 +470,7 @@ class PathGeometry:
         ua = self._q(u, "u")
         if ua.shape != qa.shape:
             raise InputError(f"u has shape {ua.shape}, q has {qa.shape}: they must match")
-        nf, n, m = qa.shape[0], qa.shape[1], len(self.muscles)
-        L, V, R = self._mapped(self.geometry_function, nf)(qa.T, ua.T)
-        Ra = np.ascontiguousarray(np.asarray(R).reshape(n, nf, m).transpose(1, 0, 2))
-        La, Va = np.asarray(L).T.copy(), np.asarray(V).T.copy()
+        La, Va, Ra = _evaluate(self.geometry_function, qa.shape[0], qa, ua, cache=self._buffers)
         if self._wrap_paths is not None:
             Lw, G = self._wrapped_derivatives(qa)
             La[:, self._wrapped] = Lw
