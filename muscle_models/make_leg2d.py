@@ -12,8 +12,8 @@ Run from the project root (deterministic; writes the same bytes every time)::
 
     python muscle_models/make_leg2d.py
 
-It writes ``muscle_models/leg2d.json`` and the identical package-data copy
-``src/musclesolve/data/leg2d.json`` that ``musclesolve demo`` loads.
+It writes ``muscle_models/leg2d.json`` (installed as package data, see muscle_models/README.md),
+which ``musclesolve demo`` loads.
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 PARENT = HERE / "gait10dof18musc.json"
 OUT = HERE / "leg2d.json"
-PACKAGE_COPY = HERE.parent / "src" / "musclesolve" / "data" / "leg2d.json"
 
 BODIES = ("pelvis", "femur_r", "tibia_r", "talus_r", "calcn_r", "toes_r")
 MUSCLES = (
@@ -158,10 +157,9 @@ def document_text() -> str:
 
 def main() -> int:
     text = document_text()
-    for p in (OUT, PACKAGE_COPY):
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(text, encoding="utf-8")
-        print(f"wrote {p} ({len(text)} bytes)")
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(text, encoding="utf-8")
+    print(f"wrote {OUT} ({len(text)} bytes)")
     return 0
 
 
