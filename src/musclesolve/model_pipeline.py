@@ -339,7 +339,7 @@ def build_model_problem(
     return problem, data
 
 
-def _read_model(path: Any, ignore_wrapping: bool = False) -> Any:
+def _read_model(path: Any) -> Any:
     from pathlib import Path
 
     p = Path(path)
@@ -356,49 +356,86 @@ def _read_model(path: Any, ignore_wrapping: bool = False) -> Any:
     raise InputError(f"model file {p}: unsupported extension {p.suffix!r} (.osim or .json)")
 
 
+def _contact_tables(
+    setup: Setup, model: Any, actuators: Sequence[Any], sol: Any, data: ModelTrialData, step: Any
+) -> dict[str, pd.DataFrame]:
+    """Joint contact (reaction) tables of the setup's ``[contact]`` joints, from ``sol``."""
+    contact: dict[str, pd.DataFrame] = {}
+    if not setup.contact_joints:
+        return contact
+    from musclesolve.contact import ActuatorForces, JointReactionAnalysis
+    from musclesolve.inverse_dynamics import body_loads
+
+    step("joint contact forces")
+    jra = JointReactionAnalysis(model, actuators)
+    jr = jra.compute(
+        data.q,
+        data.u,
+        ActuatorForces.from_solution(sol, data.time),
+        time=data.time,
+        external_loads=body_loads(model, setup.external_loads, data.time),
+        joints=list(setup.contact_joints),
+        on=setup.contact_on,
+        in_frame=setup.contact_in_frame,
+    )
+    table = jr.to_dataframe(body_weights=True)
+    table.index.name = "time_s"
+    for spec in jr.specs:
+        cols = [c for c in table.columns if str(c).startswith(spec.label_root)]
+        contact[spec.joint] = table[cols]
+    return contact
+
+
 def solve_model_trial(setup: Setup) -> TrialResults:
     """Run a model-based trial of a :class:`Setup` (see the module docstring)."""
     from musclesolve.io.osim import read_force_set
     from musclesolve.model.dynamics import generalized_force_labels, tree_order
+    from musclesolve.progress import steps
     from musclesolve.staticopt import solve
 
-    model = _read_model(setup.model, setup.ignore_wrapping)
-    kin = trial_kinematics(
-        model,
-        setup.coordinates,
-        lowpass_hz=setup.lowpass_hz,
-        time_range=setup.time_range,
-        method=setup.processing_method,
-    )
-    if setup.step_interval > 1:
-        # Every Nth frame, and the last one: OpenSim's analyses record at every step_interval-th
-        # step and once more at the end of the run (Analysis::end).
-        rows = np.arange(0, kin.time.size, setup.step_interval)
-        if rows[-1] != kin.time.size - 1:
-            rows = np.append(rows, kin.time.size - 1)
-        kin = dataclasses.replace(
-            kin, time=kin.time[rows], q=kin.q[rows], u=kin.u[rows], udot=kin.udot[rows]
+    with steps(5 + bool(setup.contact_joints), f"trial {setup.name}") as step:
+        step("model")
+        model = _read_model(setup.model)
+        step("kinematics")
+        kin = trial_kinematics(
+            model,
+            setup.coordinates,
+            lowpass_hz=setup.lowpass_hz,
+            time_range=setup.time_range,
+            method=setup.processing_method,
         )
-    actuators = read_force_set(setup.actuators) if setup.actuators is not None else ()
-    problem, data = build_model_problem(
-        model,
-        kin,
-        external_loads=setup.external_loads,
-        actuators=actuators,
-        muscle_mode=setup.muscle_mode,
-        reserves=setup.reserves,  # type: ignore[arg-type]
-        activation_bounds=setup.activation_bounds,
-        ignore_wrapping=setup.ignore_wrapping,
-        moment_arm_method=setup.moment_arm_method,
-        compile=setup.compile,
-    )
-    sol = solve(
-        problem,
-        make_criterion(setup.criterion),
-        setup.solver,
-        settings=setup.solver_settings or None,
-        strict=setup.strict,
-    )
+        if setup.step_interval > 1:
+            # Every Nth frame, and the last one: OpenSim's analyses record at every
+            # step_interval-th step and once more at the end of the run (Analysis::end).
+            rows = np.arange(0, kin.time.size, setup.step_interval)
+            if rows[-1] != kin.time.size - 1:
+                rows = np.append(rows, kin.time.size - 1)
+            kin = dataclasses.replace(
+                kin, time=kin.time[rows], q=kin.q[rows], u=kin.u[rows], udot=kin.udot[rows]
+            )
+        step("inverse dynamics, geometry, strength")
+        actuators = read_force_set(setup.actuators) if setup.actuators is not None else ()
+        problem, data = build_model_problem(
+            model,
+            kin,
+            external_loads=setup.external_loads,
+            actuators=actuators,
+            muscle_mode=setup.muscle_mode,
+            reserves=setup.reserves,  # type: ignore[arg-type]
+            activation_bounds=setup.activation_bounds,
+            ignore_wrapping=setup.ignore_wrapping,
+            moment_arm_method=setup.moment_arm_method,
+            compile=setup.compile,
+        )
+        step("static optimisation")
+        sol = solve(
+            problem,
+            make_criterion(setup.criterion),
+            setup.solver,
+            settings=setup.solver_settings or None,
+            strict=setup.strict,
+        )
+        contact = _contact_tables(setup, model, actuators, sol, data, step)
     order = tree_order(model)
     names = tuple(model.coordinate_names)
     id_df = pd.DataFrame(
@@ -406,27 +443,6 @@ def solve_model_trial(setup: Setup) -> TrialResults:
         columns=list(generalized_force_labels(model)),
         index=pd.Index(data.time, name="time_s"),
     )
-    contact: dict[str, pd.DataFrame] = {}
-    if setup.contact_joints:
-        from musclesolve.contact import ActuatorForces, JointReactionAnalysis
-        from musclesolve.inverse_dynamics import body_loads
-
-        jra = JointReactionAnalysis(model, actuators)
-        jr = jra.compute(
-            data.q,
-            data.u,
-            ActuatorForces.from_solution(sol, data.time),
-            time=data.time,
-            external_loads=body_loads(model, setup.external_loads, data.time),
-            joints=list(setup.contact_joints),
-            on=setup.contact_on,
-            in_frame=setup.contact_in_frame,
-        )
-        table = jr.to_dataframe(body_weights=True)
-        table.index.name = "time_s"
-        for spec in jr.specs:
-            cols = [c for c in table.columns if str(c).startswith(spec.label_root)]
-            contact[spec.joint] = table[cols]
     return TrialResults(
         name=setup.name,
         time=data.time,
