@@ -241,6 +241,14 @@ def setup_from_dict(raw: Mapping[str, Any], *, base: Path, source: Path | None =
         kw["muscle_mode"] = opt["muscle_mode"]
     if "solver" in opt:
         kw["solver"] = str(opt["solver"])
+        if kw["solver"] != "auto":
+            from musclesolve.errors import SolverNotFoundError
+            from musclesolve.staticopt.backends import get_backend
+
+            try:
+                get_backend(kw["solver"])
+            except SolverNotFoundError as exc:
+                raise InputError(f"{where}: [optimization] solver: {exc}") from exc
     if "reserves" in opt:
         r = opt["reserves"]
         if isinstance(r, Mapping):

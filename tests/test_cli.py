@@ -1,0 +1,83 @@
+"""The command line: help, exit codes that tell success, bad input and solver failure apart, and
+no partial outputs on failure."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from musclesolve.cli import EXIT_BAD_INPUT, EXIT_OK, EXIT_SOLVER, main
+from musclesolve.synthetic import write_moments_trial
+
+
+def test_help_of_every_subcommand_says_what_it_does(capsys):
+    for argv in (["--help"], ["run", "--help"], ["demo", "--help"], ["batch", "--help"]):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "static optimisation" in out and "OpenSim setup XML" in out and "Dask" in out
+
+
+def test_no_command_prints_help_and_fails(capsys):
+    assert main([]) == EXIT_BAD_INPUT
+    assert "usage: musclesolve" in capsys.readouterr().out
+
+
+def test_run_a_net_moment_trial(tmp_path, capsys):
+    setup = write_moments_trial(tmp_path, "t1", seed=3)
+    assert main(["run", str(setup), "-o", str(tmp_path / "out")]) == EXIT_OK
+    assert "Frames not optimal: 0" in capsys.readouterr().out
+    assert (tmp_path / "out" / "t1_forces.csv").exists()
+
+
+def test_missing_file_is_bad_input_with_a_one_line_message(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "nope.toml")]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "nope.toml" in err and err.startswith("musclesolve: error")
+
+
+def test_broken_inputs_are_bad_input_and_leave_no_outputs(tmp_path, capsys):
+    for kind in ("missing_input", "unknown_muscle"):
+        setup = write_moments_trial(tmp_path / kind, kind, broken=kind)
+        out = tmp_path / kind / "out"
+        assert main(["run", str(setup), "-o", str(out)]) == EXIT_BAD_INPUT
+        assert not out.exists() or not any(out.iterdir())
+    err = capsys.readouterr().err
+    assert "not_a_muscle" in err or "muscle" in err
+
+
+def test_unknown_criterion_and_solver_are_bad_input(tmp_path, capsys):
+    setup = write_moments_trial(tmp_path, "t2", seed=1)
+    text = setup.read_text()
+    bad = tmp_path / "bad_criterion.toml"
+    bad.write_text(text.replace("[optimization]", '[optimization]\ncriterion = "magic"'))
+    assert main(["run", str(bad)]) == EXIT_BAD_INPUT
+    assert "unknown criterion 'magic'" in capsys.readouterr().err
+    bad2 = tmp_path / "bad_solver.toml"
+    bad2.write_text(text.replace('solver = "auto"', 'solver = "nosuchsolver"'))
+    assert main(["run", str(bad2), "-o", str(tmp_path / "o2")]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    # names the file and the solver, and lists what is available
+    assert "bad_solver.toml" in err and "nosuchsolver" in err and "batched" in err
+
+
+def test_strict_infeasible_trial_exits_with_solver_failure(tmp_path, capsys):
+    setup = write_moments_trial(tmp_path, "t3", seed=2)
+    moments = tmp_path / "t3_moments.sto"
+    from musclesolve.io import read_storage, write_storage
+
+    st = read_storage(moments)
+    write_storage(moments, st.time, st.labels, np.asarray(st.data) * 1e4)  # far too strong
+    assert main(["run", str(setup), "--strict", "-o", str(tmp_path / "o3")]) == EXIT_SOLVER
+    assert "infeasible" in capsys.readouterr().err
+
+
+def test_console_script_runs():
+    r = subprocess.run(
+        [sys.executable, "-m", "musclesolve.cli", "--help"], capture_output=True, text=True
+    )
+    assert r.returncode == 0 and "musclesolve" in r.stdout
