@@ -195,9 +195,12 @@ def _parse_function(doc: _Doc, el: ET.Element) -> Function:
     if tag == "GCVSpline":
         x = tuple(float(v) for v in _floats(doc, el, "x"))
         y = tuple(float(v) for v in _floats(doc, el, "y")) if el.find("y") is not None else ()
-        return GCVSpline(
-            x, y, int(_float(doc, el, "half_order", 3)), _float(doc, el, "error_variance", 0.0)
-        )
+        try:
+            return GCVSpline(
+                x, y, int(_float(doc, el, "half_order", 3)), _float(doc, el, "error_variance", 0.0)
+            )
+        except ModelError as exc:
+            raise doc.error(el, str(exc)) from None
     if tag == "MultiplierFunction":
         inner = _function_in(doc, el, wrapper="function")
         return MultiplierFunction(inner, _float(doc, el, "scale", 1.0))

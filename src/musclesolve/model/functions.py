@@ -13,13 +13,14 @@ differences, linear extrapolation with the end slopes outside the knots),
 ``PiecewiseLinearFunction.cpp`` (linear interpolation, the end slopes outside),
 ``LinearFunction`` (coefficients ``[slope, intercept]``), ``PolynomialFunction`` (coefficients
 from highest to lowest order), ``MultiplierFunction`` (``scale · f(x)``), ``Constant``.
-``GCVSpline`` (Woltring's GCVSPL natural spline) is read and stored, but evaluating it needs
-the GCVSPL fit that OpenSim redoes on load; it raises :class:`~musclesolve.errors.ModelError`
-when evaluated (none of the bundled/reference models uses it).
+``GCVSpline.cpp`` (Woltring's GCVSPL natural spline, refitted from x and y on load through
+Simbody's ``SplineFitter`` and evaluated by GCVSPL's SPLDER; the fit is
+:mod:`musclesolve.signal.gcvspline`).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,7 +29,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from musclesolve.errors import ModelError
+from musclesolve.errors import InputError, ModelError
+from musclesolve.signal import gcvspline as _gcv
 
 __all__ = [
     "SUPPORTED_FUNCTIONS",
@@ -360,28 +362,142 @@ class PiecewiseLinearFunction(_PiecewiseCubic):
 
 @dataclass(frozen=True)
 class GCVSpline(Function):
-    """Woltring's GCVSPL spline as stored by OpenSim (read and written, not evaluated)."""
+    """OpenSim's GCVSpline: Woltring's GCVSPL natural spline of degree 2·half_order − 1.
+
+    OpenSim 4.x (``OpenSim/Common/GCVSpline.cpp``) serializes ``half_order``,
+    ``error_variance``, ``x``, ``y``, ``weights`` and ``coefficients``, but evaluates only
+    from ``x``, ``y``, ``half_order`` and ``error_variance``: ``createSimTKFunction`` refits
+    the spline on load with Simbody's ``SplineFitter`` — ``fitFromErrorVariance(2m − 1, x, y,
+    error_variance)`` (GCVSPL mode 3, val = error_variance; 0 = the interpolating natural
+    spline) when ``error_variance ≥ 0``, ``fitFromGCV`` (mode 2, generalized cross-validation)
+    when it is negative — always with unit weights (the ``weights`` property is not used) and
+    overwrites the stored ``coefficients`` with the fit. The fit here is
+    :func:`musclesolve.signal.gcvspline.gcvspl`.
+
+    Evaluation is GCVSPL's SPLDER (``SimTK::Spline_::calcValue`` / ``calcDerivative`` →
+    ``GCVSPLUtil::splder``): inside [x_1, x_n] the piecewise polynomial of degree 2m − 1;
+    outside, the natural continuation, the polynomial of degree m − 1 that matches the value
+    and the first m − 1 derivatives at the end knot (quadratic for the quintic, linear for the
+    cubic). Simbody's ``splder`` asserts x_1 ≤ t ≤ x_n only in debug builds; a release
+    OpenSim extrapolates as here. Not clamped.
+
+    The CasADi form (:meth:`casadi`) is the same spline as a chain of ``if_else`` over the
+    knot intervals, each interval's polynomial in Horner form in t − x_k, with coefficients
+    s^(j)(x_k)/j! (j = 0 … 2m − 1) taken from SPLDER at the interval's left knot, and the
+    end polynomials of degree m − 1 outside; automatic differentiation of it gives the
+    spline's derivatives.
+
+    Parameters
+    ----------
+    x
+        Knots = data abscissae, strictly increasing [units of the argument].
+    y
+        Data ordinates, one per knot [units of the value]. Empty (a pre-4.0 file that stored
+        only ``coefficients``): the function is kept but raises :class:`ModelError` when
+        evaluated (OpenSim 4.x cannot fit it either).
+    half_order
+        m ≥ 1: degree 2m − 1 (3 = quintic, 2 = cubic).
+    error_variance
+        GCVSPL's known error variance (mode 3); negative → GCV (mode 2).
+
+    Raises
+    ------
+    ModelError
+        On construction: half_order < 1, ``y`` not matching ``x``, fewer than 2m knots,
+        knots not strictly increasing or not finite.
+    """
 
     x: tuple[float, ...]
     y: tuple[float, ...]
     half_order: int = 3
     error_variance: float = 0.0
     type_name = "GCVSpline"
+    _spline: _gcv.GCVSpline | None = field(init=False, repr=False, compare=False)
+    _pieces: FloatArray = field(init=False, repr=False, compare=False)
+    _ends: FloatArray = field(init=False, repr=False, compare=False)
 
-    def _fail(self) -> ModelError:
-        return ModelError(
-            "GCVSpline evaluation is not implemented (it needs Woltring's GCVSPL fit, which "
-            "OpenSim recomputes on load); supported functions: " + ", ".join(SUPPORTED_FUNCTIONS)
-        )
+    def __post_init__(self) -> None:
+        m, n = int(self.half_order), len(self.x)
+        object.__setattr__(self, "_spline", None)
+        if m < 1:
+            raise ModelError(f"GCVSpline: half_order must be ≥ 1, got {self.half_order}")
+        if len(self.y) == 0:
+            return  # kept for writing back; evaluating raises (see _fitted)
+        if len(self.y) != n:
+            raise ModelError(
+                f"GCVSpline: x and y must have the same length, got {n} and {len(self.y)}"
+            )
+        try:
+            spline = _gcv.gcvspl(
+                np.asarray(self.x, dtype=np.float64),
+                np.asarray(self.y, dtype=np.float64),
+                half_order=m,
+                mode=3 if self.error_variance >= 0.0 else 2,
+                val=max(float(self.error_variance), 0.0),
+            )
+        except InputError as exc:
+            raise ModelError(f"GCVSpline (half_order {m}, {n} knots): {exc}") from None
+        X = spline.x
+        # Taylor coefficients a_j = s^(j)(x_k)/j! of each interval's polynomial at its left
+        # knot (SPLDER at t = x_k uses interval k: knots ≤ t count).
+        fact = np.array([math.factorial(j) for j in range(2 * m)], dtype=np.float64)
+        pieces = np.stack([spline(X[:-1], j)[:, 0] for j in range(2 * m)], axis=1) / fact
+        # End polynomials of degree m − 1: derivatives 0…m−1 at x_1 and at x_n (SPLDER at
+        # t = x_n already uses the right-hand continuation).
+        ends = np.stack([spline(X[[0, -1]], j)[:, 0] for j in range(m)], axis=1) / fact[:m]
+        object.__setattr__(self, "_spline", spline)
+        object.__setattr__(self, "_pieces", pieces)
+        object.__setattr__(self, "_ends", ends)
+
+    def _fitted(self) -> _gcv.GCVSpline:
+        if self._spline is None:
+            raise ModelError(
+                f"GCVSpline with {len(self.x)} knots has no y values (a pre-4.0 file storing "
+                "only coefficients?): OpenSim 4.x refits the spline from x and y on load, so "
+                "it cannot be evaluated"
+            )
+        return self._spline
+
+    @property
+    def degree(self) -> int:
+        """2·half_order − 1."""
+        return 2 * int(self.half_order) - 1
 
     def f(self, x: ArrayLike) -> FloatArray:
-        raise self._fail()
+        """Value s(x) [units of y] (GCVSPL's SPLDER, order 0), any shape."""
+        xa = _as_array(x)
+        return self._fitted()(xa.reshape(-1), 0)[:, 0].reshape(xa.shape)
 
     def derivative(self, x: ArrayLike, order: int = 1) -> FloatArray:
-        raise self._fail()
+        """Derivative s^(order)(x) [units of y / units of x^order], any order ≥ 1.
+
+        Orders ≥ 2·half_order are identically zero (as SPLDER); outside [x_1, x_n] orders
+        ≥ half_order are zero.
+        """
+        if int(order) != order or order < 1:
+            raise ValueError(f"GCVSpline.derivative: order must be an integer ≥ 1, got {order}")
+        xa = _as_array(x)
+        return self._fitted()(xa.reshape(-1), int(order))[:, 0].reshape(xa.shape)
 
     def casadi(self, x: Any) -> Any:
-        raise self._fail()
+        """The spline as a CasADi expression: if_else over the intervals, Horner pieces."""
+        self._fitted()
+        X, P, E = self.x, self._pieces, self._ends
+        if not isinstance(x, (ca.SX, ca.MX, ca.DM)):
+            x = ca.DM(float(x))
+
+        def horner(coefs: FloatArray, origin: float) -> Any:
+            dx = x - origin
+            out: Any = 0.0 * dx + float(coefs[-1])
+            for c in coefs[-2::-1]:
+                out = out * dx + float(c)
+            return out
+
+        n = len(X)
+        out = horner(E[1], X[-1])  # x ≥ x_n: right continuation (as SPLDER at t = x_n)
+        for k in range(n - 2, -1, -1):
+            out = ca.if_else(x < X[k + 1], horner(P[k], X[k]), out)
+        return ca.if_else(x < X[0], horner(E[0], X[0]), out)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -398,7 +514,7 @@ SUPPORTED_FUNCTIONS = (
     "LinearFunction",
     "SimmSpline",
     "NaturalCubicSpline",
-    "GCVSpline (read only)",
+    "GCVSpline",
     "PiecewiseLinearFunction",
     "MultiplierFunction",
     "PolynomialFunction",
