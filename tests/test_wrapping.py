@@ -290,8 +290,8 @@ def test_two_objects_iterate():
 def test_errors():
     with pytest.raises(ModelError, match="quadrant"):
         W.parse_quadrant("+w", "bad")
-    tor = W.WrapTorus(name="t", body="b", inner_radius=0.01, outer_radius=0.05)
-    with pytest.raises(ModelError, match="WrapTorus is not supported"):
+    tor = W.WrapTorus(name="t", body="b", inner_radius=0.05, outer_radius=0.05)
+    with pytest.raises(ModelError, match="inner_radius < outer_radius"):
         W.wrap_segment(tor, np.zeros((1, 3)), np.ones((1, 3)))
     with pytest.raises(ModelError, match="method"):
         W.PathWrap(CYL, method="fast")
@@ -368,6 +368,7 @@ def _path_gradient_vs_fd(pws, pts, h=1e-7):
         lp = W.wrapped_path_length(xp.reshape(pts.shape), pws, eye, zero).length[0]
         lm = W.wrapped_path_length(xm.reshape(pts.shape), pws, eye, zero).length[0]
         fd[i] = (lp - lm) / (2 * h)
+    assert res.length_gradient is not None
     return res, res.length_gradient[0], fd
 
 
@@ -409,3 +410,226 @@ def test_forward_mode_gradient_through_multi_object_passes():
     assert res.wrap_active[0].tolist() == [True, True, True]
     # as above: 1e-6
     assert np.max(np.abs(g - fd)) < 1e-6, np.max(np.abs(g - fd))
+
+
+# ---------------------------------------------------------------------------------------------
+# WrapTorus (no reference model in ../shared uses a torus: validated by closed forms, a
+# brute-force shortest path on the torus, derivatives and invariances)
+# ---------------------------------------------------------------------------------------------
+
+TOR_R, TOR_r = 0.05, 0.01  # ring (outer_radius) and tube (inner_radius) radii [m]
+TOR = W.WrapTorus(name="tor", body="b", inner_radius=TOR_r, outer_radius=TOR_R)
+
+
+def _meridian_length(x0: float, z1: float, z2: float) -> float:
+    """Closed form for P = (x0, 0, z1), S = (x0, 0, z2) (z1 < 0 < z2), R - r < x0 < R: the
+    line lies in the meridian plane y = 0 and crosses the tube on its inner (hole) side. The
+    path is planar, round the tube circle of radius r about (R, 0, 0):
+    ``L = sum_i sqrt(d_i^2 - r^2) + r (alpha_1 + alpha_2 - acos(r/d_1) - acos(r/d_2))`` with
+    ``d_i`` the distance of each point from the tube centre and ``alpha_i = atan2(|z_i|,
+    R - x0)`` its angle from the -x direction."""
+    total = 0.0
+    theta = 0.0
+    for z in (z1, z2):
+        d = math.hypot(TOR_R - x0, z)
+        total += math.sqrt(d * d - TOR_r * TOR_r)
+        theta += math.atan2(abs(z), TOR_R - x0) - math.acos(TOR_r / d)
+    return total + TOR_r * theta
+
+
+def _rot_z(a: float) -> np.ndarray:
+    return np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0, 0, 1]])
+
+
+@pytest.mark.parametrize(
+    ("x0", "z1", "z2", "ring_angle"),
+    [(0.042, -0.04, 0.04, 0.0), (0.045, -0.03, 0.05, 0.7), (0.0499, -0.02, 0.06, -2.5)],
+)
+def test_torus_meridian_closed_form(x0, z1, z2, ring_angle):
+    """In a meridian plane OpenSim's method (closest ring point, tangent cylinder) is exact:
+    the ring point is (R, 0, 0) (the closest approach of the line x = x0 to any circle about
+    z is at z = 0) and the cylinder's cross-section is the tube's."""
+    rot = _rot_z(ring_angle)
+    p = (rot @ np.array([x0, 0.0, z1]))[None]
+    s = (rot @ np.array([x0, 0.0, z2]))[None]
+    res = W.torus_wrap(TOR, p, s)
+    assert res.status[0] == W.WRAPPED
+    # 1e-15 m: closed form vs the same geometry, round-off of ~0.1 m lengths only
+    assert abs(res.length[0] - _meridian_length(x0, z1, z2)) < 1e-15
+    # tangent points on the tube, on its inner side, in the meridian plane (round-off)
+    for rr in (res.r1[0], res.r2[0]):
+        loc = rot.T @ rr
+        assert abs(math.hypot(math.hypot(loc[0], loc[1]) - TOR_R, loc[2]) - TOR_r) < 1e-15
+        assert abs(loc[1]) < 1e-15 and loc[0] < TOR_R
+
+
+def _line_torus_clearance(p: np.ndarray, s: np.ndarray) -> float:
+    """Smallest distance from the segment P-S to the torus surface (negative: it crosses),
+    by dense sampling (2e5 points: error < (|PS|/2e5)^2 / r ~ 1e-11 m)."""
+    t = np.linspace(0.0, 1.0, 200_001)[:, None]
+    x = p + t * (s - p)
+    return float(np.min(np.hypot(np.hypot(x[:, 0], x[:, 1]) - TOR_R, x[:, 2]) - TOR_r))
+
+
+def test_torus_no_wrap_when_the_line_misses():
+    cases = [
+        ([0.035, 0.0, -0.04], [0.035, 0.0, 0.04]),  # through the hole, clear of the tube
+        ([0.03, 0.0, -0.04], [0.048, 0.01, 0.04]),  # through the hole, oblique, 0.39 mm clear
+        ([0.0, 0.0, -0.04], [0.001, 0.002, 0.04]),  # along the axis
+        ([-0.1, 0.0, 0.03], [0.1, 0.01, 0.03]),  # above it
+        ([0.0, 0.0, 0.03], [0.1, 0.01, 0.03]),  # from above the hole to outside
+    ]
+    for a, b in cases:
+        p, s = np.array([a]), np.array([b])
+        assert _line_torus_clearance(p[0], s[0]) > 0.0
+        res = W.torus_wrap(TOR, p, s)
+        assert res.status[0] == W.NO_WRAP, (a, b)
+        # unwrapped: the straight length, 1e-16 m
+        assert abs(res.length[0] - np.linalg.norm(p - s)) < 1e-16
+    # OpenSim's wrapLine still returns 'wrapped' when it finds the ring point (the order swap
+    # of several objects reads that code); the wrap itself is discarded (NaN length change)
+    res = W.torus_wrap(TOR, np.array(cases[0][0])[None], np.array(cases[0][1])[None])
+    assert res.reported_status is not None and res.reported_status[0] == W.WRAPPED
+
+
+def test_torus_wraps_a_line_outside_the_ring_as_opensim():
+    """Regression guard for an OpenSim quirk that is reproduced, not fixed: a line outside the
+    ring (here x0 = 0.08 m > R + r) has both points on the inactive side of the tangent
+    cylinder's "+x" quadrant, which WrapCylinder reports as 'wrapped'; the path then goes
+    round the tube's inner (hole) side."""
+    p, s = np.array([[0.08, 0.0, -0.04]]), np.array([[0.08, 0.01, 0.04]])
+    assert _line_torus_clearance(p[0], s[0]) > 0.0
+    res = W.torus_wrap(TOR, p, s)
+    assert res.status[0] == W.WRAPPED
+    assert res.length[0] > np.linalg.norm(p - s) + 0.03  # 35 mm longer
+    assert np.all(np.hypot(res.r1[0, 0], res.r1[0, 1]) < TOR_R)  # on the hole side
+
+
+def _torus_brute_force(p, s, r1, r2, n=40):
+    """Shortest path P -> n points on the torus -> S, minimised over the points' torus angles
+    (L-BFGS from OpenSim's tangent points). The polyline's chords cut the surface, so it is
+    shorter than the smooth shortest path by O(r theta^3 / n^2) ~ 1e-8 m here."""
+    from scipy.optimize import minimize
+
+    def on_torus(th, ph):
+        rr = TOR_R + TOR_r * np.cos(th)
+        return np.stack([rr * np.cos(ph), rr * np.sin(ph), TOR_r * np.sin(th)], axis=-1)
+
+    def angles(x):
+        return math.atan2(x[2], math.hypot(x[0], x[1]) - TOR_R) % (2 * math.pi), math.atan2(
+            x[1], x[0]
+        )
+
+    (t1, f1), (t2, f2) = angles(r1), angles(r2)
+    x0 = np.concatenate([np.linspace(t1, t2, n), np.linspace(f1, f2, n)])
+
+    def length(x):
+        pts = np.vstack([p, on_torus(x[:n], x[n:]), s])
+        return float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+
+    opt = minimize(length, x0, method="L-BFGS-B", options={"ftol": 1e-15, "gtol": 1e-12})
+    return opt.fun
+
+
+def test_torus_against_brute_force_shortest_path():
+    """OpenSim's torus is the tangent cylinder at one ring point: exact in a meridian plane,
+    an approximation for an oblique line."""
+    # meridian case: exact, so only the brute force's discretisation (~1e-8 m) remains
+    p, s = np.array([[0.045, 0.0, -0.04]]), np.array([[0.045, 0.0, 0.04]])
+    res = W.torus_wrap(TOR, p, s)
+    brute = _torus_brute_force(p[0], s[0], res.r1[0], res.r2[0])
+    assert abs(res.length[0] - brute) < 2e-8
+    # oblique line (ring angles of P and S differ by 0.9 rad seen from the hole): the torus
+    # departs from the tangent cylinder by the sagitta y^2 / (2 (R - r)) at an axial offset y
+    # from the ring point; with y up to the end points' offsets (~0.02 m) that is 5.5e-6 m,
+    # the size of error to expect. Measured: OpenSim's length is 2.4e-6 m shorter.
+    p, s = np.array([[0.046, -0.02, -0.04]]), np.array([[0.044, 0.02, 0.04]])
+    res = W.torus_wrap(TOR, p, s)
+    assert res.status[0] == W.WRAPPED and _line_torus_clearance(p[0], s[0]) < 0.0
+    brute = _torus_brute_force(p[0], s[0], res.r1[0], res.r2[0])
+    y_max = 0.021  # axial offsets of P and S from the ring point c (0.019 and 0.021 m)
+    assert abs(res.length[0] - brute) < y_max**2 / (2 * (TOR_R - TOR_r))
+
+
+def test_torus_continuous_at_activation():
+    """At x0 = R - r the meridian line touches the tube: wrapped and straight lengths meet."""
+    eps = 1e-9
+    z = 0.04
+    lens = []
+    for x0 in (TOR_R - TOR_r - eps, TOR_R - TOR_r + eps):
+        p, s = np.array([[x0, 0.0, -z]]), np.array([[x0, 0.0, z]])
+        lens.append(W.torus_wrap(TOR, p, s))
+    assert lens[0].status[0] == W.NO_WRAP and lens[1].status[0] == W.WRAPPED
+    # the wrapped length leaves the chord tangentially: L - 2z = O(eps^1.5 / sqrt(r)) ~ 1e-13;
+    # 1e-12 m
+    assert abs(lens[1].length[0] - lens[0].length[0]) < 1e-12
+
+
+def test_torus_invariant_under_rigid_motion_and_vectorised():
+    """wrapped_path_length with the torus on a moved body = torus_wrap in the torus frame,
+    frame by frame and all frames at once."""
+    rng = np.random.default_rng(7)
+    n = 40
+    p_loc = np.column_stack(
+        [rng.uniform(0.03, 0.05, n), rng.normal(0, 0.01, n), -0.04 + rng.normal(0, 0.005, n)]
+    )
+    s_loc = np.column_stack(
+        [rng.uniform(0.03, 0.05, n), rng.normal(0, 0.01, n), 0.04 + rng.normal(0, 0.005, n)]
+    )
+    local = W.torus_wrap(TOR, p_loc, s_loc)
+    assert np.any(local.active) and not np.all(local.active)
+    one = [W.torus_wrap(TOR, p_loc[k], s_loc[k]).length[0] for k in range(n)]
+    assert np.array_equal(local.length, np.array(one))
+    tor = W.WrapTorus(
+        name="tor",
+        body="b",
+        inner_radius=TOR_r,
+        outer_radius=TOR_R,
+        xyz_body_rotation=(0.3, -0.7, 1.1),
+        translation=(0.01, -0.02, 0.03),
+    )
+    rb = W.body_fixed_xyz((0.5, 0.2, -0.4))
+    pb = np.array([0.1, 0.2, -0.3])
+
+    def to_ground(x):
+        xb = x @ tor.rotation.T + np.asarray(tor.translation)
+        return xb @ rb.T + pb
+
+    pts = np.stack([to_ground(p_loc), to_ground(s_loc)], axis=1)
+    res = W.wrapped_path_length(pts, [W.PathWrap(tor)], [rb[None]], [pb[None]])
+    # rigid motion: round-off of the transforms, 1e-15 m on ~0.1 m lengths
+    assert np.max(np.abs(res.length - local.length)) < 1e-15
+    assert np.array_equal(res.wrap_active[:, 0], local.active)
+
+
+@pytest.mark.parametrize(
+    "tor",
+    [TOR, W.WrapTorus(name="t", body="b", inner_radius=TOR_r, outer_radius=TOR_R, quadrant="-y")],
+    ids=["all", "-y"],
+)
+def test_torus_forward_mode_gradient_matches_central_differences(tor):
+    """Exact derivative through the ring-point root (implicit function) and the cylinder."""
+    pts = np.array([[[0.02, -0.03, -0.08], [0.046, -0.02, -0.04], [0.044, 0.02, 0.04]]])
+    res, g, fd = _path_gradient_vs_fd([W.PathWrap(tor)], pts)
+    assert res.wrap_active[0, 0]
+    # as for the other objects: central differences with h = 1e-7 m are good to ~1e-9
+    # (dimensionless dL/dx: truncation h^2 L'''/6, round-off 1e-17/h); 1e-7 leaves a margin
+    # and fails without the root's implicit derivative (checked by hand: holding the ring
+    # point's line parameter u fixed gives an error of 2.6e-3 here)
+    assert np.max(np.abs(g - fd)) < 1e-7, np.max(np.abs(g - fd))
+
+
+def test_torus_on_a_multi_object_path():
+    """Two tori, each crossed by its own segment in a meridian plane: OpenSim's passes (and
+    the cylinder's axial iteration, which has nothing to adjust here) give the sum of the two
+    single wraps."""
+    t2 = W.WrapTorus(
+        name="t2", body="b", inner_radius=TOR_r, outer_radius=TOR_R, translation=(0, 0, 0.2)
+    )
+    pts = np.array([[[0.045, 0.0, -0.04], [0.045, 0.0, 0.1], [0.045, 0.0, 0.24]]])
+    eye, zero = np.eye(3)[None], np.zeros((1, 3))
+    res = W.wrapped_path_length(pts, [W.PathWrap(TOR), W.PathWrap(t2)], [eye] * 2, [zero] * 2)
+    assert res.wrap_active[0].tolist() == [True, True]
+    expected = _meridian_length(0.045, -0.04, 0.1) + _meridian_length(0.045, -0.1, 0.04)
+    # 1e-15 m: closed forms, round-off only
+    assert abs(res.length[0] - expected) < 1e-15
