@@ -135,3 +135,32 @@ def test_composite_curves_dispatch_by_class():
     ):
         np.testing.assert_array_equal(y[:, j], CURVES[cls].active_force_length(x[:, j]))
     assert np.all(c.force_velocity(np.zeros((2, 3))) == pytest.approx(1.0, abs=1e-12))
+
+
+@pytest.mark.parametrize("curve", ["fal", "fv", "fpe", "fse"])
+def test_tabulated_values_match_safeguarded_newton(curve):
+    """Guards the value tables (cells, boundary sides, linear end cells) of every Millard
+    curve against the safeguarded Newton iteration, on a dense grid crossing every section
+    boundary and both domain ends, for a set of two distinct curves."""
+    other = MuscleParameters(
+        "m2",
+        "Millard2012EquilibriumMuscle",
+        millard=MillardCurveParameters(
+            active_force_length=MillardActiveForceLength(max_norm_active_fiber_length=1.6)
+        ),
+    )
+    c = getattr(MillardCurves([MILLARD, other]), curve)
+    lo = c.x_low.min() - 0.3 * (c.x_high - c.x_low).max()
+    hi = c.x_high.max() + 0.3 * (c.x_high - c.x_low).max()
+    x = np.linspace(lo, hi, 20001)
+    starts = c.x_points[:, :, 0].ravel()
+    x = np.concatenate([x, starts, np.nextafter(starts, -np.inf), c.x_low, c.x_high])
+    xx = np.column_stack([x, x[::-1]])
+    fast = c.value(xx)
+    ref = c.reference_value(xx)
+    scale = np.max(np.abs(ref))
+    # Tables are validated to 16·eps of the largest |y|; measured ≤ 6e-15 here. 1e-12 is the
+    # agreement asked for; a wrong cell or boundary side would be off by ≥ 1e-9.
+    assert np.max(np.abs(fast - ref)) <= 1e-12 * scale
+    with pytest.raises(ValueError, match="non-finite"):
+        c.value(np.array([[np.nan, 1.0]]))

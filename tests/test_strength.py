@@ -15,6 +15,7 @@ from musclesolve.muscles.strength import muscle_strength, rigid_tendon_state
 from tests.conftest import shared_path
 
 TAGS = ("Millard2012EquilibriumMuscle", "Thelen2003Muscle")
+MODES_RT = ("rigid_tendon", "rigid_tendon_passive")
 FILES = {
     "fiber_length_rigid_tendon_m": "fiber_length",
     "pennation_angle_rad": "pennation_angle",
@@ -136,3 +137,35 @@ def test_short_fibre_is_clamped_not_nan():
     st = rigid_tendon_state(params, Ls, -np.ones_like(Ls))
     assert np.all(np.isfinite(st.strength)) and np.all(st.strength == 0)
     assert np.all(st.clamped) and np.all(st.force_velocity == 1.0)
+
+
+@pytest.mark.parametrize("case", ["g10", "g2392", "arm26"])
+def test_tabulated_curves_match_the_safeguarded_newton_path(case, monkeypatch):
+    """Guards the fast Bézier tables (and the cached/stacked strength path) against the
+    safeguarded Newton iteration that evaluated every curve before them."""
+    from musclesolve.muscles import bezier, strength
+
+    params, L, Ld, _names, _ref = _case(case)
+    fast = rigid_tendon_state(params, L, Ld, projection="opensim46")
+    fast_s = {m: muscle_strength(m, params, L, Ld, projection="opensim46") for m in MODES_RT}
+    monkeypatch.setattr(
+        bezier.BezierCurveSet, "_evaluate", lambda s, x, order: s.reference_value(x, order)
+    )
+    strength._BY_ID.clear()
+    strength._BY_VALUE.clear()
+    ref = rigid_tendon_state(params, L, Ld, projection="opensim46")
+    f0 = np.array([p.max_isometric_force for p in params])
+    # Both solve the same curves to rounding: the reference stops at |x(u) − x| ≤ 4·eps·|x|,
+    # the tables are validated to 16·eps of each curve's largest value. Measured ≤ 6e-15 of the
+    # multiplier range (≤ 1 for f_L, ≤ 1.4 for f_V) and of F0; 1e-12 is the agreement asked
+    # for and still catches any wrong piece or cell (errors ~1e-9 at least).
+    for field in ("active_force_length", "force_velocity", "passive_force_length"):
+        assert np.max(np.abs(getattr(fast, field) - getattr(ref, field))) <= 1e-12, field
+    for field in ("strength", "passive_fiber_force"):
+        assert np.max(np.abs(getattr(fast, field) - getattr(ref, field)) / f0) <= 1e-12, field
+    for mode, got in fast_s.items():
+        want = muscle_strength(mode, params, L, Ld, projection="opensim46")
+        assert np.max(np.abs(got.strength - want.strength) / f0) <= 1e-12, mode
+        assert np.max(np.abs(got.passive_force - want.passive_force) / f0) <= 1e-12, mode
+    strength._BY_ID.clear()
+    strength._BY_VALUE.clear()

@@ -22,6 +22,7 @@ This is an independent implementation of the same mathematics, vectorised over m
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -147,12 +148,257 @@ def _bernstein(u: NDArray[np.float64], pts: NDArray[np.float64], order: int) -> 
     return scale * np.sum(basis * p, axis=-1)
 
 
+# Fast evaluation tables --------------------------------------------------------------------
+#
+# Solving x(u) = x point by point costs tens of array passes. For values, each distinct curve
+# is instead tabulated once: its domain [x_low, x_high] is cut into G equal cells and, on each
+# cell, y(x) of the section covering it is replaced by its degree-7 Chebyshev interpolant
+# (nodes solved exactly for u, y = y(u)), stored as power-basis coefficients in the cell
+# coordinate f ∈ [0, 1]. A cell that contains a section boundary b holds one polynomial per
+# side, each fitted to its section's quintic extended over the whole cell, and x ≥ b picks the
+# side, so every piece is a polynomial approximation of an analytic function. G starts at
+# _CELLS_PER_SECTION cells across the narrowest section and doubles until, at _N_TEST points
+# of every piece (all nodes' neighbourhoods included), the table agrees with the exact curve to
+# _VALUE_TOL of the curve's largest |y|; a curve that cannot be tabulated so (none of OpenSim's)
+# keeps the safeguarded iteration. Evaluation is then a cell lookup and 7 multiply-adds.
+
+_DEGREE = 7
+_MIN_CELLS = 64  # cells per curve, at least
+_CELLS_PER_SECTION = 8  # at least this many cells across the narrowest section
+_MAX_CELLS = 1 << 14
+_N_TEST = 17  # validation points per piece, equispaced in f ∈ [0, 1]
+_VALUE_TOL = 16.0 * float(np.finfo(float).eps)  # of the curve's largest |y|
+
+
+def _shifted_chebyshev() -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Chebyshev nodes on [0, 1], the matrix from node values to Chebyshev coefficients and the
+    matrix from those to power coefficients in f.
+
+    The two products are kept apart: for a smooth function on a small cell the Chebyshev
+    coefficients c_k decay fast, so the large entries of T_k(2f − 1) (8192 for k = 7) multiply
+    only tiny numbers, whereas a single values-to-powers matrix would amplify the rounding of
+    the O(1) values by those entries.
+    """
+    n = _DEGREE + 1
+    j = np.arange(n)
+    theta = np.pi * (j + 0.5) / n
+    nodes = 0.5 - 0.5 * np.cos(theta)  # increasing
+    # Chebyshev coefficients in g = 2f − 1 by discrete orthogonality, c_k = (2/n) Σ_j y_j T_k(g_j)
+    # (c_0 halved), then the power coefficients of each T_k(2f − 1).
+    to_cheb = (2.0 / n) * np.polynomial.chebyshev.chebvander(2.0 * nodes - 1.0, n - 1).T
+    to_cheb[0] *= 0.5
+    cheb_to_pow = np.zeros((n, n))  # column k: power coefficients in f of T_k(2f − 1)
+    for k in range(n):
+        series = np.polynomial.chebyshev.Chebyshev.basis(k, domain=[0.0, 1.0])
+        coef = series.convert(kind=np.polynomial.Polynomial, domain=[-1.0, 1.0]).coef
+        cheb_to_pow[: coef.size, k] = coef
+    return np.asarray(nodes, dtype=np.float64), np.asarray(to_cheb, dtype=np.float64), cheb_to_pow
+
+
+_NODES, _TO_CHEB, _CHEB_TO_POW = _shifted_chebyshev()
+
+
+def _poly(c: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Σ_k c[..., k] · u^k by Horner's scheme (c broadcast against u[..., None])."""
+    out = np.zeros(np.broadcast_shapes(c.shape[:-1], np.shape(u)))
+    for k in range(c.shape[-1] - 1, -1, -1):
+        out = out * u + c[..., k]
+    return out
+
+
+def _section_values(
+    xr: NDArray[np.float64], yp: NDArray[np.float64], dx: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """y where x(u) − x_0 = dx on each (possibly extended) section; and where that converged.
+
+    ``xr`` (P, 6) control points of x(u) − x_0, ``yp`` (P, 6) of y(u), ``dx`` (P, q). Newton
+    from an interpolated guess on the Bernstein form (well conditioned, unlike the power
+    basis), each point until its residual or step is at rounding level; u may lie a little
+    outside [0, 1].
+    """
+    n_pts = dx.shape[1]
+    target = dx.ravel()
+    piece = np.repeat(np.arange(dx.shape[0]), n_pts)
+    # Initial guess: x(u) sampled at 257 values of u per distinct section, interpolated.
+    u = np.empty(target.size)
+    grid = np.linspace(0.0, 1.0, 257)
+    distinct, which = np.unique(xr, axis=0, return_inverse=True)
+    which = np.ravel(which)[piece]
+    for i, pts in enumerate(distinct):
+        sel = which == i
+        u[sel] = np.interp(target[sel], _bernstein(grid, np.broadcast_to(pts, (257, 6)), 0), grid)
+    active = np.arange(target.size)
+    eps = float(np.finfo(float).eps)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for _ in range(60):
+            pts = xr[piece[active]]
+            ua = u[active]
+            res = _bernstein(ua, pts, 0) - target[active]
+            step = res / _bernstein(ua, pts, 1)
+            u[active] = ua - step
+            # Done once the step is below 4 ulp or the residual at the rounding of x(u).
+            done = np.abs(step) <= 4.0 * eps * np.maximum(np.abs(ua), 1.0)
+            done |= np.abs(res) <= eps * np.abs(pts[:, 5])
+            active = active[~done]
+            if active.size == 0:
+                break
+        pts = xr[piece]
+        width = np.abs(xr[piece, 5])
+        ok = np.isfinite(u) & (np.abs(_bernstein(u, pts, 0) - target) <= 64.0 * eps * width)
+        ok &= _bernstein(u, pts, 1) > 0
+        y = _bernstein(np.where(ok, u, 0.0), yp[piece], 0)
+    return y.reshape(dx.shape), ok.reshape(dx.shape)
+
+
+@dataclass(frozen=True)
+class _CurveTable:
+    """Value table of one distinct curve (see the comment above ``_DEGREE``)."""
+
+    origin: float  # x of the start of cell 0 (x_low − h)
+    inv_h: float
+    bnd: NDArray[np.float64]  # (G + 2,) section boundary inside the cell, +inf if none
+    rows: NDArray[np.float64]  # (2·(G + 2), _DEGREE + 1): left and right piece of each cell
+
+
+def _build_table(curve: BezierSegments, n_cells: int) -> tuple[_CurveTable | None, float]:
+    """Table of ``n_cells`` cells over the domain, or None if it fails the validation; and
+    the largest error at the test points relative to the tolerance (inf if not computed).
+
+    Cell 0 = [x_low − h, x_low) and cell G + 1 = [x_high, x_high + h) hold the linear
+    extrapolation, exact for any f, so x beyond them only needs its cell index clamped.
+    """
+    xp = np.asarray(curve.x_points, dtype=float)
+    yp = np.asarray(curve.y_points, dtype=float)
+    h = (curve.x_high - curve.x_low) / n_cells
+    k = np.arange(1, n_cells + 1)  # domain cells
+    edges = curve.x_low + h * np.arange(n_cells + 1)
+    inner = xp[1:, 0]  # starts of sections 1 .. S−1 (x ≥ start is in the section)
+    sec_left = np.searchsorted(inner, edges[:-1], side="right")
+    n_inside = np.searchsorted(inner, edges[1:], side="left") - sec_left
+    if np.any(n_inside > 1):
+        return None, np.inf
+    has = n_inside == 1
+    bnd = np.full(n_cells + 2, np.inf)
+    bnd[k[has]] = inner[sec_left[has]]
+    sec = np.stack([sec_left, sec_left + has], axis=1).ravel()  # (2G,) left, right pieces
+    cell = np.repeat(np.arange(n_cells), 2)  # domain cell index from 0
+    x_start = xp[sec, 0, None]
+    f_test = np.linspace(0.0, 1.0, _N_TEST)
+    f_all = np.concatenate([_NODES, f_test])
+    # x − x_start formed without the rounding of x itself: (x_low − x_start) + h·(k + f).
+    dx = (curve.x_low - x_start) + h * (cell[:, None] + f_all)
+    y, ok = _section_values((xp - xp[:, :1])[sec], yp[sec], dx)
+    pieces = (y[:, : _NODES.size] @ _TO_CHEB.T) @ _CHEB_TO_POW.T  # powers of f
+    approx = _poly(pieces[:, None, :], f_test)
+    scale = max(np.max(np.abs(yp)), np.finfo(float).tiny)
+    if not np.all(ok):
+        return None, np.inf
+    err = float(np.max(np.abs(approx - y[:, _NODES.size :]))) / (_VALUE_TOL * scale)
+    if not err <= 1.0:
+        return None, err
+    rows = np.zeros((2 * (n_cells + 2), _DEGREE + 1))
+    rows[2 : 2 * n_cells + 2] = pieces
+    # y = y_low + slope_low·(x − x_low) with x = x_low + h·(f − 1) in cell 0; likewise above.
+    rows[0:2, 0] = curve.y_low - curve.slope_low * h
+    rows[0:2, 1] = curve.slope_low * h
+    rows[-2:, 0] = curve.y_high
+    rows[-2:, 1] = curve.slope_high * h
+    return _CurveTable(curve.x_low - h, 1.0 / h, bnd, np.ascontiguousarray(rows)), err
+
+
+def _curve_table(curve: BezierSegments) -> _CurveTable | None:
+    """Value table of one curve with few cells that pass, or None.
+
+    From the error of a coarse table the interpolation error ∝ h⁸ predicts the cell count
+    (with a margin of 1.25); below the rounding floor the count doubles instead.
+    """
+    widths = curve.x_points[:, 5] - curve.x_points[:, 0]
+    span = curve.x_high - curve.x_low
+    if not (np.isfinite(span) and span > 0 and widths.min() > 0):
+        return None
+    n = int(max(_MIN_CELLS, math.ceil(_CELLS_PER_SECTION * span / widths.min())))
+    while n <= _MAX_CELLS:
+        t, err = _build_table(curve, n)
+        if t is not None:
+            return t
+        grow = 1.25 * err ** (1.0 / (_DEGREE + 1)) if np.isfinite(err) else 2.0
+        n = math.ceil(n * min(max(grow, 2.0), 64.0))
+    return None
+
+
+@dataclass(frozen=True)
+class _SetTable:
+    """Value tables of a curve set, concatenated over its distinct curves.
+
+    Per column (arrays of shape (m,), or scalars when the set has one distinct curve): the
+    origin and 1/h of its curve's cells, the index range [cell_lo, cell_hi] of those cells in
+    ``bnd`` (and of their row pairs in ``rows``).
+    """
+
+    origin: NDArray[np.float64] | float
+    inv_h: NDArray[np.float64] | float
+    last: NDArray[np.intp] | int  # G + 1, the last cell of the column's curve
+    cell_lo: NDArray[np.intp] | None  # first cell of the column's curve in bnd (None: 0)
+    bnd: NDArray[np.float64]  # (total cells,)
+    rows: NDArray[np.float64]  # (2 · total cells, _DEGREE + 1)
+
+
+_TABLE_CACHE: dict[bytes, _CurveTable | None] = {}  # per distinct curve, for the process
+_TABLE_CACHE_SIZE = 1024
+
+
+def _set_table(curves: Sequence[BezierSegments]) -> _SetTable | None:
+    """Tables of all distinct curves of a set, or None if one cannot be tabulated."""
+    keys: dict[bytes, int] = {}
+    uid = np.empty(len(curves), dtype=np.intp)
+    tables: list[_CurveTable] = []
+    for j, c in enumerate(curves):
+        key = np.concatenate(
+            [
+                [c.x_low, c.x_high, c.y_low, c.y_high, c.slope_low, c.slope_high],
+                np.ravel(c.x_points),
+                np.ravel(c.y_points),
+            ]
+        ).tobytes()
+        if key not in keys:
+            if key not in _TABLE_CACHE:
+                if len(_TABLE_CACHE) >= _TABLE_CACHE_SIZE:
+                    del _TABLE_CACHE[next(iter(_TABLE_CACHE))]  # the oldest
+                _TABLE_CACHE[key] = _curve_table(c)
+            t = _TABLE_CACHE[key]
+            if t is None:
+                return None
+            keys[key] = len(tables)
+            tables.append(t)
+        uid[j] = keys[key]
+    n = np.array([t.bnd.size for t in tables], dtype=np.intp)
+    lo = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.intp)
+    bnd = np.concatenate([t.bnd for t in tables])
+    rows = np.ascontiguousarray(np.concatenate([t.rows for t in tables]))
+    if len(tables) == 1:
+        t = tables[0]
+        return _SetTable(t.origin, t.inv_h, int(n[0]) - 1, None, bnd, rows)
+    return _SetTable(
+        origin=np.array([tables[i].origin for i in uid]),
+        inv_h=np.array([tables[i].inv_h for i in uid]),
+        last=(n - 1)[uid],
+        cell_lo=lo[uid],
+        bnd=bnd,
+        rows=rows,
+    )
+
+
 class BezierCurveSet:
     """Many smooth segmented quintic Bézier curves with the same number of sections.
 
     Curve j is evaluated at column j of the input: ``x`` of shape (..., n_curves) gives values of
     the same shape; a single curve accepts any shape. Used for the Millard2012 curves of a set of
     muscles, each muscle with its own curve parameters.
+
+    Evaluation inverts x(u) by one Newton step from a tabulated guess (see the module source;
+    distinct curves are tabulated once, on first use), with the error of that step bounded and
+    the safeguarded Newton iteration of :meth:`reference_value` as the fallback; both agree to
+    rounding (~1e-15 of the curve's range).
 
     Parameters
     ----------
@@ -177,11 +423,19 @@ class BezierCurveSet:
         self.slope_high = np.array([c.slope_high for c in curves])
         self.x_points.setflags(write=False)
         self.y_points.setflags(write=False)
+        self._table: _SetTable | None = None
+        self._table_built = False
 
     @property
     def n_curves(self) -> int:
         """Number of curves in the set."""
         return int(self.x_points.shape[0])
+
+    def _fast_table(self) -> _SetTable | None:
+        if not self._table_built:
+            self._table = _set_table(self.curves)
+            self._table_built = True
+        return self._table
 
     def _broadcast(self, x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
         xa = np.asarray(x, dtype=float)
@@ -201,7 +455,10 @@ class BezierCurveSet:
     def _solve(
         self, x: NDArray[np.float64], col: NDArray[np.intp]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Section control points and the Bézier parameter u with x(u) = x (x inside the domain)."""
+        """Section control points and the Bézier parameter u with x(u) = x (x inside the domain).
+
+        Safeguarded Newton iteration on the Bernstein form to |x(u) − x| ≤ 4·eps·max(|x|, 1).
+        """
         starts = self.x_points[:, :, 0]  # (m, s)
         n_sec = starts.shape[1]
         idx = np.sum(x[..., None] >= starts[col], axis=-1) - 1
@@ -229,7 +486,29 @@ class BezierCurveSet:
             u = np.where(done, u, un)
         return u, xp, yp
 
-    def _evaluate(self, x: ArrayLike, order: int) -> NDArray[np.float64]:
+    def _inside_reference(
+        self, x: NDArray[np.float64], col: NDArray[np.intp], order: int
+    ) -> NDArray[np.float64]:
+        """Bézier part (x inside the domain) by the safeguarded iteration on the Bernstein form."""
+        u, xp, yp = self._solve(x, col)
+        if order == 0:
+            return _bernstein(u, yp, 0)
+        dx = _bernstein(u, xp, 1)
+        dy = _bernstein(u, yp, 1)
+        if order == 1:
+            return np.asarray(dy / dx, dtype=float)
+        d2x = _bernstein(u, xp, 2)
+        d2y = _bernstein(u, yp, 2)
+        return np.asarray((d2y * dx - dy * d2x) / dx**3, dtype=float)
+
+    def reference_value(self, x: ArrayLike, order: int = 0) -> NDArray[np.float64]:
+        """y(x) (order 0) or its derivative (order 1, 2) by the safeguarded iteration alone.
+
+        Slow; the reference the fast path of :meth:`value` and :meth:`derivative` is checked
+        against.
+        """
+        if order not in (0, 1, 2):
+            raise ValueError(f"order must be 0, 1 or 2, got {order}")
         xb, col = self._broadcast(x)
         if not np.all(np.isfinite(xb)):
             raise ValueError("Bézier curve evaluated at a non-finite x")
@@ -248,20 +527,41 @@ class BezierCurveSet:
         else:
             out[below | above] = 0.0
         if np.any(inside):
-            xi = xb[inside]
-            ci = col[inside]
-            u, xp, yp = self._solve(xi, ci)
-            if order == 0:
-                out[inside] = _bernstein(u, yp, 0)
-            else:
-                dx = _bernstein(u, xp, 1)
-                dy = _bernstein(u, yp, 1)
-                if order == 1:
-                    out[inside] = dy / dx
-                else:
-                    d2x = _bernstein(u, xp, 2)
-                    d2y = _bernstein(u, yp, 2)
-                    out[inside] = (d2y * dx - dy * d2x) / dx**3
+            out[inside] = self._inside_reference(xb[inside], col[inside], order)
+        return out
+
+    def _evaluate(self, x: ArrayLike, order: int) -> NDArray[np.float64]:
+        t = self._fast_table() if order == 0 else None
+        if t is None:
+            return self.reference_value(x, order)
+        xa = np.asarray(x, dtype=float)
+        m = self.n_curves
+        if m != 1 and (xa.ndim == 0 or xa.shape[-1] != m):
+            raise ValueError(
+                f"the last axis of x must have one column per curve ({m}), got shape {xa.shape}"
+            )
+        # Cell k = ⌊(x − origin)/h⌋ clamped to the curve's cells, the side of the section
+        # boundary in it (row 2k or 2k + 1), then that piece's polynomial in f = (x − origin)/h
+        # − k by Horner's scheme (f outside [0, 1] only in the linear end cells).
+        f = xa - t.origin
+        f *= t.inv_h
+        with np.errstate(invalid="ignore"):  # non-finite x: caught by the check below
+            k = f.astype(np.intp)
+        np.clip(k, 0, t.last, out=k)
+        f -= k
+        if t.cell_lo is not None:
+            k += t.cell_lo
+        right = xa >= np.take(t.bnd, k)
+        k <<= 1
+        k += right
+        r = np.take(t.rows, k, axis=0)
+        out = r[..., _DEGREE] * f
+        for j in range(_DEGREE - 1, 0, -1):
+            out += r[..., j]
+            out *= f
+        out += r[..., 0]
+        if not np.isfinite(out).all():  # a non-finite x: the reference path says which error
+            return self.reference_value(x, order)
         return out
 
     def value(self, x: ArrayLike) -> NDArray[np.float64]:

@@ -597,8 +597,11 @@ class CompositeCurves(MuscleCurves):
         if covered != self.n_muscles:
             unknown = sorted({p.class_name for p in params} - set(_CLASSES))
             raise ValueError(f"no curves for muscle classes {unknown}; supported: {list(_CLASSES)}")
+        self._single = self.groups[0][1] if len(self.groups) == 1 else None
 
     def _apply(self, method: str, x: ArrayLike, *extra: ArrayLike) -> Array:
+        if self._single is not None:  # one class, columns in order: no gather/scatter
+            return np.asarray(getattr(self._single, method)(x, *extra), dtype=float)
         xa = _as(x)
         if xa.ndim == 0 or xa.shape[-1] != self.n_muscles:
             xa = np.broadcast_to(

@@ -42,15 +42,19 @@ Fibres at their minimum length (OpenSim's "clamped" fibre state): the fibre cann
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from musclesolve.errors import InputError
-from musclesolve.muscles.curves import curves_for
-from musclesolve.muscles.parameters import MuscleParameters, stack_parameters
+from musclesolve.muscles.curves import MuscleCurves, curves_for
+from musclesolve.muscles.parameters import (
+    MuscleParameterArrays,
+    MuscleParameters,
+    stack_parameters,
+)
 from musclesolve.muscles.pennation import minimum_fiber_length, pennation_angle
 
 __all__ = [
@@ -134,25 +138,25 @@ def _as2d(x: ArrayLike, n_muscles: int, what: str) -> Array:
     return a
 
 
-def check_muscle_inputs(
-    params: Sequence[MuscleParameters], mtu_length: ArrayLike, mtu_speed: ArrayLike | None = None
-) -> tuple[Array, Array]:
-    """Check parameters and inputs; return L and L̇ as float arrays (n_frames, n_muscles).
+@dataclass(frozen=True)
+class _Prepared:
+    """Checked parameters of a muscle list, stacked, with their curves (cached per list)."""
 
-    Raises
-    ------
-    InputError
-        Naming the muscle, the parameter and the frame, for: a non-finite or non-positive
-        optimal fibre length, max isometric force or max contraction velocity; a pennation angle
-        at optimal outside [0°, 90°); a tendon slack length longer than the musculotendon length
-        at some frame (a negative rigid-tendon fibre length); non-finite lengths or speeds.
-    """
-    n = len(params)
-    L = _as2d(mtu_length, n, "mtu_length")
-    Ld = np.zeros_like(L) if mtu_speed is None else _as2d(mtu_speed, n, "mtu_speed")
-    if Ld.shape != L.shape:
-        raise InputError(f"mtu_speed has shape {Ld.shape}, mtu_length {L.shape}: they must match")
-    for j, p in enumerate(params):
+    params: tuple[MuscleParameters, ...]
+    P: MuscleParameterArrays
+    curves: MuscleCurves
+    lmin_pen: Array  # pennation-model minimum fibre length [m]
+    is_millard: NDArray[np.bool_]
+    lmin_zero: Array  # fibre length [m] at or below which the strength is zero
+
+
+_CACHE_SIZE = 64
+_BY_ID: dict[tuple[int, ...], _Prepared] = {}  # entries hold the objects, so ids stay valid
+_BY_VALUE: dict[tuple[MuscleParameters, ...], _Prepared] = {}
+
+
+def _check_parameters(params: Sequence[MuscleParameters]) -> None:
+    for p in params:
         for attr in ("optimal_fiber_length", "max_isometric_force", "max_contraction_velocity"):
             val = getattr(p, attr)
             if not np.isfinite(val) or val <= 0:
@@ -168,6 +172,59 @@ def check_muscle_inputs(
                 f"muscle {p.name!r}: tendon_slack_length must be non-negative, "
                 f"got {p.tendon_slack_length}"
             )
+
+
+def _prepared(params: Sequence[MuscleParameters]) -> _Prepared:
+    """Checked, stacked parameters and curves of ``params``, built once per distinct list.
+
+    Looked up by the identity of the (immutable) parameter objects first, which costs far
+    less than hashing them, then by value.
+    """
+    ps = tuple(params)
+    ids = tuple(map(id, ps))
+    hit = _BY_ID.get(ids)
+    if hit is not None and all(a is b for a, b in zip(hit.params, ps, strict=True)):
+        return hit
+    hit = _BY_VALUE.get(ps)
+    if hit is None:
+        _check_parameters(ps)
+        P = stack_parameters(ps)
+        lmin_pen = minimum_fiber_length(
+            P.optimal_fiber_length, P.pennation_angle_at_optimal, P.maximum_pennation_angle
+        )
+        is_millard = np.array([c == "Millard2012EquilibriumMuscle" for c in P.class_names])
+        hit = _Prepared(
+            params=ps,
+            P=P,
+            curves=curves_for(ps),
+            lmin_pen=lmin_pen,
+            is_millard=is_millard,
+            lmin_zero=np.where(is_millard, P.minimum_fiber_length, lmin_pen),
+        )
+        if len(_BY_VALUE) >= _CACHE_SIZE:
+            del _BY_VALUE[next(iter(_BY_VALUE))]
+        _BY_VALUE[ps] = hit
+    if hit.params is not ps:
+        hit = replace(hit, params=ps)  # the same arrays and curves, held by these objects
+    if len(_BY_ID) >= _CACHE_SIZE:
+        del _BY_ID[next(iter(_BY_ID))]
+    _BY_ID[ids] = hit
+    return hit
+
+
+def _check_arrays(
+    params: Sequence[MuscleParameters], L: Array, Ld: Array, lts: Array | None = None
+) -> None:
+    """Raise on non-finite lengths or speeds or a tendon longer than the musculotendon.
+
+    Checked for all columns at once; the per-muscle loop (for the message naming the first
+    offending muscle and frame) runs only when something is wrong.
+    """
+    if lts is None:
+        lts = np.array([p.tendon_slack_length for p in params], dtype=float)
+    if np.isfinite(L).all() and np.isfinite(Ld).all() and (L - lts >= 0).all():
+        return
+    for j, p in enumerate(params):
         col = L[:, j]
         bad = np.flatnonzero(~np.isfinite(col))
         if bad.size:
@@ -183,6 +240,35 @@ def check_muscle_inputs(
                 f"than the musculotendon length {col[k]:.6g} m at frame {k} (rigid-tendon fibre "
                 f"length would be negative; {short.size} frame(s) affected)"
             )
+
+
+def _inputs(
+    params: Sequence[MuscleParameters], mtu_length: ArrayLike, mtu_speed: ArrayLike | None
+) -> tuple[_Prepared, Array, Array]:
+    n = len(params)
+    L = _as2d(mtu_length, n, "mtu_length")
+    Ld = np.zeros_like(L) if mtu_speed is None else _as2d(mtu_speed, n, "mtu_speed")
+    if Ld.shape != L.shape:
+        raise InputError(f"mtu_speed has shape {Ld.shape}, mtu_length {L.shape}: they must match")
+    prep = _prepared(params)
+    _check_arrays(prep.params, L, Ld, prep.P.tendon_slack_length)
+    return prep, L, Ld
+
+
+def check_muscle_inputs(
+    params: Sequence[MuscleParameters], mtu_length: ArrayLike, mtu_speed: ArrayLike | None = None
+) -> tuple[Array, Array]:
+    """Check parameters and inputs; return L and L̇ as float arrays (n_frames, n_muscles).
+
+    Raises
+    ------
+    InputError
+        Naming the muscle, the parameter and the frame, for: a non-finite or non-positive
+        optimal fibre length, max isometric force or max contraction velocity; a pennation angle
+        at optimal outside [0°, 90°); a tendon slack length longer than the musculotendon length
+        at some frame (a negative rigid-tendon fibre length); non-finite lengths or speeds.
+    """
+    _prep, L, Ld = _inputs(list(params), mtu_length, mtu_speed)
     return L, Ld
 
 
@@ -206,57 +292,86 @@ def rigid_tendon_state(
     """
     if projection not in ("true", "opensim46"):
         raise InputError(f"projection must be 'true' or 'opensim46', got {projection!r}")
-    ps = list(params)
-    L, Ld = check_muscle_inputs(ps, mtu_length, mtu_speed)
-    P = stack_parameters(ps)
-    curves = curves_for(ps)
+    prep, L, Ld = _inputs(list(params), mtu_length, mtu_speed)
+    out = _rigid_tendon(prep, L, Ld, projection, "state")
+    assert isinstance(out, RigidTendonState)
+    return out
+
+
+def _rigid_tendon(
+    prep: _Prepared, L: Array, Ld: Array, projection: str, what: str
+) -> RigidTendonState | tuple[Array, Array]:
+    """The rigid-tendon computation: the whole state (``what="state"``), or only what
+    :func:`muscle_strength` needs — (strength, 0) for ``"strength"``, (strength, passive force
+    along the tendon) for ``"passive"`` — skipping the curves those do not use."""
+    P = prep.P
+    curves = prep.curves
     lopt = P.optimal_fiber_length
     lts = P.tendon_slack_length
     aopt = P.pennation_angle_at_optimal
     amax = P.maximum_pennation_angle
     h = P.parallelogram_height
-    lmin_pen = minimum_fiber_length(lopt, aopt, amax)
+    lmin_pen = prep.lmin_pen
     lmin = P.minimum_fiber_length  # class minimum (Millard also: shortest active length)
-    beta = P.fiber_damping
     vmax = P.max_contraction_velocity
     f0 = P.max_isometric_force
-    is_millard = np.array([c == "Millard2012EquilibriumMuscle" for c in P.class_names])
+    is_millard = prep.is_millard
 
-    # Pennation-model fibre length (OpenSim calcFiberLength), then the class clamp.
+    # Pennation-model fibre length (OpenSim calcFiberLength).
     l_at = L - lts
     l_raw = np.where(l_at >= lmin_pen * np.cos(amax), np.sqrt(h * h + l_at * l_at), lmin_pen)
-    l = np.maximum(l_raw, lmin)
-    phi = pennation_angle(l, lopt, aopt, amax)
-    cphi = np.cos(phi)
-    ln = l / lopt
-    v = Ld * cphi
-    # Millard: a tendon shorter than slack (only when clamped) buckles, fibre velocity 0.
-    buckled = is_millard & (L - l * cphi < lts - _SIGNIFICANT_REAL)
-    v = np.where(buckled, 0.0, v)
-    clamped = ((l <= lmin) & (v <= 0)) | (l < lmin)
-    v = np.where(clamped, 0.0, v)
-    vn = v / (lopt * vmax)
-    fal = curves.active_force_length(ln)
-    fv = curves.force_velocity(vn)
-    fv = np.where(clamped | buckled, 1.0, fv)
-    fpe = curves.passive_force_length(ln)
-    passive = f0 * (fpe + beta * vn)
-    passive = np.where(f0 * (fal * fv) + passive < 0, -f0 * fal * fv, passive)
-    passive = np.where(clamped, 0.0, passive)
 
     # Strength as calcInextensibleTendonActiveFiberForce(s, 1) computes it.
     phi_s = pennation_angle(l_raw, lopt, aopt, amax)
     v_s = Ld * np.cos(phi_s)
     ln_s = np.maximum(l_raw, lmin_pen) / lopt
-    fal_s = curves.active_force_length(ln_s)
-    fv_s = curves.force_velocity(v_s / (lopt * vmax))
-    if projection == "opensim46":
+    vn_s = v_s / (lopt * vmax)
+    if what == "state":
+        # The state's fibre length is clamped at the class minimum (ln), the strength's at the
+        # pennation minimum (ln_s): evaluate each curve once on both, stacked.
+        l = np.maximum(l_raw, lmin)
+        phi = pennation_angle(l, lopt, aopt, amax)
+        cphi = np.cos(phi)
+        ln = l / lopt
+        v, vn, clamped, buckled = _fiber_velocity(L, Ld, l, cphi, lts, lmin, lopt, vmax, prep)
+        fal2 = curves.active_force_length(np.stack([ln, ln_s]))
+        fv2 = curves.force_velocity(np.stack([vn, vn_s]))
+        fal, fal_s = fal2[0], fal2[1]
+        fv, fv_s = fv2[0], fv2[1]
+    else:
+        fal_s = curves.active_force_length(ln_s)
+        fv_s = curves.force_velocity(vn_s)
+    if projection == "opensim46" and is_millard.any():
         phi_proj = np.where(is_millard, pennation_angle(l_raw / lopt, lopt, aopt, amax), phi_s)
     else:
         phi_proj = phi_s
-    zero = np.where(is_millard, l_raw <= lmin, l_raw <= lmin_pen)
-    strength = np.where(zero, 0.0, f0 * fal_s * fv_s * np.cos(phi_proj))
+    # Zero strength at the class minimum (Millard) or the pennation minimum (others).
+    strength = np.where(l_raw <= prep.lmin_zero, 0.0, f0 * fal_s * fv_s * np.cos(phi_proj))
 
+    if what != "state":
+        if what == "strength":
+            passive = np.zeros(strength.shape)
+        else:
+            l = np.maximum(l_raw, lmin)
+            phi = pennation_angle(l, lopt, aopt, amax)
+            cphi = np.cos(phi)
+            v, vn, clamped, buckled = _fiber_velocity(L, Ld, l, cphi, lts, lmin, lopt, vmax, prep)
+            fpe = curves.passive_force_length(l / lopt)
+            fp = f0 * np.maximum(0.0, fpe + P.fiber_damping * vn)
+            passive = np.where(clamped, 0.0, fp * cphi)
+        for name, arr in (("strength", strength), ("passive_force", passive)):
+            if not np.isfinite(arr).all():
+                bad = np.argwhere(~np.isfinite(arr))[0]
+                raise InputError(  # pragma: no cover - guarded by the checks above
+                    f"muscle {P.names[bad[1]]!r}: {name} is not finite at frame {bad[0]}"
+                )
+        return strength, passive
+
+    fv = np.where(clamped | buckled, 1.0, fv)
+    fpe = curves.passive_force_length(ln)
+    passive_fiber = f0 * (fpe + P.fiber_damping * vn)
+    passive_fiber = np.where(f0 * (fal * fv) + passive_fiber < 0, -f0 * fal * fv, passive_fiber)
+    passive_fiber = np.where(clamped, 0.0, passive_fiber)
     out = RigidTendonState(
         muscle_names=P.names,
         fiber_length=l,
@@ -267,7 +382,7 @@ def rigid_tendon_state(
         active_force_length=fal,
         force_velocity=fv,
         passive_force_length=fpe,
-        passive_fiber_force=passive,
+        passive_fiber_force=passive_fiber,
         strength=strength,
         clamped=clamped,
     )
@@ -281,6 +396,27 @@ def rigid_tendon_state(
                 )
             arr.setflags(write=False)
     return out
+
+
+def _fiber_velocity(
+    L: Array,
+    Ld: Array,
+    l: Array,
+    cphi: Array,
+    lts: Array,
+    lmin: Array,
+    lopt: Array,
+    vmax: Array,
+    prep: _Prepared,
+) -> tuple[Array, Array, NDArray[np.bool_], NDArray[np.bool_]]:
+    """Rigid-tendon fibre velocity v [m/s], ṽ, and where the fibre is clamped or buckled."""
+    v = Ld * cphi
+    # Millard: a tendon shorter than slack (only when clamped) buckles, fibre velocity 0.
+    buckled = prep.is_millard & (L - l * cphi < lts - _SIGNIFICANT_REAL)
+    v = np.where(buckled, 0.0, v)
+    clamped = ((l <= lmin) & (v <= 0)) | (l < lmin)
+    v = np.where(clamped, 0.0, v)
+    return v, v / (lopt * vmax), clamped, buckled
 
 
 def muscle_strength(
@@ -323,22 +459,19 @@ def muscle_strength(
             "mtu_length, mtu_speed, params)"
         )
     if mode == "ideal":
-        L, _ = check_muscle_inputs(ps, mtu_length, mtu_speed)
-        P = stack_parameters(ps)
-        strength = np.broadcast_to(P.max_isometric_force, L.shape).copy()
+        prep, L, _ = _inputs(ps, mtu_length, mtu_speed)
+        strength = np.broadcast_to(prep.P.max_isometric_force, L.shape).copy()
         passive = np.zeros(L.shape)
     else:
         if mtu_speed is None:
             raise InputError(f"mode {mode!r} needs mtu_speed (the lengthening speed, m/s)")
-        st = rigid_tendon_state(ps, mtu_length, mtu_speed, projection=projection)
-        strength = np.array(st.strength)
-        if mode == "rigid_tendon":
-            passive = np.zeros(strength.shape)
-        else:
-            f0 = stack_parameters(ps).max_isometric_force
-            beta = stack_parameters(ps).fiber_damping
-            fp = f0 * np.maximum(0.0, st.passive_force_length + beta * st.norm_fiber_velocity)
-            passive = np.where(st.clamped, 0.0, fp * np.cos(st.pennation_angle))
+        if projection not in ("true", "opensim46"):
+            raise InputError(f"projection must be 'true' or 'opensim46', got {projection!r}")
+        prep, L, Ld = _inputs(ps, mtu_length, mtu_speed)
+        what = "strength" if mode == "rigid_tendon" else "passive"
+        out = _rigid_tendon(prep, L, Ld, projection, what)
+        assert isinstance(out, tuple)
+        strength, passive = out
     strength.setflags(write=False)
     passive.setflags(write=False)
-    return MuscleStrength(mode, tuple(p.name for p in ps), strength, passive)
+    return MuscleStrength(mode, prep.P.names, strength, passive)
