@@ -15,8 +15,16 @@ The machine may be shared: every figure is the best of ``--repeat`` runs (the qp
 backends: of ``--repeat-slow`` runs when one run takes less than ``--slow-s`` seconds, else one
 run), and the worst run is reported too.
 
+Real problems: the same comparison on the problems ``musclesolve.model_pipeline`` builds from the
+OpenSim reference trials in ../shared (gait10dof18musc: 151 frames, 10 dofs, 18 muscles + 10
+unbounded actuators, 3 of them pelvis residuals acting on several dofs; gait2392: 91 frames, 23
+dofs, 92 muscles + 6 pelvis residuals bounded to ±1000). Few frames, so the fixed costs of a
+``solve`` call count; moment arms of rounding size (muscles on pelvis dofs) and weak actuators
+(optimal force 1 N·m beside muscles of 1000 N) are what make them harder than the synthetic ones.
+Skipped when ../shared is absent (``--no-real`` skips them too).
+
 Run:  python benchmarks/solvers.py [--frames N] [--quick] [--backends a,b,…] [--repeat N]
-Writes benchmarks/results/solvers.csv and solvers.md.
+Writes benchmarks/results/solvers.csv, solvers_real.csv and solvers.md.
 """
 
 from __future__ import annotations
@@ -38,6 +46,12 @@ from musclesolve.staticopt.backends import get_backend
 from musclesolve.staticopt.backends.qpsolvers_ import SETTINGS as QP_SETTINGS
 
 SHAPES = {"gait10dof18musc-like": (6, 18), "gait2392-like": (23, 92)}
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+REAL_CASES = {
+    "gait10dof18musc (g10)": ("g10", (0.0, 2.5)),
+    "gait2392 (g2392)": ("g2392", (0.5, 2.0)),
+}
+TARGET_US_REAL = {"g10": 20.0, "g2392": 100.0}
 TARGET_SPEEDUP = 20.0
 TARGET_DEV = 1e-8
 TARGET_US_18 = 20.0
@@ -61,6 +75,86 @@ def make_problem(
     a0 = rng.uniform(0.0, 0.6, (n_frames, n_muscles))
     tau = np.einsum("fdm,fm->fd", R, a0 * F)
     return StaticOptimizationProblem.create(R, tau, F)
+
+
+def real_problem(case: str, time_range: tuple[float, float]) -> StaticOptimizationProblem:
+    """The static-optimisation problem of a reference trial (rigid tendons, reserves from the
+    trial's reserve_actuators.xml), as ``tests/test_staticopt_real.py`` builds it."""
+    from musclesolve.io.osim import read_force_set, read_osim
+    from musclesolve.model_pipeline import build_model_problem, trial_kinematics
+
+    ref = SHARED / "reference" / "opensim-4.6" / case
+    m = read_osim(ref / "model.osim")
+    kin = trial_kinematics(m, ref / "motion.mot", lowpass_hz=6, time_range=time_range)
+    prob, _ = build_model_problem(
+        m,
+        kin,
+        external_loads=ref / "external_loads.xml",
+        actuators=read_force_set(ref / "reserve_actuators.xml"),
+        muscle_mode="rigid_tendon",
+    )
+    return prob
+
+
+def _real_section(args: argparse.Namespace, backends: list[str]) -> tuple[pd.DataFrame, list[str]]:
+    """µs/frame of the batched solver vs every qpsolvers backend on the real problems."""
+    rows, lines = [], []
+    for label, (case, tr) in REAL_CASES.items():
+        p = real_problem(case, tr)
+        solve(p)  # warm-up
+        ref, t_ref, t_ref_worst = _timed(functools.partial(solve, p), args.repeat)
+        bd = _breakdown(p, args.repeat)
+        exact = solve(p, solver="quadprog") if "quadprog" in available_backends() else None
+        best: tuple[float, str] = (np.inf, "—")
+        for name in backends:
+            if name == "batched":
+                sol, wall, worst = ref, t_ref, t_ref_worst
+                dev = np.nan if exact is None else np.abs(ref.activations - exact.activations).max()
+            else:
+                run = functools.partial(solve, p, solver=name)
+                sol, wall, worst = _timed(run, 1)
+                if wall < args.slow_s and args.repeat_slow > 1:
+                    _, w2, worst2 = _timed(run, args.repeat_slow - 1)
+                    wall, worst = min(wall, w2), max(worst, worst2)
+                dev = float(np.abs(sol.activations - ref.activations).max())
+                if name in QP_SETTINGS and wall < best[0]:
+                    best = (wall, name)
+            rows.append(
+                {
+                    "problem": label,
+                    "dofs": p.n_dofs,
+                    "muscles": p.n_muscles,
+                    "actuators": p.n_actuators,
+                    "frames": p.n_frames,
+                    "backend": name,
+                    "us_per_frame": wall / p.n_frames * 1e6,
+                    "us_per_frame_worst": worst / p.n_frames * 1e6,
+                    "max_activation_dev": dev,
+                    "reference": "quadprog" if name == "batched" else "batched",
+                    "max_kkt_residual": float(np.nanmax(sol.kkt_residuals)),
+                    "max_moment_residual_Nm": float(np.abs(sol.moment_residuals).max()),
+                    "frames_not_optimal": int((sol.status != "optimal").sum()),
+                }
+            )
+        us = t_ref / p.n_frames * 1e6
+        speed = best[0] / t_ref
+        dev = np.nan if exact is None else np.abs(ref.activations - exact.activations).max()
+        kkt = float(np.nanmax(ref.kkt_residuals))
+        target = TARGET_US_REAL[case]
+        n = p.n_frames / 1e6
+        lines.append(
+            f"{label}: batched {us:.1f} µs/frame (worst run {t_ref_worst / p.n_frames * 1e6:.1f}), "
+            f"{speed:.1f}× faster than the fastest qpsolvers backend ({best[1]}), max |Δa| vs "
+            f"quadprog {dev:.2g}, max KKT residual {kkt:.2g} — target "
+            f"{'≤' if us <= target else '>'} {target:g} µs/frame"
+        )
+        lines.append(
+            f"  solve() breakdown per frame (best of {args.repeat}): criterion → FrameProblem "
+            f"{bd['build_s'] / n:.2f} µs, batched backend {bd['backend_s'] / n:.2f} µs, rest "
+            f"{bd['rest_s'] / n:.2f} µs; total {bd['total_s'] / n:.2f} µs; Newton steps mean "
+            f"{bd['mean_newton_steps']:.2f}, max {bd['max_newton_steps']:.0f}"
+        )
+    return pd.DataFrame(rows), lines
 
 
 def _timed(fn: Callable[[], Any], repeat: int) -> tuple[Any, float, float]:
@@ -101,6 +195,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     ap.add_argument("--repeat-slow", type=int, default=3, help="runs of the other backends")
     ap.add_argument("--slow-s", type=float, default=3.0, help="run those once above this [s]")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    ap.add_argument("--no-real", action="store_true", help="skip the reference-trial problems")
     args = ap.parse_args(argv)
     n_frames = 50 if args.quick else args.frames
     backends = [b for b in available_backends() if b != "linprog"]
@@ -157,6 +252,16 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     df.to_csv(out / "solvers.csv", index=False)
+    real_lines: list[str] = []
+    real_md = ""
+    if not args.no_real and (SHARED / "reference" / "opensim-4.6").is_dir():
+        dfr, real_lines = _real_section(args, backends)
+        dfr["ratio_to_batched"] = np.nan
+        for label in REAL_CASES:
+            sel = dfr.problem == label
+            b = dfr[sel & (dfr.backend == "batched")].us_per_frame.iloc[0]
+            dfr.loc[sel, "ratio_to_batched"] = dfr[sel].us_per_frame / b
+        dfr.to_csv(out / "solvers_real.csv", index=False)
     cols = [
         "problem",
         "backend",
@@ -169,6 +274,15 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
         "frames_not_optimal",
     ]
     table = df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}")
+    if real_lines:
+        rt = dfr[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}")
+        real_md = (
+            "\n## Real problems (reference trials, rigid tendons, Σ a² + Σ x²)\n\n"
+            + (dfr[cols].to_markdown(index=False, floatfmt=".3g") if _has_tabulate() else rt)
+            + "\n\n"
+            + "\n".join(f"  - {x.strip()}" if x.startswith("  ") else f"- {x}" for x in real_lines)
+            + "\n"
+        )
     md_table = (
         df[cols].to_markdown(index=False, floatfmt=".3g")
         if _has_tabulate()
@@ -211,12 +325,17 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
         + md_table
         + "\n\n"
         + "\n".join(f"  - {s.strip()}" if s.startswith("  ") else f"- {s}" for s in lines)
-        + "\n",
+        + "\n"
+        + real_md,
         encoding="utf-8",
     )
     print(table)
     for s in lines:
         print(s)
+    if real_lines:
+        print(dfr[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+        for s in real_lines:
+            print(s)
     print(f"written: {out / 'solvers.csv'}, {out / 'solvers.md'}")
     return df
 

@@ -177,7 +177,7 @@ def test_row_without_free_variable_at_start():
     # the unconstrained start puts both variables of row 0 on their bounds (u₀ = −0.06 < 0,
     # u₁ = 0.39 < 0.5): row 0 of the Newton system has no free variable. Its diagonal must be
     # |r₀|/δ₀ (δ₀: smallest λ₀ move that frees a variable, plus that variable's 1-D Newton
-    # step), not ε — with ε the step is ~1e12 and takes ~40 halvings to come back
+    # step), not ε — with ε the step is ~1e12 and the line search has to cut it back to ~1e-12
     A = np.array([[[1.0, -1.0, 0.0, 0.0], [1.0, 0.0, 1.0, 1.0]]]) * 100.0
     b = np.array([[-45.0, 60.0]])
     P, q = np.full((1, 4), 2.0), np.zeros((1, 4))
@@ -187,7 +187,8 @@ def test_row_without_free_variable_at_start():
     assert res.status[0] == OPTIMAL and fp.kkt_residual(res.z, res.lam).max() <= 1e-9
     # the solution: z₁ on its bound 0.5, z₀ = 0.05, z₂ = z₃ = 0.275 (1e-12: rounding)
     np.testing.assert_allclose(res.z[0], [0.05, 0.5, 0.275, 0.275], rtol=0, atol=1e-12)
-    assert res.extras["step_halvings"][0] <= 2
+    assert res.iterations is not None and res.iterations[0] <= 3
+    assert res.extras["short_steps"][0] <= 2
     # the diagonal itself, at the unconstrained start
     st = bm._structure(np.any(A != 0, axis=0))
     sizes = (st.row.size, st.pair_a.size, 4, 4, 4, 4, 2, 2, 1, 1)
@@ -209,10 +210,10 @@ def test_row_without_free_variable_at_start():
     assert h[row0, row0, 0] == pytest.approx(abs(r[row0, 0]) / delta, rel=1e-12)
 
 
-def test_benchmark_shaped_problem_needs_few_halvings():
+def test_benchmark_shaped_problem_needs_few_short_steps():
     # 23 rows × 92 variables, 1000 frames, shaped like gait2392 (benchmarks/solvers.py): the
     # first version of this solver spent 37 step halvings on one frame (a row without free
-    # variables); with the safeguard the whole batch needs only a handful
+    # variables); with the curvature floor few steps are shorter than the Newton step
     rng = np.random.default_rng(20240601)
     nd, nm, nf = 23, 92, 1000
     R0 = np.zeros((nd, nm))
@@ -227,7 +228,7 @@ def test_benchmark_shaped_problem_needs_few_halvings():
     res = bm.batched_solve_problem(fp)
     assert np.all(res.status == OPTIMAL)
     assert fp.kkt_residual(res.z, res.lam).max() <= 1e-9
-    assert res.extras["step_halvings"].max() <= 5
+    assert res.extras["short_steps"].max() <= 5
     assert res.iterations is not None and res.iterations.max() <= 8
 
 

@@ -13,9 +13,13 @@ and the dual function θ(λ) = λᵀb + Σ_v [½ P_v z_v² − (Aᵀλ − q)_v 
 quadratic and C¹ with ∇θ = b − A z(λ). A generalized Hessian is −A D Aᵀ with D = diag(1/P_v) on
 the variables strictly inside their bounds (0 elsewhere). Each iteration solves, for all frames
 at once, (A D Aᵀ + εI) d = b − A z(λ) (ε = ``regularization`` × the largest diagonal of
-A P⁻¹ Aᵀ keeps the system regular when a dof has no free variable) and takes the largest step
-t ∈ {1, ½, ¼, …} that satisfies the Armijo condition on θ (or halves the residual). The start is
-the multiplier of the problem without bounds (its z(λ) is the unconstrained solution, clipped).
+A P⁻¹ Aᵀ keeps the system regular when a dof has no free variable). A row without any free
+variable gets instead the secant curvature of θ along λ_j up to where its variables come free
+(``_Ops.curvature_floor``). The full Newton step is taken where it halves ‖b − A z‖∞; elsewhere
+an exact line search: φ(t) = θ(λ + t d) is concave and piecewise quadratic, its maximiser is the
+root of the piecewise-linear φ', found from the sorted breakpoints (where a variable reaches or
+leaves a bound). The start is the multiplier of the problem without bounds (its z(λ) is the
+unconstrained solution, clipped).
 Once the active set is right the full Newton step solves the reduced equality-constrained QP
 exactly (the active-set finish), so the iteration ends with KKT residuals at rounding level.
 Stationarity and complementarity hold by construction at every iterate; the stopping test is
@@ -37,6 +41,13 @@ Implementation (what makes it fast; see ``benchmarks/solvers.py``):
   over all frames; no Python loop over frames, no per-matrix LAPACK calls).
 - *Shrinking batch.* Frames leave the batch when they converge; later iterations work only on
   the rest.
+- *Real models.* Moment arms of rounding size (1e-18–1e-15 m: a muscle on a pelvis dof it does
+  not cross) are kept in A z and Aᵀλ but left out of the dual Hessian (``hessian_drop_tol``), so
+  its pattern splits into independent blocks (pelvis residuals, each leg, the lumbar joint),
+  solved as a stack of small dense systems over (blocks × frames). Weak actuators (optimal force
+  1 N·m beside muscles of 1000 N) make the plain Newton step of a row whose muscles are at
+  their bounds overshoot by orders of magnitude: the exact line search replaces the backtracking
+  (gait2392: 54 step halvings per frame before, none now).
 
 References: Qi L, Sun J (1993) A nonsmooth version of Newton's method, Math Program 58:353–367;
 the dual approach to separable QPs as in Kiwiel KC (2008) Breakpoint searching algorithms for
@@ -50,6 +61,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from musclesolve.errors import SolverError
 from musclesolve.staticopt.backends.base import FAILED, OPTIMAL, BackendResult
@@ -61,8 +73,9 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "tol": 1e-13,  # stop when ‖Az − b‖∞ ≤ tol·(1 + ‖b‖∞)
     "max_iter": 100,
     "regularization": 1e-12,  # relative to the largest diagonal of A P⁻¹ Aᵀ
-    "armijo": 1e-4,
-    "max_backtracks": 50,
+    # entries of A below this fraction of their row's largest (|A_jv|/√P_v, over the frames)
+    # are left out of the dual Hessian only (rounding-level moment arms; see _hessian_pattern)
+    "hessian_drop_tol": 1e-10,
 }
 
 
@@ -128,10 +141,11 @@ class _Structure:
     and the rows i > j where it has structural nonzeros.
     """
 
-    def __init__(self, nz: np.ndarray) -> None:
+    def __init__(self, nz: np.ndarray, hz: np.ndarray | None = None) -> None:
         ne, nv = nz.shape
         self.ne = ne
-        hpat = (nz.astype(np.int64) @ nz.T.astype(np.int64)) > 0
+        hz = nz if hz is None else (hz & nz)
+        hpat = (hz.astype(np.int64) @ hz.T.astype(np.int64)) > 0
         order = _min_degree(hpat)
         self.perm = order  # internal row i is row order[i] of A
         nzp = nz[order]
@@ -142,19 +156,29 @@ class _Structure:
         self.sum_col = _summing(col, np.arange(n), nv)
         by_row = np.lexsort((col, row))
         self.sum_row = _summing(row[by_row], by_row, ne)
-        # pairs (a, b) of entries of one column with row[a] ≥ row[b] (a = b included)
-        start = np.searchsorted(col, np.arange(nv + 1))
+        # pairs (a, b) of Hessian entries of one column with row[a] ≥ row[b] (a = b included)
+        in_h = np.flatnonzero(hz[order][row, col])  # the entries that enter the Hessian
+        hcol = col[in_h]
+        start = np.searchsorted(hcol, np.arange(nv + 1))
         counts = np.diff(start)
         pa_list, pb_list = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
         for c in np.unique(counts[counts > 0]):
             st = start[:-1][counts == c]
             ia, ib = np.tril_indices(int(c))
-            pa_list.append((st[:, None] + ia[None, :]).ravel())
-            pb_list.append((st[:, None] + ib[None, :]).ravel())
+            pa_list.append(in_h[(st[:, None] + ia[None, :]).ravel()])
+            pb_list.append(in_h[(st[:, None] + ib[None, :]).ravel()])
         pa, pb = np.concatenate(pa_list), np.concatenate(pb_list)
         tgt = row[pa] * ne + row[pb]
         o = np.argsort(tgt, kind="stable")
         self.pair_a, self.pair_b, self.pair_col = pa[o], pb[o], col[pa[o]]
+        # the Hessian entries by row, and where each row starts (for reductions per row)
+        h_ent = in_h[np.lexsort((col[in_h], row[in_h]))]
+        self.h_ent, self.h_row, self.h_col = h_ent, row[h_ent], col[h_ent]
+        # (n_eq, k) the Hessian entries of each row, padded with the index n_h (an extra inf)
+        per_row = np.bincount(self.h_row, minlength=ne)
+        start = np.searchsorted(self.h_row, np.arange(ne))
+        k = np.arange(max(int(per_row.max(initial=0)), 1))
+        self.h_pad = np.where(k < per_row[:, None], start[:, None] + k, h_ent.size)
         self.sum_pair = _summing(tgt[o], np.arange(o.size), ne * ne)
         self.diag = np.arange(ne) * (ne + 1)
         # symbolic Cholesky of the Hessian pattern in the internal order
@@ -172,20 +196,163 @@ class _Structure:
             else:
                 blk = (r_sel, k_sel)
             self.chol.append((k_sel, r_sel, blk, ks.size > 0, rs.size > 0))
+        self._blocks(hpat[np.ix_(order, order)])
+
+    def _blocks(self, hp: np.ndarray) -> None:
+        """The Hessian's independent blocks (connected components of its pattern, e.g. the
+        pelvis residuals, each leg, the lumbar joint), each padded to the largest size s and
+        stacked: the Newton system is then solved as a batch of dense s × s systems (s steps
+        of a few vector operations over blocks × frames instead of n_eq sparse steps).
+        ``blk_idx`` (s·s, n_blocks): the flat (lower-triangle) Hessian element of each block
+        entry; ``blk_pad``: padding entries (identity); ``blk_row`` (s, n_blocks): the row of
+        each block position; ``blk_pos``: (block position, block) of every row."""
+        ne = self.ne
+        n_comp, label = connected_components(sp.csr_matrix(hp), directed=False)
+        sizes = np.bincount(label, minlength=n_comp)
+        s = int(sizes.max())
+        self.blk_size, self.n_blk = s, int(n_comp)
+        self.use_blocks = n_comp > 1 and s <= _MAX_BLOCK
+        rows = np.zeros((s, n_comp), dtype=np.int64)
+        valid = np.zeros((s, n_comp), dtype=bool)
+        pos = np.zeros(ne, dtype=np.int64)
+        for c in range(n_comp):
+            members = np.flatnonzero(label == c)
+            rows[: members.size, c] = members
+            valid[: members.size, c] = True
+            pos[members] = np.arange(members.size)
+        self.blk_row, self.blk_valid = rows, valid
+        self.blk_pos = (pos, label)
+        a, b = rows[:, None, :], rows[None, :, :]
+        flat = np.maximum(a, b) * ne + np.minimum(a, b)  # (s, s, n_comp), lower triangle
+        both = valid[:, None, :] & valid[None, :, :]
+        self.blk_idx = np.where(both, flat, 0).reshape(s * s, n_comp)
+        self.blk_keep = both.reshape(s * s, n_comp, 1).astype(np.float64)
+        eye = np.eye(s, dtype=bool)[:, :, None] & ~both
+        self.blk_eye = eye.reshape(s * s, n_comp, 1).astype(np.float64)
 
 
-_CACHE: dict[tuple[tuple[int, ...], bytes], _Structure] = {}
+_CACHE: dict[tuple[tuple[int, ...], bytes, bytes], _Structure] = {}
 
 
-def _structure(nz: np.ndarray) -> _Structure:
-    """The :class:`_Structure` of a pattern, cached (the same model gives the same pattern)."""
-    key = (nz.shape, np.packbits(nz).tobytes())
+def _structure(nz: np.ndarray, hz: np.ndarray | None = None) -> _Structure:
+    """The :class:`_Structure` of a pattern (``hz``: the entries that enter the dual Hessian,
+    default all of ``nz``), cached: the same model gives the same pattern."""
+    hz = nz if hz is None else (hz & nz)
+    key = (nz.shape, np.packbits(nz).tobytes(), np.packbits(hz).tobytes())
     st = _CACHE.get(key)
     if st is None:
         if len(_CACHE) >= 16:
             _CACHE.pop(next(iter(_CACHE)))
-        st = _CACHE[key] = _Structure(nz)
+        st = _CACHE[key] = _Structure(nz, hz)
     return st
+
+
+def _hessian_pattern(
+    A: np.ndarray, P: np.ndarray, drop_tol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The nonzero pattern of A (union over the frames) and the part of it used in the dual
+    Hessian.
+
+    Moment arms computed from a model are often exactly zero in theory but 1e-17–1e-14 m in
+    floating point (a muscle and a pelvis dof it does not cross); such entries would fill the
+    Hessian A D Aᵀ and its Cholesky factor (gait2392: 674 instead of 279 entries, 237 instead
+    of 95 Hessian nonzeros). In the scaling of the dual Hessian (a_jv/√P_v), an entry below
+    ``drop_tol`` × the largest of its row, over all frames, is left out of the Hessian. Aᵀλ, A z
+    and the dual function keep every entry, so the iteration still converges to the exact
+    solution of the given problem: the Newton system is only perturbed at the relative level
+    ``drop_tol`` (an inexact Newton step, still an ascent direction, followed by the exact line
+    search).
+    """
+    mag = np.maximum(A.max(axis=0, initial=0.0), -A.min(axis=0, initial=0.0))  # max_f |A_fjv|
+    nz = mag > 0.0
+    if drop_tol <= 0.0:
+        return nz, nz
+    # |a_jv|/√P_v bounded over the frames by max_f |A_fjv| / √(min_f P_fv)
+    scaled = mag / np.sqrt(P.min(axis=0, initial=np.inf))
+    top = scaled.max(axis=1, keepdims=True, initial=0.0)
+    return nz, nz & (scaled > drop_tol * top)
+
+
+_MAX_BLOCK = 12  # largest independent block solved densely (else the sparse Cholesky)
+
+
+def _breakpoint_root(
+    e_in: np.ndarray,
+    e_out: np.ndarray,
+    cw: np.ndarray,
+    s0: np.ndarray,
+    dphi0: np.ndarray,
+    total: np.ndarray,
+    first: int = 24,
+) -> np.ndarray:
+    """The root t* of the piecewise-linear, non-increasing φ'(t) (see ``_Ops.line_search``).
+
+    ``e_in``/``e_out`` (n_vars, n): when each variable comes free / reaches a bound (inf: never),
+    ``cw`` its curvature c_v·w_v, ``s0`` (n,) the slope of φ' on the first piece, ``dphi0`` φ'(0),
+    ``total`` Σ cw (the rounding scale). The ``first`` earliest breakpoints of each frame are
+    selected and sorted (their index rides in the lowest bits of the times' bit patterns: an
+    integer partition and sort instead of an argsort; the times are then rounded by at most
+    2^(bits−52) relative) and φ' is followed piece by piece; frames whose root lies beyond them
+    are done again with all their breakpoints. Where φ' never reaches 0 (dual unbounded along d)
+    the step is twice the last breakpoint, at least 1.
+    """
+    nv, n = e_in.shape
+    E = 2 * nv
+    keys = np.empty((n, E))
+    keys[:, :nv] = e_in.T
+    keys[:, nv:] = e_out.T
+    bits = max(int(E - 1).bit_length(), 1)
+    if bits > 16:  # pragma: no cover - more than 32768 breakpoints per frame
+        raise SolverError("batched solver: too many variables for the line search")
+    low = np.int64((1 << bits) - 1)
+    ik = keys.view(np.int64)
+    ik &= ~low
+    ik |= np.arange(E, dtype=np.int64)
+    K = min(first, E)
+    if K < E:
+        sel = np.partition(ik, K - 1, axis=1)[:, :K]
+        sel.sort(axis=1)
+    else:
+        sel = np.sort(ik, axis=1)
+    o = sel & low
+    T = (sel & ~low).view(np.float64).T  # (K, n): frames on the last axis from here on
+    o = o.T
+    D = np.where(o < nv, -1.0, 1.0) * cw[o % nv, np.arange(n)]
+    fin = np.isfinite(T)
+    D[~fin] = 0.0
+    slopes = np.empty((K, n))
+    slopes[0] = s0
+    np.cumsum(D[:-1], axis=0, out=slopes[1:])
+    slopes[1:] += s0
+    # rounding in the running sum: curvature below 1e-13 of the total is zero
+    slopes[slopes >= -1e-13 * total] = 0.0
+    T0 = np.zeros((K, n))
+    T0[1:] = T[:-1]
+    with np.errstate(invalid="ignore", over="ignore"):
+        grow = slopes * (T - T0)  # inf − inf, 0·inf: NaN, never a root
+        phi = np.cumsum(grow, axis=0)
+    phi += dphi0  # φ'(T_k)
+    hit = phi <= 0.0
+    found = hit.any(axis=0)
+    k = np.argmax(hit, axis=0)
+    cols = np.arange(n)
+    phi_prev = np.where(k > 0, phi[k - 1, cols], dphi0)
+    th = T0[k, cols] + phi_prev / -np.where(found, slopes[k, cols], -1.0)
+    last = np.where(fin, T, 0.0).max(axis=0, initial=0.0)
+    out = np.where(found, th, np.maximum(1.0, 2.0 * last))
+    if K < E:
+        more = np.flatnonzero(~found & fin[-1])  # the root may lie beyond the K-th breakpoint
+        if more.size:
+            out[more] = _breakpoint_root(
+                e_in[:, more],
+                e_out[:, more],
+                cw[:, more],
+                s0[more],
+                dphi0[more],
+                total[more],
+                E,
+            )
+    return out
 
 
 class _Batch:
@@ -237,6 +404,10 @@ class _Ops:
         y = _spmm(self.st.sum_col, B.val * lam[self.st.row])
         return y - B.q if B.has_q else y
 
+    def at_dir(self, B: _Batch, d: np.ndarray) -> np.ndarray:
+        """Aᵀd, (n_vars, n)."""
+        return _spmm(self.st.sum_col, B.val * d[self.st.row])
+
     def a_z(self, B: _Batch, z: np.ndarray) -> np.ndarray:
         """A z, (n_eq, n)."""
         return _spmm(self.st.sum_row, B.val * z[self.st.col])
@@ -251,75 +422,136 @@ class _Ops:
         r = B.b - self.a_z(B, z)
         return z, free, r, u
 
-    @staticmethod
-    def theta(
-        B: _Batch, keep: np.ndarray | slice, lam: np.ndarray, z: np.ndarray, r: np.ndarray
-    ) -> np.ndarray:
-        """θ(λ) = λᵀ(b − A z) + Σ (½ P z + q) z on the frames ``keep`` (the Lagrangian at z(λ))."""
-        return np.einsum("ef,ef->f", lam, r) + np.einsum(
-            "vf,vf->f", 0.5 * z / B.inv_p[:, keep] + B.q[:, keep], z
-        )
-
     def hessian(
         self,
         B: _Batch,
         free: np.ndarray | bool,
         u: np.ndarray | None = None,
         r: np.ndarray | None = None,
+        every: bool = True,
     ) -> np.ndarray:
         """A diag(free/P) Aᵀ + εI, lower triangle, (n_eq, n_eq, n) (upper triangle: zeros).
 
-        A row without free variables (diagonal exactly 0) would get the Newton step r_j/ε: the
-        dual is linear along λ_j there. With ``u`` (the unclipped z) and ``r`` given, its
-        diagonal is set instead to |r_j|/δ_j, δ_j the smallest step of λ_j that maximises θ
-        along λ_j if only one of the row's variables came off its bound (see
-        :meth:`_bound_steps`); the step then goes about to where the row's variables come free.
+        With ``u`` (the unclipped z) and ``r`` (the residual) given, each diagonal element is
+        raised to the secant curvature of θ along λ_j (:meth:`curvature_floor`): on all frames
+        when ``every``, else only on the frames with a row without free variables (diagonal
+        exactly 0, where the Newton step would be r_j/ε: the dual is linear along λ_j there).
         """
         st = self.st
         ne, n = st.ne, B.n
         h = _spmm(st.sum_pair, B.prod * (free * B.inv_p)[st.pair_col])
         hd = h[st.diag]
+        if u is None or r is None:
+            h[st.diag] = hd + B.eps
+            return h.reshape(ne, ne, n)
+        if every:
+            h[st.diag] = np.maximum(hd + B.eps, self.curvature_floor(B, hd, u, r))
+            return h.reshape(ne, ne, n)
         h[st.diag] = hd + B.eps
-        if u is not None and r is not None:
-            sing = hd == 0.0
-            cols = np.flatnonzero(sing.any(axis=0))
-            if cols.size:
-                step = self._bound_steps(B, cols, u[:, cols], r[:, cols])
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    c = np.where(sing[:, cols] & np.isfinite(step), np.abs(r[:, cols]) / step, 0.0)
-                h[st.diag[:, None], cols] += np.where(np.isfinite(c), c, 0.0)
+        cols = np.flatnonzero((hd == 0.0).any(axis=0))
+        if cols.size:
+            Bs = B.take(cols)
+            c = self.curvature_floor(Bs, hd[:, cols], u[:, cols], r[:, cols])
+            h[st.diag[:, None], cols] = np.maximum(h[st.diag[:, None], cols], c)
         return h.reshape(ne, ne, n)
 
-    def _bound_steps(self, B: _Batch, cols: np.ndarray, u: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """Per row j and frame in ``cols``: min over the row's variables v at a bound that
-        λ_j moving in the direction of r_j frees, of δ_v + |r_j| P_v / A_jv² (δ_v: the move of
-        λ_j that brings u_v to its bound; the second term: the 1-D Newton step once v is free);
-        inf where there is none."""
-        st = self.st
-        val = B.val[:, cols]
-        rate = val * B.inv_p[:, cols][st.col]  # ∂u_v/∂λ_j per entry
-        ue = u[st.col]
-        lb = B.lb[:, cols][st.col]
-        ub = B.ub[:, cols][st.col]
-        re = r[st.row]
-        ds = rate * np.sign(re)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lo = (ue <= lb) & (ds > 0)
-            hi = (ue >= ub) & (ds < 0)
-            gap = np.where(lo, lb - ue, np.where(hi, ue - ub, np.inf)) / np.abs(ds)
-            cand = gap + np.abs(re) / (val * rate)
-        cand = np.where(lo | hi, cand, np.inf)
-        out = np.full((st.ne, cols.size), np.inf)
-        np.minimum.at(out, st.row, cand)
-        return out
+    def curvature_floor(
+        self, B: _Batch, hd: np.ndarray, u: np.ndarray, r: np.ndarray
+    ) -> np.ndarray:
+        """Per row j and frame: |r_j|/δ_j, δ_j the step of λ_j towards sign(r_j) that
+        maximises θ along λ_j if at most one of the row's variables at a bound came free.
 
-    def solve(self, h: np.ndarray, r: np.ndarray, floor: np.ndarray) -> np.ndarray:
+        Along λ_j, θ' starts at |r_j| and falls with slope H_jj (the current free variables)
+        until a variable v at a bound comes free after a move g_v = dist_v/|A_jv/P_v|; from
+        there the slope is H_jj + A_jv²/P_v. δ_j is the smallest over v of the root of that
+        model (|r_j|/H_jj when no variable comes free before it). |r_j|/δ_j ≥ H_jj, and equals
+        it when no bound is crossed (the Newton step is kept near the solution). The pure Newton
+        step r_j/H_jj of a row whose variables are mostly at their bounds (curvature from a
+        weak actuator only, or none) overshoots by orders of magnitude; the floor brings it back
+        to about where the row's variables come free.
+        """
+        st = self.st
+        col, hrow_i = st.h_col, st.h_row
+        val = B.val[st.h_ent]
+        rate = val * B.inv_p[col]  # ∂u_v/∂λ_j per entry
+        mov = rate * r[hrow_i]  # > 0: u_v rises when λ_j moves towards sign(r_j)
+        dist = np.where(mov > 0.0, (B.lb - u)[col], (u - B.ub)[col])  # ≥ 0: v is at that bound
+        ar = np.abs(r)
+        cand = np.empty((col.size + 1, B.n))
+        cand[-1] = np.inf
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            gap = dist / np.abs(rate)
+            hrow = hd[hrow_i]
+            rest = ar[hrow_i] - hrow * gap  # θ' along λ_j when v comes free
+            np.divide(rest, hrow + val * rate, out=cand[:-1])
+            cand[:-1] += gap
+            cand[:-1][~((gap >= 0.0) & (rest > 0.0))] = np.inf
+            delta = np.minimum(ar / hd, cand[st.h_pad].min(axis=1))
+            c = ar / delta
+        return np.where(np.isfinite(c), c, 0.0)
+
+    @staticmethod
+    def line_search(
+        B: _Batch,
+        bnd: np.ndarray | slice,
+        u: np.ndarray,
+        w: np.ndarray,
+        cw: np.ndarray,
+        dphi0: np.ndarray,
+    ) -> np.ndarray:
+        """The maximiser t* > 0 of φ(t) = θ(λ + t d) for every frame (exact line search).
+
+        φ is concave and piecewise quadratic: φ'(t) = dᵀ(b − A z(λ + t d)) with
+        z_v(t) = clip(u_v + t w_v, lb_v, ub_v), w = Aᵀd / P, so φ'' = −Σ c_v w_v (c = Aᵀd) over
+        the variables free at t; it changes only where a variable reaches or leaves a bound.
+        ``cw`` = c·w ≥ 0, ``dphi0`` = φ'(0) = dᵀr > 0, ``bnd`` the variables with a finite
+        bound (the others are free for every t). First the root of φ' on its first linear piece;
+        where a breakpoint comes before it, the breakpoints are sorted and φ' followed piece by
+        piece to its root. Where φ' never reaches 0 (the dual is unbounded along d: an
+        infeasible frame) the step is twice the last breakpoint (at least 1).
+        """
+        lb, ub_b, w_b, u_b, cw_b = B.lb[bnd], B.ub[bnd], w[bnd], u[bnd], cw[bnd]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            inv_w = 1.0 / w_b
+            ta = (lb - u_b) * inv_w
+            tb = (ub_b - u_b) * inv_w
+            t_in = np.fmin(ta, tb)  # NaN (w = 0, u on the bound): no event
+            t_out = np.fmax(ta, tb)
+            free0 = (t_in <= 0.0) & (t_out > 0.0)
+            total = cw.sum(axis=0)
+            s0 = -(total - cw_b.sum(axis=0) + np.einsum("vf,vf->f", cw_b, free0))
+            e_in = np.where(t_in > 0.0, t_in, np.inf)
+            e_out = np.where(t_out > 0.0, t_out, np.inf)
+            t0 = np.where(s0 < 0.0, dphi0 / -s0, np.inf)
+            first = np.minimum(e_in.min(axis=0, initial=np.inf), e_out.min(axis=0, initial=np.inf))
+            t = t0.copy()
+            hard = np.flatnonzero(~(t0 <= first))
+            if hard.size:
+                t[hard] = _breakpoint_root(
+                    e_in[:, hard],
+                    e_out[:, hard],
+                    cw_b[:, hard],
+                    s0[hard],
+                    dphi0[hard],
+                    total[hard],
+                )
+        t = np.where(np.isfinite(t) & (t > 0.0), t, 1.0)
+        return np.where(np.abs(t - 1.0) <= 1e-9, 1.0, t)  # the Newton step, up to rounding
+
+    def solve(
+        self,
+        h: np.ndarray,
+        r: np.ndarray,
+        floor: np.ndarray,
+    ) -> np.ndarray:
         """Solve H x = r for every frame; H (n, n, nf) SPD, lower triangle used (overwritten).
 
         Cholesky H = L Lᵀ column by column (each step a few vector operations over the frames,
         only on the structural nonzeros of L), then the two triangular solves. A pivot below
         ``floor`` (nf,) (rounding on a nearly singular system) is raised to it.
         """
+        if self.st.use_blocks:
+            return self._solve_blocks(h, r, floor)
         L = h
         for j, (ks, rs, blk, has_k, has_r) in enumerate(self.st.chol):
             if has_k:
@@ -343,6 +575,41 @@ class _Ops:
             x[j] /= L[j, j]
         return x
 
+    def _solve_blocks(
+        self,
+        h: np.ndarray,
+        r: np.ndarray,
+        floor: np.ndarray,
+    ) -> np.ndarray:
+        """:meth:`solve` on the Hessian's independent blocks, as dense s × s systems stacked
+        over (blocks, frames): a right-looking Cholesky with the right-hand side carried along
+        (forward substitution for free), then the backward substitution."""
+        st = self.st
+        s, nb = st.blk_size, st.n_blk
+        n = r.shape[1]
+        N = nb * n
+        hf = h.reshape(st.ne * st.ne, n)
+        M = (hf[st.blk_idx] * st.blk_keep + st.blk_eye).reshape(s, s, N)
+        rows = st.blk_row
+        y = (r[rows] * st.blk_valid[:, :, None]).reshape(s, N)
+        fl = np.broadcast_to(floor, (nb, n)).reshape(N)
+        diag = np.empty((s, N))
+        for j in range(s):
+            lj = np.sqrt(np.maximum(M[j, j], fl))
+            diag[j] = lj
+            y[j] /= lj
+            if j + 1 < s:
+                c = M[j + 1 :, j]
+                c /= lj
+                M[j + 1 :, j + 1 :] -= c[:, None, :] * c[None, :, :]
+                y[j + 1 :] -= c * y[j]
+        for j in range(s - 1, -1, -1):
+            if j + 1 < s:
+                y[j] -= np.einsum("if,if->f", M[j + 1 :, j], y[j + 1 :])
+            y[j] /= diag[j]
+        pos, comp = st.blk_pos
+        return y.reshape(s, nb, n)[pos, comp]
+
 
 # --------------------------------------------------------------------------- the solver
 def solve_separable_qp(
@@ -357,8 +624,9 @@ def solve_separable_qp(
     tol: float = DEFAULT_SETTINGS["tol"],
     max_iter: int = DEFAULT_SETTINGS["max_iter"],
     regularization: float = DEFAULT_SETTINGS["regularization"],
-    armijo: float = DEFAULT_SETTINGS["armijo"],
-    max_backtracks: int = DEFAULT_SETTINGS["max_backtracks"],
+    hessian_drop_tol: float = DEFAULT_SETTINGS["hessian_drop_tol"],
+    armijo: float | None = None,
+    max_backtracks: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Solve every frame's separable QP (see the module docstring).
 
@@ -370,6 +638,11 @@ def solve_separable_qp(
         Equality rows A z = b.
     lam0 : (n_frames, n_eq), optional
         Starting multipliers (default: those of the problem without bounds).
+    tol, max_iter, regularization, hessian_drop_tol
+        See ``DEFAULT_SETTINGS``.
+    armijo, max_backtracks
+        Ignored (the backtracking line search they tuned is now an exact line search); kept so
+        that existing calls still work.
 
     Returns
     -------
@@ -387,8 +660,7 @@ def solve_separable_qp(
         tol=tol,
         max_iter=max_iter,
         regularization=regularization,
-        armijo=armijo,
-        max_backtracks=max_backtracks,
+        hessian_drop_tol=hessian_drop_tol,
     )
     return z, lam, conv, iters
 
@@ -405,10 +677,9 @@ def _solve_core(
     tol: float = DEFAULT_SETTINGS["tol"],
     max_iter: int = DEFAULT_SETTINGS["max_iter"],
     regularization: float = DEFAULT_SETTINGS["regularization"],
-    armijo: float = DEFAULT_SETTINGS["armijo"],
-    max_backtracks: int = DEFAULT_SETTINGS["max_backtracks"],
+    hessian_drop_tol: float = DEFAULT_SETTINGS["hessian_drop_tol"],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`solve_separable_qp`, also returning the step halvings per frame."""
+    """:func:`solve_separable_qp`, also returning the short steps (t* < 1) per frame."""
     nf, ne, nv = A.shape
     if not np.all(P > 0):
         raise SolverError("batched solver: every variable needs a positive quadratic cost (P > 0)")
@@ -416,11 +687,11 @@ def _solve_core(
     lam_out = np.empty((ne, nf))
     conv = np.zeros(nf, dtype=bool)
     iters = np.full(nf, max_iter, dtype=np.int64)
-    halvings = np.zeros(nf, dtype=np.int64)
+    short = np.zeros(nf, dtype=np.int64)
     if nf == 0:
-        return z_out.T, lam_out.T, conv, iters, halvings
+        return z_out.T, lam_out.T, conv, iters, short
 
-    st = _structure(np.any(A != 0, axis=0))
+    st = _structure(*_hessian_pattern(A, P, hessian_drop_tol))
     ops = _Ops(st)
     bt = np.ascontiguousarray(b.T[st.perm])
     n_nz, n_pairs = st.row.size, st.pair_a.size
@@ -454,7 +725,8 @@ def _solve_core(
 
     idx = np.arange(nf)
     z, free, r, u = ops.dual(B, lam)
-    every = slice(None)
+    fin_lb, fin_ub = np.isfinite(B.lb).any(axis=1), np.isfinite(B.ub).any(axis=1)
+    bnd = _sel(np.flatnonzero(fin_lb | fin_ub))
     for it in range(max_iter + 1):
         rn = np.abs(r).max(axis=0)
         done = rn <= B.tol
@@ -473,42 +745,38 @@ def _solve_core(
             rn = rn[keep]
         if it == max_iter:
             break
-        d = ops.solve(ops.hessian(B, free, u, r), r.copy(), B.eps)
+        d = ops.solve(ops.hessian(B, free, u, r, False), r.copy(), B.eps)
         slope = np.einsum("ef,ef->f", r, d)
         bad = ~(slope > 0)
-        bad |= ~np.isfinite(slope)
-        if bad.any():  # safeguard: steepest ascent
+        if bad.any():  # safeguard (NaN or no ascent from rounding): steepest ascent
             d[:, bad] = r[:, bad]
             slope[bad] = np.einsum("ef,ef->f", r[:, bad], r[:, bad])
+        w = ops.at_dir(B, d) * B.inv_p  # ∂u/∂t along λ + t d
+        # the Newton step where it halves the residual, else the exact line search
         lam_t = lam + d
-        z_t, fr_t, r_t, u_t = ops.dual(B, lam_t)
-        # accept the full step where it halves the residual, else where θ rises enough
-        todo = np.flatnonzero(np.abs(r_t).max(axis=0) > 0.5 * rn)
-        if todo.size:
-            th0 = ops.theta(B, todo, lam[:, todo], z[:, todo], r[:, todo])
-            th1 = ops.theta(B, todo, lam_t[:, todo], z_t[:, todo], r_t[:, todo])
-            fail = th1 - th0 < armijo * slope[todo]
-            todo, th0 = todo[fail], th0[fail]
-            t = 1.0
-            for _ in range(max_backtracks):
-                if todo.size == 0:
-                    break
-                t *= 0.5
-                halvings[idx[todo]] += 1
-                Bs = B.take(todo)
-                lt = lam[:, todo] + t * d[:, todo]
-                z2, fr2, r2, u2 = ops.dual(Bs, lt)
-                lam_t[:, todo], z_t[:, todo], fr_t[:, todo], r_t[:, todo] = lt, z2, fr2, r2
-                u_t[:, todo] = u2
-                ok2 = ops.theta(Bs, every, lt, z2, r2) - th0 >= armijo * t * slope[todo]
-                todo, th0 = todo[~ok2], th0[~ok2]
-        lam, z, free, r, u = lam_t, z_t, fr_t, r_t, u_t
+        u_t = u + w
+        z_t = np.minimum(np.maximum(u_t, B.lb), B.ub)
+        r_t = B.b - ops.a_z(B, z_t)
+        redo = np.flatnonzero(np.abs(r_t).max(axis=0) > 0.5 * rn)
+        if redo.size:
+            Bs = B.take(redo)
+            ws = w[:, redo]
+            t = ops.line_search(Bs, bnd, u[:, redo], ws, ws * ws / Bs.inv_p, slope[redo])
+            sh = t < 1.0
+            short[idx[redo[sh]]] += 1
+            lam_t[:, redo] = lam[:, redo] + t * d[:, redo]
+            us = u[:, redo] + t * ws
+            zs = np.minimum(np.maximum(us, Bs.lb), Bs.ub)
+            u_t[:, redo], z_t[:, redo] = us, zs
+            r_t[:, redo] = Bs.b - ops.a_z(Bs, zs)
+        lam, u, z, r = lam_t, u_t, z_t, r_t
+        free = z == u
     if idx.size:
         z_out[:, idx] = z
         lam_out[:, idx] = lam
     lam_a = np.empty((nf, ne))
     lam_a[:, st.perm] = lam_out.T
-    return np.ascontiguousarray(z_out.T), lam_a, conv, iters, halvings
+    return np.ascontiguousarray(z_out.T), lam_a, conv, iters, short
 
 
 class BatchedBackend:
@@ -537,7 +805,7 @@ def batched_solve_problem(
             f"batched solver handles separable QPs only (got a {fp.kind!r} problem: inequality "
             "rows, power terms or variables without quadratic cost)"
         )
-    z, lam, conv, iters, halvings = _solve_core(
+    z, lam, conv, iters, short = _solve_core(
         fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, lam0=lam0, **opts
     )
     status = np.where(conv, OPTIMAL, FAILED)
@@ -554,5 +822,5 @@ def batched_solve_problem(
         lam=lam,
         iterations=iters,
         settings=opts,
-        extras={"step_halvings": halvings},
+        extras={"short_steps": short},
     )
