@@ -32,13 +32,15 @@ SETTINGS: dict[str, dict[str, Any]] = {
         "polishing": True,
         "polish_refine_iter": 10,
     },
-    # interior point: defaults 1e-8. 1e-12 is below what it reaches on some frames (it then
-    # stops with "insufficient progress", found=False); 1e-10 still agrees to ≤ 1e-8.
+    # interior point: defaults 1e-8. Looser than 1e-12 misses 1e-6 in activations on the real
+    # gait2392 problem (1e-10: 1.9e-4; 1e-12: 4e-6, its reserves' controls reach ~100). On rare
+    # frames 1e-12 is out of reach and Clarabel stops "AlmostSolved" (its reduced tolerances met):
+    # accepted when the solution satisfies the equality rows (see _ALMOST_SOLVED).
     "clarabel": {
-        "tol_gap_abs": 1e-10,
-        "tol_gap_rel": 1e-10,
-        "tol_feas": 1e-10,
-        "tol_ktratio": 1e-8,
+        "tol_gap_abs": 1e-12,
+        "tol_gap_rel": 1e-12,
+        "tol_feas": 1e-12,
+        "tol_ktratio": 1e-10,
         "max_iter": 200,
     },
     # dual active set: exact up to its tolerances (default primal_tol 1e-6).
@@ -66,6 +68,9 @@ SETTINGS: dict[str, dict[str, Any]] = {
 }
 QPSOLVERS_BACKENDS = tuple(SETTINGS)
 _SPARSE = {"osqp", "clarabel", "highs", "piqp"}
+#: Backend statuses accepted as solved when the equality rows hold to _ALMOST_TOL·(1 + ‖b‖∞).
+_ALMOST_SOLVED = {"clarabel": "AlmostSolved"}
+_ALMOST_TOL = 1e-9
 _WARM_START = {"osqp", "proxqp"}  # the others ignore initvals (HiGHS warns)
 
 
@@ -98,6 +103,7 @@ def qpsolvers_solve_problem(
     reasons = [""] * nf
     sparse = solver in _SPARSE
     x0 = initvals if solver in _WARM_START else None
+    n_almost = 0
     for f in range(nf):
         P = np.diag(fp.P[f])
         A = fp.A[f]
@@ -119,9 +125,21 @@ def qpsolvers_solve_problem(
             reasons[f] = f"{solver}: {type(exc).__name__}: {exc}"
             z[f] = np.clip(0.0, fp.lb[f], fp.ub[f])
             continue
+        if (
+            not sol.found
+            and sol.x is not None
+            and solver in _ALMOST_SOLVED
+            and str(sol.extras.get("status", "")).endswith(_ALMOST_SOLVED[solver])
+            and np.all(np.isfinite(sol.x))
+            and np.max(np.abs(fp.A[f] @ sol.x - fp.b[f]), initial=0.0)
+            <= _ALMOST_TOL * (1.0 + np.max(np.abs(fp.b[f]), initial=0.0))
+        ):
+            sol.found = True
+            n_almost += 1
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
             status[f] = INFEASIBLE
-            reasons[f] = f"{solver}: no solution found (found={sol.found})"
+            st = sol.extras.get("status", "") if isinstance(sol.extras, dict) else ""
+            reasons[f] = f"{solver}: no solution found (found={sol.found}; status {st})"
             z[f] = np.clip(0.0, fp.lb[f], fp.ub[f])
             continue
         z[f] = sol.x
@@ -130,7 +148,12 @@ def qpsolvers_solve_problem(
         if solver in _WARM_START:
             x0 = sol.x
     return BackendResult(
-        z=z, status=status, reasons=reasons, lam=None, settings=opts, extras={"y": -lam}
+        z=z,
+        status=status,
+        reasons=reasons,
+        lam=None,
+        settings=opts,
+        extras={"y": -lam, "almost_solved_frames": n_almost},
     )
 
 
