@@ -258,3 +258,18 @@ formats = ["sto", "csv"]
     assert (out / "g10_contact_knee_r.csv").exists()
     ref = read_storage(d / "so_physiology_true_activation.sto")
     assert np.max(np.abs(r.solution.activations - ref.columns(r.solution.muscle_names))) <= 0.04
+
+
+@pytest.mark.parametrize("phys", ["true", "false"])
+def test_arm26_opensim_setup_through_run(phys):
+    """arm26 (Thelen2003Muscle, every muscle wraps) from OpenSim's own setup file: OpenSim's test
+    bar for Thelen2003Muscle is ±0.025 activation and ±4 N (measured 0.0044/0.0046, 2.2/2.5 N;
+    the setup reader uses OpenSim's moment-arm method, tangent points held fixed)."""
+    ref = shared_path(*REF, "arm26")
+    r = run(ref / f"setup_so_physiology_{phys}.xml", write=False)
+    s = r.solution
+    a = read_storage(ref / f"so_physiology_{phys}_activation.sto")
+    f = read_storage(ref / f"so_physiology_{phys}_force.sto")
+    assert s.all_optimal and r.time.size == a.time.size == 121
+    assert np.max(np.abs(s.activations - a.columns(s.muscle_names))) <= 0.025
+    assert np.max(np.abs(s.forces - f.columns(s.muscle_names))) <= 4.0
