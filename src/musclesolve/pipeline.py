@@ -142,25 +142,36 @@ def solve_moments_trial(setup: Setup) -> TrialResults:
 
 
 def _run_inverse_dynamics(s: Setup, output_dir: Any, write: bool) -> Any:
-    """An inverse-dynamics task: the generalized forces, written as OpenSim's .sto."""
-    from musclesolve.inverse_dynamics import inverse_dynamics, write_generalized_forces
+    """An inverse-dynamics task: the generalized forces, written as OpenSim's .sto.
+
+    An OpenSim InverseDynamicsTool setup runs through
+    :func:`musclesolve.inverse_dynamics.run_id_setup` (which knows all of the tool's options);
+    a musclesolve setup through :func:`musclesolve.inverse_dynamics.inverse_dynamics`.
+    """
+    from musclesolve.inverse_dynamics import (
+        inverse_dynamics,
+        run_id_setup,
+        write_generalized_forces,
+    )
     from musclesolve.model_pipeline import _read_model
 
-    model = _read_model(s.model)
-    result = inverse_dynamics(
-        model,
-        s.coordinates,
-        s.external_loads,
-        lowpass_cutoff=-1.0 if s.lowpass_hz is None else s.lowpass_hz,
-        time_range=s.time_range,
-        method=s.processing_method,
-    )
-    if write:
-        folder = Path(output_dir) if output_dir is not None else s.output_folder
-        if folder is None:
-            raise InputError("no output folder: give output_dir or [output] folder")
-        folder.mkdir(parents=True, exist_ok=True)
-        out = folder / f"{s.name}_InverseDynamics.sto"
+    folder = Path(output_dir) if output_dir is not None else s.output_folder
+    if write and folder is None:
+        raise InputError("no output folder: give output_dir or [output] folder")
+    out = None if folder is None else folder / f"{s.name}_InverseDynamics.sto"
+    if s.source is not None and s.source.suffix.lower() == ".xml":
+        result = run_id_setup(s.source, write=False)
+    else:
+        result = inverse_dynamics(
+            _read_model(s.model),
+            s.coordinates,
+            s.external_loads,
+            lowpass_cutoff=-1.0 if s.lowpass_hz is None else s.lowpass_hz,
+            time_range=s.time_range,
+            method=s.processing_method,
+        )
+    if write and out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
         write_generalized_forces(out, result)
         log.info("wrote %s", out)
     return result
