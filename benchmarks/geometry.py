@@ -8,14 +8,13 @@ run when the ``opensim`` package is importable, else beside the figures recorded
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
-
-from musclesolve.io.osim import read_osim
-from musclesolve.model import PathGeometry
 
 REF = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "opensim-4.6"
 RECORDED_MS = {"g10": 10.0, "g2392": 311.0}  # OpenSim 4.6 computeMomentArm, ../shared/DESIGN.md
@@ -31,13 +30,22 @@ def _best(fn, repeat: int = 7) -> float:
     return min(times)
 
 
-def _opensim_ms_per_frame(case: str, q: np.ndarray, names: list[str], n_frames: int = 5) -> float:
+def _opensim_worker(case: str) -> None:
+    """Child process (OpenSim only — its wheel bundles its own CasADi, which clashes with
+    musclesolve's in one process): ms per frame of getLength + computeMomentArm over every
+    muscle × coordinate, printed as JSON."""
+    import json
+
     import opensim as osim  # type: ignore[import-not-found]
 
+    osim.Logger.setLevelString("error")
     model = osim.Model(str(REF / case / "model.osim"))
     s = model.initSystem()
     muscles = model.getMuscles()
     coords = model.getCoordinateSet()
+    names = [coords.get(i).getName() for i in range(coords.getSize())]
+    q = pd.read_csv(REF / case / "state_q.csv")[names].to_numpy()
+    n_frames = 5
     t0 = time.perf_counter()
     for f in range(n_frames):
         for i, n in enumerate(names):
@@ -48,16 +56,36 @@ def _opensim_ms_per_frame(case: str, q: np.ndarray, names: list[str], n_frames: 
             m.getLength(s)
             for i in range(coords.getSize()):
                 m.computeMomentArm(s, coords.get(i))
-    return (time.perf_counter() - t0) / n_frames * 1e3
+    print(json.dumps({"ms_per_frame": (time.perf_counter() - t0) / n_frames * 1e3}))
+
+
+def _opensim_python() -> str | None:
+    """A Python that imports ``opensim``: this one, or ``$MUSCLESOLVE_OPENSIM_PYTHON``."""
+    for py in (sys.executable, os.environ.get("MUSCLESOLVE_OPENSIM_PYTHON")):
+        if py and Path(py).exists():
+            r = subprocess.run([py, "-c", "import opensim"], capture_output=True, check=False)
+            if r.returncode == 0:
+                return py
+    return None
+
+
+def _opensim_ms_per_frame(py: str, case: str) -> float:
+    import json
+
+    r = subprocess.run(
+        [py, str(Path(__file__).resolve()), "--opensim-worker", case],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return float(json.loads(r.stdout.strip().splitlines()[-1])["ms_per_frame"])
 
 
 def main() -> None:
-    try:
-        import opensim  # type: ignore[import-not-found]  # noqa: F401
+    from musclesolve.io.osim import read_osim
+    from musclesolve.model import PathGeometry
 
-        have_osim = True
-    except ImportError:
-        have_osim = False
+    osim_py = _opensim_python()
     print(
         f"{'trial':8} {'frames':>6} {'muscles':>7} {'coords':>6} {'build s':>8} "
         f"{'ours µs/frame':>14} {'OpenSim ms/frame':>18} {'ratio':>9}"
@@ -68,8 +96,8 @@ def main() -> None:
         q = pd.read_csv(REF / case / "state_q.csv")[names].to_numpy()
         u = pd.read_csv(REF / case / "state_u.csv")[names].to_numpy()
         ref_ms: float | None
-        if have_osim:
-            ref_ms = _opensim_ms_per_frame(case, q, names)
+        if osim_py is not None:
+            ref_ms = _opensim_ms_per_frame(osim_py, case)
             label = "(measured)"
         elif case in RECORDED_MS:
             ref_ms = RECORDED_MS[case]
@@ -104,4 +132,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) == 3 and sys.argv[1] == "--opensim-worker":
+        _opensim_worker(sys.argv[2])
+    else:
+        main()

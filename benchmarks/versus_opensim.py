@@ -20,7 +20,7 @@ optimisation step is geometry + strength + actuator matrix + solve.
 OpenSim's pip wheel bundles its own CasADi library (for Moco), which cannot be loaded into the
 same process as the ``casadi`` package; so the OpenSim part runs in a child process of this run
 (``--opensim-python``, default: this interpreter if it can import opensim, else
-``/work/venv-bench/bin/python``), on the same machine and the same files, and writes its
+``$MUSCLESOLVE_OPENSIM_PYTHON``), on the same machine and the same files, and writes its
 results to a temporary folder. Without a Python that imports ``opensim`` the figures recorded
 in ../shared/DESIGN.md are printed instead, labelled "recorded".
 Run: ``python benchmarks/versus_opensim.py``. Results: benchmarks/results/versus_opensim.{csv,md}.
@@ -119,7 +119,9 @@ def _opensim_python(explicit: str | None) -> str | None:
     import subprocess
     import sys
 
-    cands = [explicit] if explicit else [sys.executable, "/work/venv-bench/bin/python"]
+    cands = (
+        [explicit] if explicit else [sys.executable, os.environ.get("MUSCLESOLVE_OPENSIM_PYTHON")]
+    )
     for py in cands:
         if py and Path(py).exists():
             r = subprocess.run([py, "-c", "import opensim"], capture_output=True, check=False)
