@@ -32,6 +32,7 @@ from musclesolve.io.external_loads import (
     sample_external_loads,
 )
 from musclesolve.io.storage import Storage, read_storage, write_storage
+from musclesolve.io.xmlsetup import child_text, setup_file_path
 from musclesolve.model.dynamics import (
     BodyLoad,
     InverseDynamics,
@@ -152,8 +153,7 @@ def read_id_setup(path: str | os.PathLike[str]) -> InverseDynamicsSetup:
         raise InputError(f"{p}: no <InverseDynamicsTool> element")
 
     def text(tag: str) -> str:
-        c = el.find(tag)
-        return (c.text or "").strip() if c is not None else ""
+        return child_text(el, tag)
 
     base = p.parent
     model = text("model_file")
@@ -177,9 +177,9 @@ def read_id_setup(path: str | os.PathLike[str]) -> InverseDynamicsSetup:
     deg = text("coordinates_in_degrees").lower()
     return InverseDynamicsSetup(
         path=p,
-        model_file=base / model,
-        coordinates_file=base / coords,
-        external_loads_file=(base / ext) if ext and ext.lower() != "unassigned" else None,
+        model_file=setup_file_path(base, model) or base / model,
+        coordinates_file=setup_file_path(base, coords) or base / coords,
+        external_loads_file=setup_file_path(base, ext),
         lowpass_cutoff=cutoff,
         time_range=(tr[0], tr[1]) if tr else None,
         forces_to_exclude=tuple(text("forces_to_exclude").split()),

@@ -27,6 +27,7 @@ import numpy.typing as npt
 
 from musclesolve.errors import InputError
 from musclesolve.io.storage import Storage, read_storage
+from musclesolve.io.xmlsetup import child_text, parse_bool
 from musclesolve.signal.gcvspline import gcvspl
 
 __all__ = [
@@ -123,20 +124,6 @@ class SampledExternalForce:
     torque: FloatArray | None
 
 
-def _text(el: ET.Element, tag: str, default: str = "") -> str:
-    child = el.find(tag)
-    if child is None or child.text is None:
-        return default
-    return child.text.strip()
-
-
-def _bool_text(value: str, default: bool) -> bool:
-    v = value.strip().lower()
-    if not v:
-        return default
-    return v in ("true", "1", "yes")
-
-
 def read_external_loads(
     path: str | os.PathLike[str], *, datafile: str | os.PathLike[str] | None = None
 ) -> ExternalLoads:
@@ -167,21 +154,21 @@ def read_external_loads(
     forces = []
     for f in el.iter("ExternalForce"):
         name = f.get("name", "")
-        body = _text(f, "applied_to_body")
+        body = child_text(f, "applied_to_body")
         if not body:
             raise InputError(f"{p}: ExternalForce {name!r} has no <applied_to_body>")
-        applies = _bool_text(_text(f, "appliesForce"), True)
-        if _bool_text(_text(f, "isDisabled"), False):
+        applies = parse_bool(child_text(f, "appliesForce"), True)
+        if parse_bool(child_text(f, "isDisabled"), False):
             applies = False
         spec = ExternalForceSpec(
             name=name,
             applied_to_body=body,
-            force_expressed_in_body=_text(f, "force_expressed_in_body") or "ground",
-            point_expressed_in_body=_text(f, "point_expressed_in_body") or "ground",
-            force_identifier=_text(f, "force_identifier"),
-            point_identifier=_text(f, "point_identifier"),
-            torque_identifier=_text(f, "torque_identifier"),
-            data_source_name=_text(f, "data_source_name"),
+            force_expressed_in_body=child_text(f, "force_expressed_in_body") or "ground",
+            point_expressed_in_body=child_text(f, "point_expressed_in_body") or "ground",
+            force_identifier=child_text(f, "force_identifier"),
+            point_identifier=child_text(f, "point_identifier"),
+            torque_identifier=child_text(f, "torque_identifier"),
+            data_source_name=child_text(f, "data_source_name"),
             applies=applies,
         )
         if not spec.force_identifier and not spec.torque_identifier:
@@ -189,7 +176,7 @@ def read_external_loads(
         if spec.point_identifier and not spec.force_identifier:
             raise InputError(f"{p}: ExternalForce {name!r} has a point but no force identifier")
         forces.append(spec)
-    df_text = str(datafile) if datafile is not None else _text(el, "datafile")
+    df_text = str(datafile) if datafile is not None else child_text(el, "datafile")
     dpath: Path | None = None
     data: Storage | None = None
     if df_text and df_text.lower() != "unassigned":

@@ -16,6 +16,7 @@ from typing import Any
 
 from musclesolve.errors import InputError
 from musclesolve.io.storage import write_storage
+from musclesolve.io.xmlsetup import child_text, setup_file_path
 
 __all__ = [
     "STO_NAME",
@@ -104,17 +105,10 @@ def read_joint_reaction_setup(path: str | os.PathLike[str]) -> JointReactionSetu
     base = p.parent
 
     def text(el: ET.Element, tag: str) -> str:
-        c = el.find(tag)
-        return (c.text or "").strip() if c is not None else ""
+        return child_text(el, tag)
 
     def resolve(name: str) -> Path | None:
-        if not name or name.lower() == "unassigned":
-            return None
-        rel = Path(name.replace("\\", "/"))
-        cand = base / rel
-        if not cand.exists() and (base / rel.name).exists():
-            return base / rel.name
-        return cand
+        return setup_file_path(base, name)
 
     model = text(tool, "model_file")
     if not model:

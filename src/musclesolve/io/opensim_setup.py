@@ -21,6 +21,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from musclesolve.errors import InputError
+from musclesolve.io.xmlsetup import child_text, parse_bool, setup_file_path
 from musclesolve.setup import Setup
 
 __all__ = ["read_opensim_setup"]
@@ -28,17 +29,8 @@ __all__ = ["read_opensim_setup"]
 _TOOLS = ("AnalyzeTool", "InverseDynamicsTool")
 
 
-def _text(el: ET.Element | None, tag: str, default: str = "") -> str:
-    if el is None:
-        return default
-    child = el.find(tag)
-    if child is None or child.text is None:
-        return default
-    return child.text.strip()
-
-
 def _float(el: ET.Element | None, tag: str, default: float, where: str) -> float:
-    s = _text(el, tag, "")
+    s = child_text(el, tag, "")
     if s == "":
         return default
     try:
@@ -48,18 +40,7 @@ def _float(el: ET.Element | None, tag: str, default: float, where: str) -> float
 
 
 def _bool(el: ET.Element | None, tag: str, default: bool) -> bool:
-    s = _text(el, tag, "").lower()
-    if s == "":
-        return default
-    return s in ("true", "1", "yes")
-
-
-def _file(base: Path, value: str) -> Path | None:
-    v = value.strip()
-    if not v or v.lower() == "unassigned":
-        return None
-    p = Path(v)
-    return p if p.is_absolute() else (base / p).resolve()
+    return parse_bool(child_text(el, tag, ""), default)
 
 
 def read_opensim_setup(path: str | os.PathLike[str]) -> Setup:
@@ -86,12 +67,12 @@ def read_opensim_setup(path: str | os.PathLike[str]) -> Setup:
     base = p.parent
     where = str(p)
     name = tool.get("name") or p.stem
-    model = _file(base, _text(tool, "model_file"))
+    model = setup_file_path(base, child_text(tool, "model_file"))
     if model is None:
         raise InputError(f"{where}: <model_file> is empty")
-    coords = _file(base, _text(tool, "coordinates_file"))
+    coords = setup_file_path(base, child_text(tool, "coordinates_file"))
     if coords is None:
-        states = _text(tool, "states_file")
+        states = child_text(tool, "states_file")
         raise InputError(
             f"{where}: <coordinates_file> is empty"
             + (
@@ -100,9 +81,9 @@ def read_opensim_setup(path: str | os.PathLike[str]) -> Setup:
                 else ""
             )
         )
-    loads = _file(base, _text(tool, "external_loads_file"))
+    loads = setup_file_path(base, child_text(tool, "external_loads_file"))
     cutoff = _float(tool, "lowpass_cutoff_frequency_for_coordinates", -1.0, where)
-    results = _file(base, _text(tool, "results_directory", ".")) or base
+    results = setup_file_path(base, child_text(tool, "results_directory", ".")) or base
     common = dict(
         name=name,
         source=p,
@@ -115,7 +96,7 @@ def read_opensim_setup(path: str | os.PathLike[str]) -> Setup:
         output_folder=results,
     )
     if tool.tag == "InverseDynamicsTool":
-        tr = _text(tool, "time_range").split()
+        tr = child_text(tool, "time_range").split()
         time_range = (float(tr[0]), float(tr[1])) if len(tr) == 2 else None
         return Setup(task="inverse_dynamics", time_range=time_range, **common)  # type: ignore[arg-type]
 
@@ -138,7 +119,11 @@ def read_opensim_setup(path: str | os.PathLike[str]) -> Setup:
             f"{where}: replace_force_set=true (the model's muscles replaced by the force set) "
             "is not supported; set it to false"
         )
-    force_files = [f for f in (_file(base, s) for s in _text(tool, "force_set_files").split()) if f]
+    force_files = [
+        f
+        for f in (setup_file_path(base, s) for s in child_text(tool, "force_set_files").split())
+        if f
+    ]
     if len(force_files) > 1:
         raise InputError(f"{where}: more than one force set file is not supported: {force_files}")
     ana = so if so is not None else jr
