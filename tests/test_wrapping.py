@@ -633,3 +633,121 @@ def test_torus_on_a_multi_object_path():
     expected = _meridian_length(0.045, -0.04, 0.1) + _meridian_length(0.045, -0.1, 0.04)
     # 1e-15 m: closed forms, round-off only
     assert abs(res.length[0] - expected) < 1e-15
+
+
+# ---------------------------------------------------------------------------------------------
+# The per-frame iterations run for all frames at once (lanes): each lane must compute exactly
+# what the one-frame code (kept in the module as the reference: _ellipsoid_one with the scalar
+# _calc_tangent_point, _spiral_adjust) computes, values and forward-mode derivatives.
+# ---------------------------------------------------------------------------------------------
+
+
+def _jet_points(rng, n, k, scale, offset):
+    v = rng.normal(scale=scale, size=(n, 3)) + offset
+    return W._Jet(v, rng.normal(size=(n, 3, k)))
+
+
+def _random_directions(rng, n):
+    d = rng.normal(size=(n, 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize(
+    ("quadrant", "method"),
+    [("all", "hybrid"), ("+y", "hybrid"), ("-x", "midpoint"), ("all", "axial")],
+)
+def test_ellipsoid_all_frames_match_the_one_frame_method(quadrant, method):
+    ell = W.WrapEllipsoid(name="e", body="b", dimensions=(0.03, 0.02, 0.025), quadrant=quadrant)
+    rng = np.random.default_rng(12)
+    n, k = 40, 2
+    # segments through the ellipsoid in random directions (so the hybrid method blends the
+    # Frans plane with the fan, or uses either alone), some missing it
+    d = _random_directions(rng, n) * 0.05
+    p = _jet_points(rng, n, k, 0.02, d)
+    s = _jet_points(rng, n, k, 0.02, -d)
+    res = W.ellipsoid_wrap(ell, p, s, method=method)
+    assert n // 2 < int(np.sum(res.active)) < n
+    for f in range(n):
+        st, r1, r2, surf = W._ellipsoid_one(ell, method, p[f], s[f])
+        assert res.status[f] == st
+        if st < W.WRAPPED:
+            continue
+        # 1e-12 m / 1e-12 (dL/dx): the same operations lane by lane; only the summation order of
+        # 3- and 4-term dot products may differ (round-off, ~1e-17 m measured)
+        assert np.abs(res.r1[f] - W._val(r1)).max() < 1e-12
+        assert np.abs(res.r2[f] - W._val(r2)).max() < 1e-12
+        assert abs(res.surface_length[f] - W._val(surf)) < 1e-12
+        assert res.length_gradient is not None
+        length_one = W._norm(p[f] - r1) + surf + W._norm(r2 - s[f])  # the length _finish assembles
+        assert abs(res.length[f] - length_one.v) < 1e-12
+        assert np.abs(res.length_gradient[f] - length_one.d).max() < 1e-12
+
+
+def test_cylinder_axial_iteration_all_frames_match_one_frame():
+    """Multi-object cylinders (OpenSim's axial tangency iteration), lanes vs one frame."""
+    cyl = W.WrapCylinder(name="c", body="b", radius=0.01, length=0.2, quadrant="+x")
+    rng = np.random.default_rng(5)
+    n, k = 40, 3
+    p = _jet_points(rng, n, k, 0.01, np.array([0.01, 0.04, 0.02]))
+    s = _jet_points(rng, n, k, 0.01, np.array([0.01, -0.04, -0.02]))
+    o = W._jet_ops()
+    with np.errstate(all="ignore"):
+        status, r1, r2, long_wrap, _ = W._cylinder_core(
+            o, (p[:, 0], p[:, 1], p[:, 2]), (s[:, 0], s[:, 1], s[:, 2]), 0.01, 0.2, 0, 1
+        )
+    r1a, r2a = W._stack(r1, axis=-1), W._stack(r2, axis=-1)
+    lw = np.broadcast_to(np.asarray(long_wrap, dtype=bool), (n,))
+    ks = np.flatnonzero(np.asarray(status) >= W.WRAPPED)
+    assert len(ks) > 10
+    b1, b2, blen = W._spiral_adjust_batch(p[ks], s[ks], r1a[ks], r2a[ks], 0.01, lw[ks])
+    n_adjusted = 0
+    for i, f in enumerate(ks):
+        o1, o2, olen = W._spiral_adjust(p[f], s[f], r1a[f].copy(), r2a[f].copy(), 0.01, lw[f])
+        n_adjusted += int(np.abs(o1.v - r1a[f].v).max() > 0)
+        # 1e-12 m (and per unit of the seeds): same operations lane by lane, round-off only
+        for got, ref in ((b1[i], o1), (b2[i], o2), (blen[i], olen)):
+            assert np.abs(got.v - ref.v).max() < 1e-12
+            assert np.abs(got.d - ref.d).max() < 1e-12
+    assert n_adjusted > 5  # the iteration really moves the tangent points in this set
+    full = W.cylinder_wrap(cyl, p, s, single_wrap=False)
+    assert full.length_gradient is not None and np.all(np.isfinite(full.length_gradient))
+
+
+def test_ellipsoid_special_case_frames_use_the_one_frame_code(monkeypatch):
+    """Frames whose closest-point problems hit findClosestPoint's special cases (a coordinate
+    within round-off of 0: here P and S in the plane z = 0) go through the one-frame code;
+    mixed with ordinary frames, every frame still gets the one-frame result; and the batched
+    planes give the one-frame code's results."""
+    ell = W.WrapEllipsoid(name="e", body="b", dimensions=(0.03, 0.02, 0.025))
+    rng = np.random.default_rng(3)
+    n, k = 12, 2
+    d = _random_directions(rng, n) * 0.05
+    p = _jet_points(rng, n, k, 0.01, d)
+    s = _jet_points(rng, n, k, 0.01, -d)
+    p.v[::2, 2] = 0.0
+    s.v[::2, 2] = 0.0
+    one_frame = W._ellipsoid_plane_g
+    calls: list[int] = []
+
+    def counted(*args):
+        calls.append(1)
+        return one_frame(*args)
+
+    monkeypatch.setattr(W, "_ellipsoid_plane_g", counted)
+    res = W.ellipsoid_wrap(ell, p, s)
+    n_redone = len(calls)
+    monkeypatch.setattr(W, "_BATCH_PLANES", False)
+    alone = W.ellipsoid_wrap(ell, p, s)
+    assert res.length_gradient is not None and alone.length_gradient is not None
+    assert int(np.sum(res.active[::2])) >= 3 and int(np.sum(res.active[1::2])) >= 3
+    assert 3 <= n_redone <= n // 2  # the special-case frames (only) took the one-frame code
+    for f in range(n):
+        st, r1, r2, surf = W._ellipsoid_one(ell, "hybrid", p[f], s[f])
+        assert res.status[f] == st == alone.status[f]
+        if st < W.WRAPPED:
+            continue
+        length_one = W._norm(p[f] - r1) + surf + W._norm(r2 - s[f])
+        # 1e-12 m, 1e-12 (dL/dx): round-off only, as above
+        assert abs(res.length[f] - length_one.v) < 1e-12
+        assert np.abs(res.length_gradient[f] - length_one.d).max() < 1e-12
+        assert abs(alone.length[f] - length_one.v) < 1e-12

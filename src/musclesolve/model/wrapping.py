@@ -12,7 +12,8 @@ and its muscle-tendon lengths are what this module reproduces:
   frames, or CasADi ``SX`` scalars with ``if_else``): see :func:`cylinder_wrap` and
   :func:`cylinder_wrap_casadi`. With several wrap objects OpenSim also iterates the tangent points
   axially until the straight parts are tangent to the helix within 0.1 degree
-  (``_make_spiral_path`` / ``_adjust_tangent_point``); that iteration is reproduced per frame.
+  (``_make_spiral_path`` / ``_adjust_tangent_point``); that iteration is reproduced for every
+  frame, all frames iterating at once, each with its own iteration count and stopping test.
 * :class:`WrapSphere` (``WrapSphere::wrapLine``): exact tangent points in the plane through the two
   points and the centre, great-circle arc, closed form (numpy and CasADi).
 * :class:`WrapEllipsoid` (``WrapEllipsoid::wrapLine``): wraps only when the straight line crosses
@@ -21,7 +22,9 @@ and its muscle-tendon lengths are what this module reproduces:
   iteration), the tangent points by OpenSim's damped Gauss-Newton iteration
   (``calcTangentPoint``: ``ssq < 1e-8``, step ``/16`` and doubling line search), and the surface
   length is the length of a polyline of ``int(chord / 1 mm)`` segments on the plane section. All
-  of that is reproduced step by step (numpy, per frame), so lengths agree with OpenSim to
+  of that is reproduced step by step (numpy; the wrapping plane frame by frame, its
+  closest-point requests, the tangent-point iterations and the polylines batched over
+  frames, each frame computing what it would alone), so lengths agree with OpenSim to
   round-off, not only to the accuracy of the method.
 * :class:`WrapTorus` (``WrapTorus::wrapLine``): the point of the ring (centre circle, radius
   ``outer_radius``) "closest" to the line -- OpenSim finds a root of its residual with MINPACK
@@ -55,7 +58,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -437,6 +440,8 @@ class _Jet:
             self.d[ix] = 0.0
 
     def _grad_of(self, shape: tuple[int, ...]) -> FloatArray:
+        if shape == self.v.shape:
+            return self.d
         return np.broadcast_to(self.d, shape + self.d.shape[-1:])
 
     # arithmetic ---------------------------------------------------------------------------
@@ -467,6 +472,8 @@ class _Jet:
     def __mul__(self, o: Any) -> _Jet:
         if isinstance(o, _Jet):
             return _Jet(self.v * o.v, self.d * o.v[..., None] + self.v[..., None] * o.d)
+        if isinstance(o, float):
+            return _Jet(self.v * o, self.d * o)
         c = np.asarray(o, dtype=np.float64)
         return _Jet(self.v * c, self.d * c[..., None])
 
@@ -475,6 +482,8 @@ class _Jet:
     def __truediv__(self, o: Any) -> _Jet:
         if isinstance(o, _Jet):
             return self * o.reciprocal()
+        if isinstance(o, float):
+            return _Jet(self.v / o, self.d / o)
         c = np.asarray(o, dtype=np.float64)
         return _Jet(self.v / c, self.d / c[..., None])
 
@@ -646,9 +655,11 @@ def _stack(xs: Sequence[Any], axis: int = 0) -> Any:
     k = _width(*xs)
     shape = np.broadcast_shapes(*(np.shape(_val(x)) for x in xs))
     ax = axis % (len(shape) + 1)
-    vs = [np.broadcast_to(_val(x), shape) for x in xs]
+    vs = [_val(x) if np.shape(_val(x)) == shape else np.broadcast_to(_val(x), shape) for x in xs]
     ds = [
-        np.broadcast_to(x.d, (*shape, k)) if isinstance(x, _Jet) else np.zeros((*shape, k))
+        (x.d if x.v.shape == shape else np.broadcast_to(x.d, (*shape, k)))
+        if isinstance(x, _Jet)
+        else np.zeros((*shape, k))
         for x in xs
     ]
     return _Jet(np.stack(vs, axis=ax), np.stack(ds, axis=ax))
@@ -1015,7 +1026,8 @@ def cylinder_wrap(cyl: WrapCylinder, p: Any, s: Any, *, single_wrap: bool = True
     single_wrap : bool
         True when the path has only this wrap object (OpenSim then uses the closed-form helix
         through the tangent points); False reproduces the axial tangency iteration OpenSim runs
-        when a path has several wrap objects (per frame).
+        when a path has several wrap objects (all wrapped frames at once, each iterating as
+        it would alone).
 
     Returns
     -------
@@ -1040,9 +1052,11 @@ def cylinder_wrap(cyl: WrapCylinder, p: Any, s: Any, *, single_wrap: bool = True
         long_wrap = np.broadcast_to(np.asarray(long_wrap, dtype=bool), status.shape)
         if not isinstance(surf, _Jet):
             surf = np.array(np.broadcast_to(surf, status.shape))
-        for k in np.flatnonzero(status >= WRAPPED):
-            r1a[k], r2a[k], surf[k] = _spiral_adjust(
-                pa[k], sa[k], r1a[k].copy(), r2a[k].copy(), cyl.radius, bool(long_wrap[k])
+        ks = np.flatnonzero(status >= WRAPPED)
+        if ks.size:
+            # every wrapped frame iterates as _spiral_adjust would alone, all at once
+            r1a[ks], r2a[ks], surf[ks] = _spiral_adjust_batch(
+                pa[ks], sa[ks], r1a[ks], r2a[ks], cyl.radius, long_wrap[ks]
             )
     return _finish(status, r1a, r2a, surf, pa, sa)
 
@@ -1113,6 +1127,9 @@ def _spiral_adjust(
 ) -> tuple[Any, Any, Any]:
     """``_make_spiral_path`` with tangent adjustment (multi-object paths), one frame.
 
+    The one-frame statement of the method; :func:`cylinder_wrap` runs
+    :func:`_spiral_adjust_batch`, which the tests check against this.
+
     ``p``, ``s``, ``r1``, ``r2`` are (3,) arrays or jets; r1 and r2 are adjusted in place.
     """
     dn = np.array([0.0, 0.0, 1.0])
@@ -1162,6 +1179,97 @@ def _adjust_tangent_point(pt1: Any, dn: FloatArray, r1: Any, w1: Any, threshold:
         return False
     r1 += 1.5 * (inter - r1)
     return True
+
+
+def _normalize_or_zero_rows(v: FloatArray) -> FloatArray:
+    """:func:`_normalize_or_zero3` per row (values)."""
+    n = np.linalg.norm(v, axis=-1)
+    ok = n >= _DBL_EPS
+    return np.where(ok[:, None], v / np.where(ok, n, 1.0)[:, None], v * 0.0)
+
+
+def _adjust_tangent_points(pt1: Any, r1: Any, w1: Any, threshold: float) -> tuple[Any, Any]:
+    """:func:`_adjust_tangent_point` for rows of lanes (axis ``dn = z``).
+
+    Returns ``(adjusted, r1)``: which lanes slid their tangent point and the new points.
+    """
+    pr = _normalize_or_zero_rows(_val(r1) - _val(pt1))
+    rw = _normalize_or_zero_rows(_val(w1) - _val(r1))
+    alpha = np.arccos(np.clip(pr[:, 2], -1.0, 1.0))
+    omega = np.arccos(np.clip(rw[:, 2], -1.0, 1.0))
+    adj = ~(np.abs(alpha - omega) <= threshold)
+    dn = np.array([0.0, 0.0, 1.0])
+    # GetClosestPointOnLineToPoint(pt, r1, dn) (|dn| = 1)
+    p1a = r1 + _sum((pt1 - r1) * dn, axis=-1)[:, None] * dn
+    w1a = r1 + _sum((w1 - r1) * dn, axis=-1)[:, None] * dn
+    # IntersectLines(pt1, w1, p1a, w1a): the point on the second line
+    vec1 = w1 - pt1
+    vec1 = vec1 / _norm(vec1, axis=-1)[:, None]
+    vec2 = w1a - p1a
+    n2 = _norm(vec2, axis=-1)
+    adj &= ~(_val(n2) == 0.0)
+    vec2 = vec2 / n2[:, None]
+    cp = _cross(vec1, vec2)
+    denom = _sum(cp * cp, axis=-1)
+    adj &= ~(np.abs(_val(denom)) <= _ROUNDOFF_ERROR)
+    t = _sum((p1a - pt1) * _cross(vec1, cp), axis=-1) / denom
+    inter = p1a + t[:, None] * vec2
+    return adj, _where(adj[:, None], r1 + 1.5 * (inter - r1), r1)
+
+
+def _spiral_adjust_batch(
+    p: Any, s: Any, r1: Any, r2: Any, radius: float, long_wrap: NDArray[np.bool_]
+) -> tuple[Any, Any, Any]:
+    """:func:`_spiral_adjust` for rows of lanes ((n, 3) points, values or jets), each lane
+    iterating exactly as it would alone (its own iteration count and stopping test)."""
+    n = len(long_wrap)
+    dn = np.array([0.0, 0.0, 1.0])
+    sense = np.where(long_wrap, -1.0, 1.0)
+    threshold = 0.1 * math.pi / 180.0  # TANGENCY_THRESHOLD
+    r1, r2 = _copy(r1), _copy(r2)
+    length = _zeros_like_jet((n,), r1)
+    running = np.ones(n, dtype=bool)
+
+    def rotate(v: Any, angle: Any) -> Any:  # _rotate_about(v, dn, angle), rows
+        c, sn = _cos(angle), _sin(angle)
+        return (
+            v * c[:, None]
+            + _cross(dn, v) * sn[:, None]
+            + dn * _sum(dn * v, axis=-1)[:, None] * (1.0 - c)[:, None]
+        )
+
+    with np.errstate(all="ignore"):
+        for iterations in range(101):  # MAX_ITERATIONS = 100 adjustments
+            idx = np.flatnonzero(running)
+            if idx.size == 0:
+                break
+            r1i, r2i = r1[idx], r2[idx]
+            axial_dist = r2i[:, 2] - r1i[:, 2]
+            theta = _atan2(
+                r1i[:, 0] * r2i[:, 1] - r1i[:, 1] * r2i[:, 0],
+                r1i[:, 0] * r2i[:, 0] + r1i[:, 1] * r2i[:, 1],
+            )
+            theta = _where(long_wrap[idx], 2.0 * math.pi - theta, theta)
+            li = _sqrt((radius * theta) ** 2 + axial_dist**2)
+            length[idx] = li
+            n_seg = np.maximum((_val(li) / 0.002).astype(np.int64), 1)
+            go = ~((n_seg < 2) | (iterations >= 100))
+            running[idx[~go]] = False
+            if not np.any(go):
+                break
+            g = np.flatnonzero(go)
+            ig = idx[g]
+            t = 1.0 / n_seg[g]
+            th, ax, sg = theta[g], axial_dist[g], sense[ig]
+            r1g, r2g = r1i[g], r2i[g]
+            w1 = rotate(r1g, (sg * t) * th) + dn * (t * ax)[:, None]
+            adj1, r1g = _adjust_tangent_points(p[ig], r1g, w1, threshold)
+            w2 = rotate(r1g, (sg * (1.0 - t)) * th) + dn * ((1.0 - t) * ax)[:, None]
+            adj2, r2g = _adjust_tangent_points(s[ig], r2g, w2, threshold)
+            r1[ig] = r1g
+            r2[ig] = r2g
+            running[ig[~(adj1 | adj2)]] = False
+    return r1, r2, length
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1307,6 +1415,9 @@ _ELLIPSOID_TINY = 1e-8
 #: function theorem at its result (2x faster; off by up to ~1e-6 in dL/dx because OpenSim stops
 #: the iteration at a squared residual of 1e-8).
 _UNROLL_TANGENT_ITERATION = True
+#: Find the wrapping planes of all frames at once (:func:`_ellipsoid_planes`); False runs the
+#: one-frame code (:func:`_ellipsoid_plane_g`) for every frame (same results; for the tests).
+_BATCH_PLANES = True
 
 
 def _closest_point_to_ellipse(a: float, b: float, u: Any, v: Any) -> tuple[Any, Any]:
@@ -1420,8 +1531,27 @@ def _closest_point_general_t(
     return out, done, t
 
 
-def _find_closest_point(a: FloatArray, dims: FloatArray, uvw: Any, special_axis: int = -1) -> Any:
-    """``WrapEllipsoid::findClosestPoint`` for one point (normalised units)."""
+# The ellipsoid's per-frame method is written as generators that ``yield`` the points whose
+# general-case closest point (:func:`_closest_point_general`, a Newton iteration per row) they
+# need and receive ``(points, converged)``: :func:`_drive` serves one frame, and
+# :func:`ellipsoid_wrap` runs all frames in lock step, serving their requests in one batch.
+_ClosestGen = Generator[Any, tuple[Any, NDArray[np.bool_]], Any]
+
+
+def _drive(a: FloatArray, gen: _ClosestGen) -> Any:
+    """Run a closest-point generator alone; return its value."""
+    try:
+        req = next(gen)
+        while True:
+            req = gen.send(_closest_point_general(a, req))
+    except StopIteration as stop:
+        return stop.value
+
+
+def _find_closest_point_g(
+    a: FloatArray, dims: FloatArray, uvw: Any, special_axis: int = -1
+) -> _ClosestGen:
+    """``WrapEllipsoid::findClosestPoint`` for one point (normalised units), as a generator."""
     if special_axis < 0:
         best = math.inf
         for i in range(3):
@@ -1438,17 +1568,27 @@ def _find_closest_point(a: FloatArray, dims: FloatArray, uvw: Any, special_axis:
     if special_axis == 2:
         x, y = _closest_point_to_ellipse(a[0], a[1], uvw[0], uvw[1])
         return _stack([x, y, uvw[2]])
-    pts, _ = _closest_point_general(a, uvw[None, :])
+    pts, _ = yield uvw[None, :]
     return pts[0]
+
+
+def _find_closest_point(a: FloatArray, dims: FloatArray, uvw: Any, special_axis: int = -1) -> Any:
+    """``WrapEllipsoid::findClosestPoint`` for one point (normalised units)."""
+    return _drive(a, _find_closest_point_g(a, dims, uvw, special_axis))
+
+
+def _find_closest_points_fan_g(a: FloatArray, dims: FloatArray, pts: Any) -> _ClosestGen:
+    """findClosestPoint (specialCaseAxis = -1) for many points; general case vectorised."""
+    near = _fabs(pts) <= _ROUNDOFF_ERROR
+    out, _ = yield pts
+    for k in np.flatnonzero(near.any(axis=1)):
+        out[k] = yield from _find_closest_point_g(a, dims, pts[k])
+    return out
 
 
 def _find_closest_points_fan(a: FloatArray, dims: FloatArray, pts: Any) -> Any:
     """findClosestPoint (specialCaseAxis = -1) for many points; general case vectorised."""
-    near = _fabs(pts) <= _ROUNDOFF_ERROR
-    out, _ = _closest_point_general(a, pts)
-    for k in np.flatnonzero(near.any(axis=1)):
-        out[k] = _find_closest_point(a, dims, pts[k])
-    return out
+    return _drive(a, _find_closest_points_fan_g(a, dims, pts))
 
 
 def _normalize3(v: Any) -> Any:
@@ -1534,6 +1674,144 @@ def _calc_tangent_point(
     return r1
 
 
+def _promote(x: Any, k: int | None) -> Any:
+    """x as a jet of width k (zero derivative) when k is given, else x itself."""
+    if k is None or isinstance(x, _Jet):
+        return x
+    xv = np.asarray(x, dtype=np.float64)
+    return _Jet(xv, np.zeros((*xv.shape, k)))
+
+
+def _tangent_residuals_batch(r1: Any, d1: Any, p1: Any, m: Any, a: Any, vs: Any, vs4: Any) -> Any:
+    """:func:`_tangent_residuals` for rows of lanes: (n, 3) points, (n,) d1 and vs4 -> (n, 4)."""
+    nr1 = 2.0 * (r1 - m) / (a * a)
+    return _stack(
+        [
+            _sum(vs * r1, axis=-1) + vs4,
+            _sum(((r1 - m) / a) ** 2, axis=-1) - 1.0,
+            _sum(nr1 * r1, axis=-1) + d1,
+            _sum(nr1 * p1, axis=-1) + d1,
+        ],
+        axis=-1,
+    )
+
+
+def _ssq(ee: Any) -> FloatArray:
+    ev = _val(ee)
+    return np.asarray(np.sum(ev * ev, axis=-1), dtype=np.float64)
+
+
+def _normalize_rows(v: Any) -> Any:
+    """Rows of v normalised (:func:`_normalize3` per row: zero rows stay zero)."""
+    n = _norm(v, axis=-1)
+    pos = _val(n) > 0.0
+    return _where(pos[:, None], v / _where(pos, n, 1.0)[:, None], v * 0.0)
+
+
+def _calc_tangent_points(
+    p1e: Any, r1: Any, p1: Any, m: FloatArray, a: FloatArray, vs: Any, vs4: Any
+) -> Any:
+    """:func:`_calc_tangent_point` for many independent problems ("lanes") at once.
+
+    ``p1e`` (n,), ``r1``, ``p1``, ``vs`` (n, 3), ``vs4`` (n,), values or jets; ``m``, ``a``
+    (3,) shared. Every lane runs OpenSim's damped Gauss-Newton iteration exactly as the scalar
+    version does (same steps, same stopping tests, its own ``alpha``, iteration counts and
+    line-search factors): the nested loops run in lock step, each lane taking part only while
+    its own loop condition holds.
+    """
+    xs = (p1e, r1, p1, vs, vs4)
+    k = _width(*xs) if any(isinstance(x, _Jet) for x in xs) else None
+    if k is not None and not _UNROLL_TANGENT_ITERATION:
+        return _stack(
+            [_calc_tangent_point(p1e[i], r1[i], p1[i], m, a, vs[i], vs4[i]) for i in range(len(r1))]
+        )
+    p1e, r1, p1, vs, vs4 = (_promote(x, k) for x in xs)
+    out = _copy(r1)
+    skip = np.abs(_val(p1e)) < 0.0001
+    if np.any(skip):
+        out[skip] = p1[skip]
+    lanes = np.flatnonzero(~skip)
+    if lanes.size == 0:
+        return out
+    r1, p1, vs, vs4 = r1[lanes], p1[lanes], vs[lanes], vs4[lanes]
+    nl = lanes.size
+    a2 = a * a
+    alpha = np.full(nl, 0.01)
+    nr1 = 2.0 * (r1 - m) / a2
+    d1 = -_sum(nr1 * r1, axis=-1)
+    ee = _tangent_residuals_batch(r1, d1, p1, m, a, vs, vs4)
+    ssq = _ssq(ee)
+    ssqo = ssq.copy()
+    nit = np.zeros(nl, dtype=np.int64)
+    p1m = _normalize_rows(p1 - m)
+    diag_ix = (slice(None), np.arange(4), np.arange(4))
+    row3 = np.array([0.0, 0.0, 1.0, 1.0])
+
+    def step(ii: NDArray[np.intp], dr: Any, dd1: Any) -> None:
+        # r1 += dr; d1 += dd1; re-evaluate the residuals (lanes ii)
+        r1i = r1[ii] + dr
+        d1i = d1[ii] + dd1
+        r1[ii] = r1i
+        d1[ii] = d1i
+        e = _tangent_residuals_batch(r1i, d1i, p1[ii], m, a, vs[ii], vs4[ii])
+        ee[ii] = e
+        ssqo[ii] = ssq[ii]
+        ssq[ii] = _ssq(e)
+
+    with np.errstate(all="ignore"):
+        outer = (ssq > _ELLIPSOID_TINY) & (nit < 50)
+        while np.any(outer):
+            o = np.flatnonzero(outer)
+            nit[o] += 1
+            r1o, p1o = r1[o], p1[o]
+            cols = [vs[o], 2.0 * (r1o - m) / a2, 2.0 * (2.0 * r1o - m) / a2, 2.0 * p1o / a2]
+            top = _stack(cols, axis=-1)  # (no, 3, 4)
+            dedth = _concat([top, _promote(np.broadcast_to(row3, (o.size, 1, 4)), k)], axis=1)
+            pcos = _sum(_normalize_rows(p1o - r1o) * p1m[o], axis=-1)
+            dd = _where(_val(pcos) > 0.1, 1.0 - pcos**100, 1.0)
+            eeo = ee[o]
+            v = -_sum(dedth * eeo[:, None, :], axis=-1)
+            dedth2 = _sum(dedth[:, :, None, :] * dedth[:, None, :, :], axis=-1)
+            diag = dedth2[diag_ix]
+            vt = _full_like(_promote(np.zeros((o.size, 4)), k), 0.0)
+            nit2 = np.zeros(o.size, dtype=np.int64)
+            c = (ssq[o] >= ssqo[o]) & (nit2 < 1000)
+            while np.any(c):
+                ic = np.flatnonzero(c)
+                ii = o[ic]
+                m2 = dedth2[ic]
+                m2[diag_ix] = diag[ic] * (1.0 + alpha[ii])[:, None]
+                vti = dd[ic][:, None] * _sum(_inv(m2) * v[ic][:, None, :], axis=-1) / 16.0
+                vt[ic] = vti
+                step(ii, vti[:, :3], vti[:, 3])
+                alpha[ii] *= 4.0
+                nit2[ic] += 1
+                c = (ssq[o] >= ssqo[o]) & (nit2 < 1000)
+            alpha[o] /= 8.0
+            fakt = np.full(o.size, 0.5)
+            nit2 = np.zeros(o.size, dtype=np.int64)
+            c = (ssq[o] <= ssqo[o]) & (nit2 < 1000)
+            while np.any(c):
+                ic = np.flatnonzero(c)
+                ii = o[ic]
+                fakt[ic] *= 2.0
+                f = fakt[ic]
+                step(ii, vt[ic][:, :3] * f[:, None], vt[ic][:, 3] * f)
+                nit2[ic] += 1
+                c = (ssq[o] <= ssqo[o]) & (nit2 < 1000)
+            r1o = r1[o] - vt[:, :3] * fakt[:, None]
+            d1o = d1[o] - vt[:, 3] * fakt
+            r1[o] = r1o
+            d1[o] = d1o
+            e = _tangent_residuals_batch(r1o, d1o, p1[o], m, a, vs[o], vs4[o])
+            ee[o] = e
+            ssq[o] = _ssq(e)
+            ssqo[o] = ssq[o]
+            outer = (ssq > _ELLIPSOID_TINY) & (nit < 50)
+    out[lanes] = r1
+    return out
+
+
 def _tangent_point_jet(
     p1e: Any, r1: Any, p1: Any, m: FloatArray, a: FloatArray, vs: Any, vs4: Any
 ) -> Any:
@@ -1613,10 +1891,10 @@ def _distance_on_ellipsoid(
     return length, len(pts), pts[1], pts[-2]
 
 
-def _ellipsoid_one(
-    ell: WrapEllipsoid, method: str, point1: Any, point2: Any
-) -> tuple[int, Any, Any, Any]:
-    """``WrapEllipsoid::wrapLine`` for one frame. Returns (status, r1, r2, surface length)."""
+def _ellipsoid_plane_g(ell: WrapEllipsoid, method: str, point1: Any, point2: Any) -> _ClosestGen:
+    """``WrapEllipsoid::wrapLine`` for one frame up to the wrapping plane: a final
+    ``(status, r1, r2, surface length)`` when it does not wrap, else an
+    :class:`_EllipsoidPlane` (a generator: see :func:`_drive`)."""
     dims = np.asarray(ell.dimensions, dtype=np.float64)
     axis, sign = ell.wrap_axis, ell.wrap_sign
     factor = 3.0 / float(dims.sum())
@@ -1653,7 +1931,8 @@ def _ellipsoid_one(
     with np.errstate(divide="ignore", invalid="ignore"):
         tpar = (m - r1) / r1r2
         t_sv = [r1 + tpar[i] * r1r2 for i in range(3)]
-        t_c1 = [_find_closest_point(a, dims, t_sv[i], i) for i in range(3)]
+        # OpenSim computes t_c1[i] = findClosestPoint(t_sv[i], axis i) for all three axes but
+        # only reads t_c1[best]: that one alone is computed (below)
     best = 0
     for i in (1, 2):
         if mu[i] > mu[best]:
@@ -1675,13 +1954,14 @@ def _ellipsoid_one(
             if s_ < 1.0:
                 mub = _MU_BLEND_MIN + s_ * (mub - _MU_BLEND_MIN)
         if method == "axial" or mub > _MU_BLEND_MIN:
-            c1 = _copy(t_c1[best])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                c1 = yield from _find_closest_point_g(a, dims, t_sv[best], best)
             sv = _copy(t_sv[best])
         if method == "hybrid" and mub < _MU_BLEND_MAX:
             mid = r1 + 0.5 * r1r2
             tt = np.arange(1, _NUM_FAN_SAMPLES - 1) / _NUM_FAN_SAMPLES
             svs = r1[None, :] + tt[:, None] * r1r2[None, :]
-            cps = _find_closest_points_fan(a, dims, svs)
+            cps = yield from _find_closest_points_fan_g(a, dims, svs)
             blades = cps - svs
             nb = _norm(blades, axis=1, keepdims=True)
             pos = _val(nb) > 0.0
@@ -1695,19 +1975,19 @@ def _ellipsoid_one(
             v_sum = _normalize3(v_sum)
             fan_c1 = mid + v_sum
             if mub <= _MU_BLEND_MIN:
-                c1 = _find_closest_point(a, dims, fan_c1)
+                c1 = yield from _find_closest_point_g(a, dims, fan_c1)
                 sv = mid
                 fan_weight = 1.0
             else:
                 tb = (mub - _MU_BLEND_MIN) / (_MU_BLEND_MAX - _MU_BLEND_MIN)
-                c1_fan = _find_closest_point(a, dims, fan_c1)
+                c1_fan = yield from _find_closest_point_g(a, dims, fan_c1)
                 c1_mix = tb * c1 + (1.0 - tb) * c1_fan
                 sv = tb * sv + (1.0 - tb) * mid
-                c1 = _find_closest_point(a, dims, c1_mix)
+                c1 = yield from _find_closest_point_g(a, dims, c1_mix)
                 fan_weight = 1.0 - tb
     else:  # midpoint
         sv = r1 + 0.5 * (r2 - r1)
-        c1 = _find_closest_point(a, dims, sv)
+        c1 = yield from _find_closest_point_g(a, dims, sv)
 
     use_c1 = True
     if method == "axial":
@@ -1731,14 +2011,54 @@ def _ellipsoid_one(
             if fan_weight > 0.0:
                 bis = (orig[axis] + c1[axis]) / 2.0
                 c1[axis] = c1[axis] + fan_weight * (bis - c1[axis])
-                c1 = _find_closest_point(a, dims, _copy(c1))
+                c1 = yield from _find_closest_point_g(a, dims, _copy(c1))
 
     p1c1 = p1 - c1
     vs = _normalize3(_cross(p1p2, p1c1))
     vs4 = -(vs @ c1)
-    r1 = _calc_tangent_point(p1e, r1, p1, m, a, vs, vs4)
-    r2 = _calc_tangent_point(p2e, r2, p2, m, a, vs, vs4)
+    return _EllipsoidPlane(factor, m, a, p1, p2, p1e, p2e, r1, r2, vs, vs4)
 
+
+@dataclass
+class _EllipsoidPlane:
+    """State of ``WrapEllipsoid::wrapLine`` for one frame once the wrapping plane is known
+    (normalised units): the inputs of the two tangent-point iterations."""
+
+    factor: float
+    m: FloatArray
+    a: FloatArray
+    p1: Any
+    p2: Any
+    p1e: Any
+    p2e: Any
+    r1: Any
+    r2: Any
+    vs: Any
+    vs4: Any
+
+
+def _ellipsoid_one(
+    ell: WrapEllipsoid, method: str, point1: Any, point2: Any
+) -> tuple[int, Any, Any, Any]:
+    """``WrapEllipsoid::wrapLine`` for one frame. Returns (status, r1, r2, surface length).
+
+    The one-frame statement of the method (scalar tangent-point iteration and polyline);
+    :func:`ellipsoid_wrap` batches it over frames and the tests check it against this."""
+    dims = np.asarray(ell.dimensions, dtype=np.float64)
+    st = _drive(dims * (3.0 / float(dims.sum())), _ellipsoid_plane_g(ell, method, point1, point2))
+    if not isinstance(st, _EllipsoidPlane):
+        return st
+    r1 = _calc_tangent_point(st.p1e, st.r1, st.p1, st.m, st.a, st.vs, st.vs4)
+    r2 = _calc_tangent_point(st.p2e, st.r2, st.p2, st.m, st.a, st.vs, st.vs4)
+    return _ellipsoid_finish(ell, st, r1, r2)
+
+
+def _ellipsoid_finish(
+    ell: WrapEllipsoid, st: _EllipsoidPlane, r1: Any, r2: Any
+) -> tuple[int, Any, Any, Any]:
+    """End of ``WrapEllipsoid::wrapLine`` from the tangent points (one frame)."""
+    sign = ell.wrap_sign
+    factor, m, a, p1, p2, vs, vs4 = st.factor, st.m, st.a, st.p1, st.p2, st.vs, st.vs4
     far_side = False
     length, n_pts, w1, w2 = _distance_on_ellipsoid(r1, r2, m, a, vs, vs4, far_side, factor)
     if sign != 0 and n_pts > 2:
@@ -1752,8 +2072,348 @@ def _ellipsoid_one(
     return MANDATORY_WRAP, r1 / factor, r2 / factor, length / factor
 
 
+def _closest_point_to_ellipse_rows(a: float, b: float, u: Any, v: Any) -> tuple[Any, Any, Any]:
+    """:func:`_closest_point_to_ellipse` for rows ((n,) u, v), general case only: returns
+    ``(x, y, special)``, ``special`` marking rows near an axis (their x, y are not valid)."""
+    a2, b2 = a * a, b * b
+    a2u2, b2v2 = a2 * u * u, b2 * v * v
+    special = (np.abs(_val(u)) <= _ROUNDOFF_ERROR) | (np.abs(_val(v)) <= _ROUNDOFF_ERROR)
+    inside = _val((u / a) ** 2 + (v / b) ** 2) < 1.0
+    t = _where(inside, 0.0, max(a, b) * _sqrt(u * u + v * v))
+    pp = _full_like(t, 0.0)
+    qq = _full_like(t, 0.0)
+    running = np.ones(len(special), dtype=bool)
+    for _ in range(64):
+        idx = np.flatnonzero(running)
+        if idx.size == 0:
+            break
+        ti, a2u2i, b2v2i = t[idx], a2u2[idx], b2v2[idx]
+        ppi = ti + a2
+        qqi = ti + b2
+        pp[idx] = ppi
+        qq[idx] = qqi
+        p2, q2 = ppi * ppi, qqi * qqi
+        f = p2 * q2 - a2u2i * q2 - b2v2i * p2
+        fp = 2.0 * (ppi * qqi * (ppi + qqi) - a2u2i * qqi - b2v2i * ppi)
+        stop = (np.abs(_val(f)) < 1e-09) | (_val(fp) == 0.0)
+        go = np.flatnonzero(~stop)
+        t[idx[go]] = ti[go] - f[go] / fp[go]
+        running[idx[stop]] = False
+    return a2 * u / pp, b2 * v / qq, special
+
+
+def _near_axis(x: Any) -> NDArray[np.bool_]:
+    """Rows of points with a coordinate within round-off of 0 (findClosestPoint's special
+    cases, left to the one-frame code)."""
+    return np.asarray(np.any(np.abs(_val(x)) <= _ROUNDOFF_ERROR, axis=-1))
+
+
+@dataclass
+class _EllipsoidPlanes:
+    """:class:`_EllipsoidPlane` for several frames (rows), ``frames`` their indices."""
+
+    frames: NDArray[np.intp]
+    p1: Any
+    p2: Any
+    p1e: Any
+    p2e: Any
+    r1: Any
+    r2: Any
+    vs: Any
+    vs4: Any
+
+    @staticmethod
+    def stack(frames: Sequence[int], sts: Sequence[_EllipsoidPlane]) -> _EllipsoidPlanes:
+        return _EllipsoidPlanes(
+            np.asarray(frames, dtype=np.intp),
+            *(
+                _stack([getattr(st, f) for st in sts])
+                for f in ("p1", "p2", "p1e", "p2e", "r1", "r2", "vs", "vs4")
+            ),
+        )
+
+    def take(self, rows: NDArray[np.intp]) -> _EllipsoidPlanes:
+        return _EllipsoidPlanes(
+            self.frames[rows],
+            *(getattr(self, f)[rows] for f in ("p1", "p2", "p1e", "p2e", "r1", "r2", "vs", "vs4")),
+        )
+
+    @staticmethod
+    def concat(parts: Sequence[_EllipsoidPlanes]) -> _EllipsoidPlanes:
+        fields = ("frames", "p1", "p2", "p1e", "p2e", "r1", "r2", "vs", "vs4")
+        return _EllipsoidPlanes(*(_concat([getattr(p, f) for p in parts]) for f in fields))
+
+
+def _ellipsoid_planes(
+    ell: WrapEllipsoid, method: str, point1: Any, point2: Any
+) -> tuple[NDArray[np.int64], NDArray[np.bool_], Any]:
+    """:func:`_ellipsoid_plane_g` for rows of frames ((n, 3) points, values or jets).
+
+    Returns ``(status, redo, planes)``: ``status`` INSIDE_RADIUS / NO_WRAP where wrapLine stops
+    early, else -1; ``redo`` rows that meet one of findClosestPoint's special cases (a
+    coordinate within round-off of 0), to be done by the one-frame code; ``planes`` an
+    :class:`_EllipsoidPlanes` of the other rows with status -1 (row indices in ``frames``).
+    Every row computes what :func:`_ellipsoid_plane_g` computes for it.
+    """
+    n = len(point1)
+    rows = np.arange(n)
+    dims = np.asarray(ell.dimensions, dtype=np.float64)
+    axis, sign = ell.wrap_axis, ell.wrap_sign
+    factor = 3.0 / float(dims.sum())
+    p1 = point1 * factor
+    p2 = point2 * factor
+    m = np.zeros(3)
+    a = dims * factor
+    status = np.full(n, -1, dtype=np.int64)
+    redo = np.zeros(n, dtype=bool)
+    p1e = _sum(((p1 - m) / a) ** 2, axis=-1) - 1.0
+    p2e = _sum(((p2 - m) / a) ** 2, axis=-1) - 1.0
+    status[(_val(p1e) < -0.0001) | (_val(p2e) < -0.0001)] = INSIDE_RADIUS
+    p1p2 = p1 - p2
+    ppm = np.sum(_val(_normalize_rows(p1 - m)) * _val(_normalize_rows(p2 - m)), axis=-1) - 1.0
+    status[(status < 0) & (np.abs(ppm) < 0.0001)] = NO_WRAP
+    f1 = p1p2 / a
+    f2 = (p2 - m) / a
+    aa = _sum(f1 * f1, axis=-1)
+    bb = 2.0 * _sum(f1 * f2, axis=-1)
+    cc = _sum(f2 * f2, axis=-1) - 1.0
+    disc = bb * bb - 4.0 * aa * cc
+    status[(status < 0) & (_val(disc) < 0.0)] = NO_WRAP
+    l1 = (-bb + _sqrt(disc)) / (2.0 * aa)
+    l2 = (-bb - _sqrt(disc)) / (2.0 * aa)
+    l1v, l2v = _val(l1), _val(l2)
+    crosses = (0.0 < l1v) & (l1v < 1.0) & (0.0 < l2v) & (l2v < 1.0)
+    status[(status < 0) & ~crosses] = NO_WRAP
+    r1 = p2 + l1[:, None] * p1p2
+    r2 = p2 + l2[:, None] * p1p2
+    r1r2 = r2 - r1
+
+    # ---- wrapping plane: Frans technique and fan ----
+    mu = _fabs(_normalize_rows(p1p2))
+    tpar = (m - r1) / r1r2
+    best = np.argmax(_val(mu), axis=-1)  # the first largest (the loop's strict >)
+    tpar_b = tpar[rows, best]
+    t_sv_b = r1 + tpar_b[:, None] * r1r2
+    c1: Any = _zeros_like_jet((n, 3), p1)
+    sv: Any = _zeros_like_jet((n, 3), p1)
+    fan_weight: Any = np.full(n, -math.inf)
+    mub = mu[rows, best]
+
+    def closest(x: Any) -> Any:  # findClosestPoint(x), specialCaseAxis = -1
+        redo[:] |= _near_axis(x)
+        return _closest_point_general(a, x)[0]
+
+    if method in ("hybrid", "axial"):
+        if method == "hybrid":
+            tb = tpar_b
+            tbv = _val(tb)
+            s_ = _where(
+                (tbv < 0.0) | (tbv > 1.0),
+                0.0,
+                _where(
+                    tbv < _SV_BOUNDARY_BLEND,
+                    tb / _SV_BOUNDARY_BLEND,
+                    _where(tbv > 1.0 - _SV_BOUNDARY_BLEND, (1.0 - tb) / _SV_BOUNDARY_BLEND, 1.0),
+                ),
+            )
+            adjust = (_val(mub) > _MU_BLEND_MIN) & (_val(s_) < 1.0)
+            mub = _where(adjust, _MU_BLEND_MIN + s_ * (mub - _MU_BLEND_MIN), mub)
+        mubv = _val(mub)
+        frans = np.ones(n, dtype=bool) if method == "axial" else mubv > _MU_BLEND_MIN
+        if np.any(frans):
+            c1f = _zeros_like_jet((n, 3), p1)
+            for ax in range(3):  # findClosestPoint(t_sv[best], best): the 2-D ellipse
+                g = np.flatnonzero(frans & (best == ax))
+                if g.size == 0:
+                    continue
+                i, j = (ax + 1) % 3, (ax + 2) % 3  # (y, z), (z, x), (x, y)
+                x_i, x_j, spec = _closest_point_to_ellipse_rows(
+                    float(a[i]), float(a[j]), t_sv_b[g, i], t_sv_b[g, j]
+                )
+                redo[g] |= spec
+                c1f[g, ax] = t_sv_b[g, ax]
+                c1f[g, i] = x_i
+                c1f[g, j] = x_j
+            c1 = _where(frans[:, None], c1f, c1)
+            sv = _where(frans[:, None], t_sv_b, sv)
+        fan = (mubv < _MU_BLEND_MAX) if method == "hybrid" else np.zeros(n, dtype=bool)
+        fi = np.flatnonzero(fan)
+        if fi.size:
+            r1f, r1r2f = r1[fi], r1r2[fi]
+            mid = r1f + 0.5 * r1r2f
+            tt = np.arange(1, _NUM_FAN_SAMPLES - 1) / _NUM_FAN_SAMPLES
+            svs = r1f[:, None, :] + tt[None, :, None] * r1r2f[:, None, :]  # (nf, 298, 3)
+            ns = svs.shape[1]
+            flat = (
+                svs.reshape(fi.size * ns, 3)
+                if not isinstance(svs, _Jet)
+                else _Jet(svs.v.reshape(fi.size * ns, 3), svs.d.reshape(fi.size * ns, 3, -1))
+            )
+            redo[fi] |= _near_axis(svs).any(axis=1)
+            cps = _closest_point_general(a, flat)[0]
+            blades = cps - flat
+            nb = _norm(blades, axis=1, keepdims=True)
+            pos = _val(nb) > 0.0
+            blades = _where(pos, blades / _where(pos, nb, 1.0), 0.0)
+            bv = _val(blades).reshape(fi.size, ns, 3)
+            v_acc = np.zeros((fi.size, 3))
+            for jb in range(ns):  # sequential sum, as OpenSim
+                v_acc += bv[:, jb]
+            v_sum: Any = v_acc
+            if isinstance(blades, _Jet):
+                v_sum = _Jet(v_acc, blades.d.reshape(fi.size, ns, 3, -1).sum(axis=1))
+            v_sum = _normalize_rows(v_sum)
+            fan_c1 = mid + v_sum
+            mubf = mub[fi]
+            only = _val(mubf) <= _MU_BLEND_MIN
+            cfan = _closest_point_general(a, fan_c1)[0]
+            redo[fi] |= _near_axis(fan_c1)
+            tbf = (mubf - _MU_BLEND_MIN) / (_MU_BLEND_MAX - _MU_BLEND_MIN)
+            c1_mix = tbf[:, None] * c1[fi] + (1.0 - tbf)[:, None] * cfan
+            sv_mix = tbf[:, None] * sv[fi] + (1.0 - tbf)[:, None] * mid
+            bl = np.flatnonzero(~only)
+            c1_blend = cfan
+            if bl.size:
+                redo[fi[bl]] |= _near_axis(c1_mix[bl])
+                c1_blend = _copy(cfan)
+                c1_blend[bl] = _closest_point_general(a, c1_mix[bl])[0]
+            c1 = _copy(c1)
+            sv = _copy(sv)
+            c1[fi] = _where(only[:, None], cfan, c1_blend)
+            sv[fi] = _where(only[:, None], mid, sv_mix)
+            fw = _where(only, 1.0, 1.0 - tbf)
+            if isinstance(fw, _Jet):
+                fan_weight = _promote(fan_weight, fw.d.shape[-1])
+            fan_weight[fi] = fw  # -inf where the Frans plane alone is used
+    else:  # midpoint
+        sv = r1 + 0.5 * (r2 - r1)
+        c1 = closest(sv)
+
+    use_c1 = np.ones(n, dtype=bool)
+    if method == "axial":
+        use_c1 = (0.0 < _val(tpar_b)) & (_val(tpar_b) < 1.0)
+    r1 = _where(use_c1[:, None], c1, r1)
+    r2 = _where(use_c1[:, None], c1, r2)
+
+    if sign != 0:
+        dist = c1[:, axis] - m[axis]
+        flip = np.where(_val(dist) >= 0.0, 1, -1) != sign
+        if np.any(flip):
+            orig = c1
+            c1 = _copy(c1)
+            c1[:, axis] = _where(flip, -orig[:, axis], orig[:, axis])
+            r1 = _where(flip[:, None], c1, r1)
+            r2 = _where(flip[:, None], c1, r2)
+            fwv = _val(fan_weight)
+            fw = _where(1.0 < fwv, 1.0, fan_weight)  # min(fan_weight, 1.0)
+            bis_rows = np.flatnonzero(flip & (_val(fw) > 0.0))
+            if bis_rows.size:
+                cb = c1[bis_rows]
+                bis = (orig[bis_rows, axis] + cb[:, axis]) / 2.0
+                cb[:, axis] = cb[:, axis] + fw[bis_rows] * (bis - cb[:, axis])
+                redo[bis_rows] |= _near_axis(cb)
+                c1[bis_rows] = _closest_point_general(a, cb)[0]
+
+    p1c1 = p1 - c1
+    vs = _normalize_rows(_cross(p1p2, p1c1))
+    vs4 = -_sum(vs * c1, axis=-1)
+    ok = np.flatnonzero((status < 0) & ~redo)
+    planes = _EllipsoidPlanes(rows, p1, p2, p1e, p2e, r1, r2, vs, vs4).take(ok)
+    return status, redo & (status < 0), planes
+
+
+def _distance_on_ellipsoid_batch(
+    r1: Any,
+    r2: Any,
+    m: FloatArray,
+    a: FloatArray,
+    vs: Any,
+    vs4: Any,
+    far_side: NDArray[np.bool_],
+    factor: float,
+) -> tuple[Any, NDArray[np.int64], Any, Any]:
+    """:func:`_distance_on_ellipsoid` for rows of lanes ((n, 3) points, (n,) vs4 and
+    far_side): each lane's polyline has its own number of segments (padded to the largest)."""
+    n = len(far_side)
+    desired = 0.001
+    chord = _norm(r1 - r2, axis=-1) / factor
+    short = _val(chord) < desired
+    n_seg = np.where(short, 1, np.minimum((_val(chord) / desired).astype(np.int64), 499))
+    n_seg = np.maximum(n_seg, 1)
+    rows = np.arange(n)
+    imax = np.argmax(np.abs(_val(vs)), axis=-1)  # first index of the largest |vs|
+    u = np.zeros((n, 3))
+    u[rows, imax] = 1.0
+    mu = (-_sum(vs * m, axis=-1) - vs4) / vs[rows, imax]
+    a0 = m + mu[:, None] * u
+    ar1 = _normalize_rows(r1 - a0)
+    ar2 = _normalize_rows(r2 - a0)
+    phi0 = _acos(_clip_unit(_sum(ar1 * ar2, axis=-1)))
+    dphi = _where(far_side, -(2 * math.pi - phi0) / n_seg, phi0 / n_seg)
+    vsz = _normalize_rows(_cross(ar1, ar2))
+    vsy = _cross(vsz, ar1)
+    n_max = int(n_seg.max())
+    phi = np.arange(1, n_max)[None, :] * dphi[:, None]  # (n, n_max - 1)
+    rr = _cos(phi)[:, :, None] * ar1[:, None, :] + _sin(phi)[:, :, None] * vsy[:, None, :]
+    f1 = rr / a
+    f2 = (a0 - m) / a
+    aa = _sum(f1 * f1, axis=-1)
+    bb = 2.0 * _sum(f1 * f2[:, None, :], axis=-1)
+    cc = _sum(f2 * f2, axis=-1) - 1.0
+    mu3 = (-bb + _sqrt(bb * bb - 4.0 * aa * cc[:, None])) / (2.0 * aa)
+    interior = a0[:, None, :] + mu3[:, :, None] * rr
+    # polyline r1, interior[:n_seg - 1], r2 of each lane, then padding
+    pts = _concat([r1[:, None, :], interior, r2[:, None, :]], axis=1)  # (n, n_max + 1, 3)
+    pts[rows, n_seg] = r2
+    seg = _norm(pts[:, 1:] - pts[:, :-1], axis=-1)  # (n, n_max)
+    valid = np.arange(n_max)[None, :] < n_seg[:, None]
+    length = _sum(_where(valid, seg, 0.0), axis=-1)
+    length = _where(short, chord * factor, length)
+    w1 = _where(short[:, None], r2, pts[:, 1])
+    w2 = _where(short[:, None], r1, pts[rows, n_seg - 1])
+    return length, np.where(short, 2, n_seg + 1), w1, w2
+
+
+def _ellipsoid_finish_batch(
+    ell: WrapEllipsoid, pl: _EllipsoidPlanes, r1: Any, r2: Any
+) -> tuple[Any, Any, Any]:
+    """:func:`_ellipsoid_finish` for several frames of one ellipsoid (rows of r1, r2):
+    returns (r1, r2, surface length) in the ellipsoid's frame [m]."""
+    dims = np.asarray(ell.dimensions, dtype=np.float64)
+    factor = 3.0 / float(dims.sum())
+    m, a = np.zeros(3), dims * factor
+    p1, p2, vs, vs4 = pl.p1, pl.p2, pl.vs, pl.vs4
+    n = len(pl.frames)
+    with np.errstate(all="ignore"):
+        length, n_pts, w1, w2 = _distance_on_ellipsoid_batch(
+            r1, r2, m, a, vs, vs4, np.zeros(n, dtype=bool), factor
+        )
+        if ell.wrap_sign != 0:
+            r1p1 = _normalize_rows(_val(p1) - _val(r1))
+            r1w1 = _normalize_rows(_val(w1) - _val(r1))
+            r2p2 = _normalize_rows(_val(p2) - _val(r2))
+            r2w2 = _normalize_rows(_val(w2) - _val(r2))
+            far = (n_pts > 2) & (
+                (np.sum(r1p1 * r1w1, axis=-1) > 0.0) | (np.sum(r2p2 * r2w2, axis=-1) > 0.0)
+            )
+            if np.any(far):
+                fi = np.flatnonzero(far)
+                lf = _distance_on_ellipsoid_batch(
+                    r1[fi], r2[fi], m, a, vs[fi], vs4[fi], np.ones(fi.size, dtype=bool), factor
+                )[0]
+                length = _copy(length)
+                length[fi] = lf
+    return r1 / factor, r2 / factor, length / factor
+
+
 def ellipsoid_wrap(ell: WrapEllipsoid, p: Any, s: Any, method: str = "hybrid") -> SegmentWrap:
-    """Wrap segment P->S over an ellipsoid (``WrapEllipsoid::wrapLine``), frame by frame.
+    """Wrap segment P->S over an ellipsoid (``WrapEllipsoid::wrapLine``), all frames.
+
+    The wrapping plane is found frame by frame (:func:`_ellipsoid_plane_g`, its general-case
+    closest points batched over frames); the tangent-point iterations and the polylines run
+    for all wrapping frames at once (:func:`_calc_tangent_points`,
+    :func:`_ellipsoid_finish_batch`); each frame's result is that of the one-frame method
+    :func:`_ellipsoid_one` to round-off.
 
     Parameters
     ----------
@@ -1802,9 +2462,64 @@ def ellipsoid_wrap(ell: WrapEllipsoid, p: Any, s: Any, method: str = "hybrid") -
     # margins keep frames near the thresholds for the exact per-frame test
     maybe = (disc > -1e-9) & (l1 > -1e-9) & (l1 < 1 + 1e-9) & (l2 > -1e-9) & (l2 < 1 + 1e-9)
     status[inside] = INSIDE_RADIUS
-    for k in np.flatnonzero(~inside & maybe | (np.abs(pe) < 0.001) | (np.abs(se) < 0.001)):
-        st, a1, a2, ln = _ellipsoid_one(ell, method, pa[k], sa[k])
-        status[k], r1[k], r2[k], surf[k] = st, a1, a2, ln
+    planes: list[tuple[int, _EllipsoidPlane]] = []
+    a_n = dims * (3.0 / float(dims.sum()))  # the semi-axes in wrapLine's normalised units
+    waiting: dict[int, tuple[_ClosestGen, Any]] = {}
+
+    def advance(k: int, gen: _ClosestGen, msg: Any) -> None:
+        try:
+            waiting[k] = (gen, next(gen) if msg is None else gen.send(msg))
+        except StopIteration as stop:
+            waiting.pop(k, None)
+            if isinstance(stop.value, _EllipsoidPlane):
+                planes.append((k, stop.value))
+            else:
+                status[k], r1[k], r2[k], surf[k] = stop.value
+
+    cand = np.flatnonzero(~inside & maybe | (np.abs(pe) < 0.001) | (np.abs(se) < 0.001))
+    parts: list[_EllipsoidPlanes] = []
+    if _BATCH_PLANES and cand.size:
+        with np.errstate(all="ignore"):
+            st_c, redo, pl = _ellipsoid_planes(ell, method, pa[cand], sa[cand])
+        stop = st_c >= 0  # inside / no wrap: r1 = p, r2 = s, no surface part
+        status[cand[stop]] = st_c[stop]
+        pl.frames = cand[pl.frames]
+        parts.append(pl)
+        cand = cand[redo]  # findClosestPoint's special cases: the one-frame code
+    for kf in cand:
+        advance(int(kf), _ellipsoid_plane_g(ell, method, pa[kf], sa[kf]), None)
+    while waiting:
+        # every frame's pending closest-point request, in one batch (rows are independent)
+        keys = list(waiting)
+        reqs = [waiting[k][1] for k in keys]
+        cps, conv = _closest_point_general(a_n, _concat(reqs))
+        off = 0
+        for k, req in zip(keys, reqs, strict=True):
+            n_rows = len(req)
+            sl = slice(off, off + n_rows)
+            off += n_rows
+            advance(k, waiting[k][0], (_copy(cps[sl]), conv[sl].copy()))
+    if planes:
+        parts.append(_EllipsoidPlanes.stack([k for k, _ in planes], [st for _, st in planes]))
+    parts = [pl for pl in parts if len(pl.frames)]
+    if parts:
+        pl = parts[0] if len(parts) == 1 else _EllipsoidPlanes.concat(parts)
+        # the 2 x n_frames tangent-point iterations run at once, each as it would alone
+        m0 = np.zeros(3)
+        tp = _calc_tangent_points(
+            _concat([pl.p1e, pl.p2e]),
+            _concat([pl.r1, pl.r2]),
+            _concat([pl.p1, pl.p2]),
+            m0,
+            a_n,
+            _concat([pl.vs, pl.vs]),
+            _concat([pl.vs4, pl.vs4]),
+        )
+        nk = len(pl.frames)
+        status[pl.frames] = MANDATORY_WRAP
+        r1[pl.frames], r2[pl.frames], surf[pl.frames] = _ellipsoid_finish_batch(
+            ell, pl, tp[:nk], tp[nk:]
+        )
     return _finish(status, r1, r2, surf, pa, sa)
 
 
