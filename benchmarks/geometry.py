@@ -127,7 +127,7 @@ def main() -> None:
             ratio = ref_ms * 1e3 / ours_us
             print(
                 f"{tag:10} {len(q):4d} {len(model.muscles):7d} {len(names):6d} {build:8.2f} "
-                f"{ours_us:14.1f} {ref_ms:10.1f} {label:>7} {ratio:8.0f}×"
+                f"{ours_us:14.1f} {ref_ms:10.1f} {label:>7} {ratio:8.3g}×"
             )
 
 
