@@ -1,0 +1,15 @@
+"""A whole trial through the pipeline: the bundled generated gait cycle on the bundled
+gait10dof18musc model (inverse dynamics, muscle geometry, strength, static optimisation),
+with tables and figures written to ./example-gait-cycle.
+
+Run: ``python examples/04_bundled_gait_trial.py``
+"""
+
+from __future__ import annotations
+
+import musclesolve as ms
+from musclesolve.demo_trial import demo_setup_path
+
+results = ms.run(demo_setup_path(), output_dir="example-gait-cycle")
+print(results.summary_text())
+print(results.forces[["soleus_r", "gastroc_r", "tib_ant_r", "vasti_r"]].max().round(1))
