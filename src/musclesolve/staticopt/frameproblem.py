@@ -145,11 +145,10 @@ class FrameProblem:
         nf = self.n_frames
         if self.G is not None:
             return np.full(nf, np.nan)
-        primal = np.abs(np.einsum("fev,fv->fe", self.A, z) - self.b).max(axis=1, initial=0.0)
-        bound = np.maximum(np.maximum(self.lb - z, z - self.ub), 0.0).max(axis=1, initial=0.0)
+        primal = _row_max(np.abs(np.einsum("fev,fv->fe", self.A, z) - self.b))
         grad = self.gradient(z)
-        span = np.where(np.isfinite(self.ub - self.lb), self.ub - self.lb, 1.0)
-        tolb = 1e-7 * np.maximum(span, 1.0)
+        span = self.ub - self.lb
+        tolb = 1e-7 * np.maximum(np.where(np.isfinite(span), span, 1.0), 1.0)
         at_lo = z <= self.lb + tolb
         at_hi = z >= self.ub - tolb
         free = ~(at_lo | at_hi)
@@ -159,7 +158,17 @@ class FrameProblem:
                 "fev,fv->fe", np.linalg.pinv(np.transpose(Af, (0, 2, 1)), rcond=1e-12), grad * free
             )
         r = grad - np.einsum("fev,fe->fv", self.A, lam)
-        stat = np.where(free, np.abs(r), 0.0)
-        stat = np.maximum(stat, np.where(at_lo & ~at_hi, np.maximum(-r, 0.0), 0.0))
-        stat = np.maximum(stat, np.where(at_hi & ~at_lo, np.maximum(r, 0.0), 0.0))
-        return np.maximum.reduce([primal, bound, stat.max(axis=1, initial=0.0)])
+        # per variable, the stationarity/dual-sign violation (|r| when free, −r at the lower bound
+        # only, r at the upper bound only, none when fixed at both) and the bound violations
+        # lb − z, z − ub; negative values are cut by the reduction's initial 0
+        viol = np.where(free, np.abs(r), np.where(at_lo, -r, r))
+        viol[at_lo & at_hi] = 0.0
+        np.maximum(viol, self.lb - z, out=viol)
+        np.maximum(viol, z - self.ub, out=viol)
+        return np.maximum(primal, _row_max(viol))
+
+
+def _row_max(x: np.ndarray) -> np.ndarray:
+    """max(0, max_j x[f, j]) per row f of a (n_frames, k) array (a reduction over the frames axis
+    of its transposed copy: several times faster than ``x.max(axis=1)`` for small k)."""
+    return np.ascontiguousarray(x.T).max(axis=0, initial=0.0)

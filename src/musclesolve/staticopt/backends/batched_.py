@@ -39,8 +39,12 @@ Implementation (what makes it fast; see ``benchmarks/solvers.py``):
   numpy operation runs over contiguous memory of length n_frames, and the small SPD systems are
   solved by a Cholesky factorisation written over that axis (n_eq steps of vector operations
   over all frames; no Python loop over frames, no per-matrix LAPACK calls).
-- *Shrinking batch.* Frames leave the batch when they converge; later iterations work only on
-  the rest.
+- *Shrinking batch.* Frames are recorded when they converge and leave the batch once they are
+  a quarter of it (copying the batch for a few frames costs more than carrying them through
+  one more iteration); later iterations work only on the rest. With few frames left (≲ 150)
+  a Hessian without independent blocks is solved by LAPACK frame by frame (``np.linalg.solve``
+  on the stacked matrices: one numpy call instead of the sweeps' tens, whose fixed cost
+  dominates there).
 - *Real models.* Moment arms of rounding size (1e-18–1e-15 m: a muscle on a pelvis dof it does
   not cross) are kept in A z and Aᵀλ but left out of the dual Hessian (``hessian_drop_tol``), so
   its pattern splits into independent blocks (pelvis residuals, each leg, the lumbar joint),
@@ -274,6 +278,10 @@ def _hessian_pattern(
 
 
 _MAX_BLOCK = 12  # largest independent block solved densely (else the sparse Cholesky)
+# up to this many frames (and 2300/n_eq) a Hessian without independent blocks is solved by LAPACK,
+# frame by frame (measured crossover with the column sweeps: ~150 frames at n_eq = 6, ~100 at
+# n_eq = 23; the stacked small blocks stay cheaper than LAPACK at every batch size)
+_FEW_FRAMES = 150
 
 
 def _breakpoint_root(
@@ -550,6 +558,11 @@ class _Ops:
         only on the structural nonzeros of L), then the two triangular solves. A pivot below
         ``floor`` (nf,) (rounding on a nearly singular system) is raised to it.
         """
+        ne, n = r.shape
+        if not self.st.use_blocks and n <= min(_FEW_FRAMES, 2300 // ne):
+            x = self._solve_lapack(h, r)
+            if x is not None:
+                return x
         if self.st.use_blocks:
             return self._solve_blocks(h, r, floor)
         L = h
@@ -574,6 +587,22 @@ class _Ops:
                 x[j] -= np.einsum("kf,kf->f", L[rs, j], x[rs])
             x[j] /= L[j, j]
         return x
+
+    @staticmethod
+    def _solve_lapack(h: np.ndarray, r: np.ndarray) -> np.ndarray | None:
+        """:meth:`solve` for a few frames: one LAPACK call per frame (``np.linalg.solve`` on
+        the stacked symmetric matrices) costs less than the column sweeps' numpy calls there.
+        None when a system is singular or gives a non-finite solution (then the Cholesky with
+        its pivot floor is used)."""
+        H = h.transpose(2, 0, 1)
+        full = H + H.transpose(0, 2, 1)  # h holds the lower triangle, zeros above
+        di = np.arange(r.shape[0])
+        full[:, di, di] = H[:, di, di]
+        try:
+            x = np.linalg.solve(full, r.T[:, :, None])[:, :, 0].T
+        except np.linalg.LinAlgError:
+            return None
+        return np.ascontiguousarray(x) if np.isfinite(x).all() else None
 
     def _solve_blocks(
         self,
@@ -683,13 +712,13 @@ def _solve_core(
     nf, ne, nv = A.shape
     if not np.all(P > 0):
         raise SolverError("batched solver: every variable needs a positive quadratic cost (P > 0)")
-    z_out = np.empty((nv, nf))
-    lam_out = np.empty((ne, nf))
+    z_out = np.empty((nf, nv))  # frames first (the result's layout)
+    lam_out = np.empty((nf, ne))
     conv = np.zeros(nf, dtype=bool)
     iters = np.full(nf, max_iter, dtype=np.int64)
     short = np.zeros(nf, dtype=np.int64)
     if nf == 0:
-        return z_out.T, lam_out.T, conv, iters, short
+        return z_out, lam_out, conv, iters, short
 
     st = _structure(*_hessian_pattern(A, P, hessian_drop_tol))
     ops = _Ops(st)
@@ -727,22 +756,32 @@ def _solve_core(
     z, free, r, u = ops.dual(B, lam)
     fin_lb, fin_ub = np.isfinite(B.lb).any(axis=1), np.isfinite(B.ub).any(axis=1)
     bnd = _sel(np.flatnonzero(fin_lb | fin_ub))
+    # frames of the batch already converged (recorded, still carried until the batch shrinks)
+    gone = np.zeros(nf, dtype=bool)
+    rn = np.abs(r).max(axis=0)  # ‖b − A z‖∞ per frame
     for it in range(max_iter + 1):
-        rn = np.abs(r).max(axis=0)
         done = rn <= B.tol
-        if done.any():
-            fin = idx[done]
-            z_out[:, fin] = z[:, done]
-            lam_out[:, fin] = lam[:, done]
+        new = done & ~gone
+        if new.any():
+            fin = idx[new]
+            z_out[fin] = z.T[new]
+            lam_out[fin] = lam.T[new]
             conv[fin] = True
             iters[fin] = it
-            keep = ~done
+            gone |= new
+        n_gone = int(np.count_nonzero(gone))
+        if n_gone == gone.size:
+            idx = idx[:0]
+            break
+        # drop the converged frames once they are a quarter of the batch: carrying a few
+        # through one more iteration costs less than copying the batch
+        if 4 * n_gone >= gone.size:
+            keep = ~gone
             idx = idx[keep]
-            if idx.size == 0:
-                break
             B = B.take(keep)
             lam, z, free, r, u = lam[:, keep], z[:, keep], free[:, keep], r[:, keep], u[:, keep]
             rn = rn[keep]
+            gone = gone[keep]
         if it == max_iter:
             break
         d = ops.solve(ops.hessian(B, free, u, r, False), r.copy(), B.eps)
@@ -757,7 +796,8 @@ def _solve_core(
         u_t = u + w
         z_t = np.minimum(np.maximum(u_t, B.lb), B.ub)
         r_t = B.b - ops.a_z(B, z_t)
-        redo = np.flatnonzero(np.abs(r_t).max(axis=0) > 0.5 * rn)
+        rn_t = np.abs(r_t).max(axis=0)
+        redo = np.flatnonzero((rn_t > 0.5 * rn) & ~gone)
         if redo.size:
             Bs = B.take(redo)
             ws = w[:, redo]
@@ -768,15 +808,17 @@ def _solve_core(
             us = u[:, redo] + t * ws
             zs = np.minimum(np.maximum(us, Bs.lb), Bs.ub)
             u_t[:, redo], z_t[:, redo] = us, zs
-            r_t[:, redo] = Bs.b - ops.a_z(Bs, zs)
-        lam, u, z, r = lam_t, u_t, z_t, r_t
+            r_t[:, redo] = rs = Bs.b - ops.a_z(Bs, zs)
+            rn_t[redo] = np.abs(rs).max(axis=0)
+        lam, u, z, r, rn = lam_t, u_t, z_t, r_t, rn_t
         free = z == u
     if idx.size:
-        z_out[:, idx] = z
-        lam_out[:, idx] = lam
+        left = ~gone
+        z_out[idx[left]] = z.T[left]
+        lam_out[idx[left]] = lam.T[left]
     lam_a = np.empty((nf, ne))
-    lam_a[:, st.perm] = lam_out.T
-    return np.ascontiguousarray(z_out.T), lam_a, conv, iters, short
+    lam_a[:, st.perm] = lam_out
+    return z_out, lam_a, conv, iters, short
 
 
 class BatchedBackend:
