@@ -444,21 +444,7 @@ class JointReactionAnalysis:
 
     # ------------------------------------------------------------------ helpers
     def _check(self, x: npt.ArrayLike, name: str, nf: int | None = None) -> FloatArray:
-        a = np.asarray(x, dtype=np.float64)
-        if a.ndim == 1:
-            a = a[None, :]
-        if a.ndim != 2 or a.shape[1] != self.n or (nf is not None and a.shape[0] != nf):
-            rows = "n_frames" if nf is None else str(nf)
-            raise InputError(
-                f"{name} must have shape ({rows}, {self.n}) with columns "
-                f"{list(self.coordinate_names)}; got {a.shape}"
-            )
-        if not np.all(np.isfinite(a)):
-            i, j = np.argwhere(~np.isfinite(a))[0]
-            raise InputError(
-                f"{name}: non-finite value at frame {i}, coordinate {self.coordinate_names[j]!r}"
-            )
-        return a
+        return self.kin._check_q(x, name, nf)
 
     def _frame_pose(self, name: str, bk: Mapping[str, FloatArray], what: str) -> tuple[Any, Any]:
         if name == self.ground:

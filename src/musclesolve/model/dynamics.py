@@ -305,20 +305,7 @@ class InverseDynamics:
 
     # -------------------------------------------------------------------- evaluation
     def _check(self, x: npt.ArrayLike, name: str) -> FloatArray:
-        a = np.asarray(x, dtype=np.float64)
-        if a.ndim == 1:
-            a = a[None, :]
-        if a.ndim != 2 or a.shape[1] != self.n:
-            raise InputError(
-                f"{name} must have shape (n_frames, {self.n}) with columns "
-                f"{list(self.coordinate_names)}; got {a.shape}"
-            )
-        if not np.all(np.isfinite(a)):
-            i, j = np.argwhere(~np.isfinite(a))[0]
-            raise InputError(
-                f"{name}: non-finite value at frame {i}, coordinate {self.coordinate_names[j]!r}"
-            )
-        return a
+        return self.kin._check_q(x, name)
 
     def _check_frame(self, name: str, what: str) -> None:
         if name != self.ground and name not in self._body_index:

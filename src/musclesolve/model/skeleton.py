@@ -388,13 +388,20 @@ class Kinematics:
         return ca.vertcat(*parts) if parts else q
 
     # ------------------------------------------------------------------ numeric
-    def _check_q(self, q: ArrayLike, name: str = "q") -> FloatArray:
+    def _check_q(self, q: ArrayLike, name: str = "q", n_frames: int | None = None) -> FloatArray:
+        """``q`` as (n_frames, n_coords) float64; an InputError naming the array, frame and
+        coordinate for a wrong shape (or frame count, when given) or a non-finite value."""
         qa = np.asarray(q, dtype=np.float64)
         if qa.ndim == 1:
             qa = qa[None, :]
-        if qa.ndim != 2 or qa.shape[1] != self.n_coords:
+        if (
+            qa.ndim != 2
+            or qa.shape[1] != self.n_coords
+            or (n_frames is not None and qa.shape[0] != n_frames)
+        ):
+            rows = "n_frames" if n_frames is None else str(n_frames)
             raise InputError(
-                f"{name} must have shape (n_frames, {self.n_coords}) with columns "
+                f"{name} must have shape ({rows}, {self.n_coords}) with columns "
                 f"{list(self.model.coordinate_names)}; got {qa.shape}"
             )
         if not np.all(np.isfinite(qa)):
