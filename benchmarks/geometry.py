@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -39,13 +40,20 @@ def _opensim_worker(case: str) -> None:
     import opensim as osim  # type: ignore[import-not-found]
 
     osim.Logger.setLevelString("error")
-    model = osim.Model(str(REF / case / "model.osim"))
+    ms = opensim_geometry_s_per_frame(osim, REF / case) * 1e3
+    print(json.dumps({"ms_per_frame": ms}))
+
+
+def opensim_geometry_s_per_frame(osim: Any, case_dir: Path, n_frames: int = 5) -> float:
+    """OpenSim's per-frame cost of getLength + computeMomentArm over every muscle × coordinate
+    at the first ``n_frames`` states of ``case_dir/state_q.csv`` [s] (``osim``: the opensim
+    module; also used by versus_opensim.py's worker)."""
+    model = osim.Model(str(case_dir / "model.osim"))
     s = model.initSystem()
     muscles = model.getMuscles()
     coords = model.getCoordinateSet()
     names = [coords.get(i).getName() for i in range(coords.getSize())]
-    q = pd.read_csv(REF / case / "state_q.csv")[names].to_numpy()
-    n_frames = 5
+    q = pd.read_csv(case_dir / "state_q.csv")[names].to_numpy()
     t0 = time.perf_counter()
     for f in range(n_frames):
         for i, n in enumerate(names):
@@ -56,7 +64,7 @@ def _opensim_worker(case: str) -> None:
             m.getLength(s)
             for i in range(coords.getSize()):
                 m.computeMomentArm(s, coords.get(i))
-    print(json.dumps({"ms_per_frame": (time.perf_counter() - t0) / n_frames * 1e3}))
+    return (time.perf_counter() - t0) / n_frames
 
 
 def _opensim_python() -> str | None:
@@ -125,9 +133,10 @@ def main() -> None:
                 )
                 continue
             ratio = ref_ms * 1e3 / ours_us
+            shown = f"{ratio:8.0f}" if ratio >= 10 else f"{ratio:8.2f}"
             print(
                 f"{tag:10} {len(q):4d} {len(model.muscles):7d} {len(names):6d} {build:8.2f} "
-                f"{ours_us:14.1f} {ref_ms:10.1f} {label:>7} {ratio:8.3g}×"
+                f"{ours_us:14.1f} {ref_ms:10.1f} {label:>7} {shown}×"
             )
 
 

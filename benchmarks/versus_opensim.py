@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import sys
 import tempfile
 import time
 import warnings
@@ -76,7 +77,6 @@ def _opensim_worker(case: str, outdir: Path) -> None:
     import json
 
     import opensim
-    import pandas as pd
 
     opensim.Logger.setLevelString("error")
     with contextlib.suppress(Exception):
@@ -94,24 +94,10 @@ def _opensim_worker(case: str, outdir: Path) -> None:
         tool.run()
         res["so_s"] = time.perf_counter() - t0
         res["so_name"] = tool.getName()
-    model = opensim.Model(str(REF / case / "model.osim"))
-    s = model.initSystem()
-    muscles = model.getMuscles()
-    coords = model.getCoordinateSet()
-    names = [coords.get(i).getName() for i in range(coords.getSize())]
-    q = pd.read_csv(REF / case / "state_q.csv")[names].to_numpy()
-    n = 5
-    t0 = time.perf_counter()
-    for f in range(n):
-        for i, c in enumerate(names):
-            coords.get(c).setValue(s, float(q[f, i]), False)
-        model.realizePosition(s)
-        for k in range(muscles.getSize()):
-            m = muscles.get(k)
-            m.getLength(s)
-            for i in range(coords.getSize()):
-                m.computeMomentArm(s, coords.get(i))
-    res["geometry_s_per_frame"] = (time.perf_counter() - t0) / n
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from geometry import opensim_geometry_s_per_frame  # the same loop as benchmarks/geometry.py
+
+    res["geometry_s_per_frame"] = opensim_geometry_s_per_frame(opensim, REF / case)
     (outdir / "opensim.json").write_text(json.dumps(res))
 
 
