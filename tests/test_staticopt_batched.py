@@ -1,6 +1,7 @@
 """The batched separable-QP solver (backends/batched_.py): its sparse pieces against dense numpy,
 its answers against quadprog and against the KKT conditions, frame independence, warm starts,
-the safeguards (rows without free variables, infeasible frames) and the structure cache."""
+the safeguards (rows without free variables, infeasible frames) and the structure cache — for
+both engines (numpy, and the compiled Numba kernel of backends/_batched_kernel.py)."""
 
 from __future__ import annotations
 
@@ -43,6 +44,14 @@ def get_sparse_f40e5v14_qp(seed: int = 0, reserves: bool = False) -> FrameProble
     q = np.zeros((nf, nv))
     q[:, 2] = 0.3  # a linear term on one variable
     return FrameProblem(P=P, q=q, A=A, b=b, lb=lb, ub=ub, n_muscles=nm, n_actuators=nv - nm)
+
+
+ENGINES = ["numpy", "compiled"] if bm._numba_available() else ["numpy"]
+
+
+@pytest.fixture(params=ENGINES)
+def engine(request) -> str:
+    return request.param
 
 
 def _solve(fp: FrameProblem, **kw):
@@ -132,11 +141,11 @@ def test_structure_cache_reuses_and_distinguishes_patterns():
 # ---------------------------------------------------------------- answers
 @pytest.mark.parametrize("reserves", [False, True], ids=["muscles", "with-reserves"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_matches_quadprog_and_kkt(seed, reserves):
+def test_matches_quadprog_and_kkt(seed, reserves, engine):
     if "quadprog" not in available_backends():
         pytest.skip("quadprog is not installed")
     fp = get_sparse_f40e5v14_qp(seed, reserves)
-    z, lam, conv, _iters = _solve(fp)
+    z, lam, conv, _iters = _solve(fp, engine=engine)
     assert conv.all()
     # the batched solver's promise: KKT residuals ≤ 1e-9 (with its own multipliers)
     assert fp.kkt_residual(z, lam).max() <= 1e-9
@@ -145,21 +154,22 @@ def test_matches_quadprog_and_kkt(seed, reserves):
     assert np.all(z >= fp.lb) and np.all(z <= fp.ub)
 
 
-def test_frames_are_independent():
-    # the shrinking batch must not mix frames: each frame alone gives the same answer
+def test_frames_are_independent(engine):
+    # the shrinking batch must not mix frames: each frame alone gives the same answer (the
+    # compiled engine's warm start chains frames on purpose; without it they are independent)
     fp = get_sparse_f40e5v14_qp(3, reserves=True)
-    z, _lam, _conv, iters = _solve(fp)
+    z, _lam, _conv, iters = _solve(fp, engine=engine, warm_start=False)
     for f in (0, 7, 39):
-        zf, _lf, _cf, itf = _solve(fp.subset(np.array([f])))
+        zf, _lf, _cf, itf = _solve(fp.subset(np.array([f])), engine=engine)
         # 1e-12: same arithmetic, only the batch composition differs
         np.testing.assert_allclose(zf[0], z[f], rtol=0, atol=1e-12)
         assert itf[0] == iters[f]
 
 
-def test_warm_start_from_the_solution_takes_no_step():
+def test_warm_start_from_the_solution_takes_no_step(engine):
     fp = get_sparse_f40e5v14_qp(4)
-    z, lam, _conv, _iters = _solve(fp)
-    z2, _lam2, conv2, iters2 = _solve(fp, lam0=lam)
+    z, lam, _conv, _iters = _solve(fp, engine=engine)
+    z2, _lam2, conv2, iters2 = _solve(fp, lam0=lam, engine=engine)
     assert conv2.all() and np.all(iters2 == 0)
     np.testing.assert_allclose(z2, z, rtol=0, atol=1e-12)
 
@@ -173,7 +183,7 @@ def test_public_operator_path_gives_the_same_answer(monkeypatch):
     np.testing.assert_allclose(z1, z2, rtol=0, atol=1e-13)
 
 
-def test_row_without_free_variable_at_start():
+def test_row_without_free_variable_at_start(engine):
     # the unconstrained start puts both variables of row 0 on their bounds (u₀ = −0.06 < 0,
     # u₁ = 0.39 < 0.5): row 0 of the Newton system has no free variable. Its diagonal must be
     # |r₀|/δ₀ (δ₀: smallest λ₀ move that frees a variable, plus that variable's 1-D Newton
@@ -183,7 +193,7 @@ def test_row_without_free_variable_at_start():
     P, q = np.full((1, 4), 2.0), np.zeros((1, 4))
     lb, ub = np.array([[0.0, 0.5, 0.0, 0.0]]), np.ones((1, 4))
     fp = FrameProblem(P=P, q=q, A=A, b=b, lb=lb, ub=ub, n_muscles=4)
-    res = bm.batched_solve_problem(fp)
+    res = bm.batched_solve_problem(fp, {"engine": engine})
     assert res.status[0] == OPTIMAL and fp.kkt_residual(res.z, res.lam).max() <= 1e-9
     # the solution: z₁ on its bound 0.5, z₀ = 0.05, z₂ = z₃ = 0.275 (1e-12: rounding)
     np.testing.assert_allclose(res.z[0], [0.05, 0.5, 0.275, 0.275], rtol=0, atol=1e-12)
@@ -210,7 +220,7 @@ def test_row_without_free_variable_at_start():
     assert h[row0, row0, 0] == pytest.approx(abs(r[row0, 0]) / delta, rel=1e-12)
 
 
-def test_benchmark_shaped_problem_needs_few_short_steps():
+def test_benchmark_shaped_problem_needs_few_short_steps(engine):
     # 23 rows × 92 variables, 1000 frames, shaped like gait2392 (benchmarks/solvers.py): the
     # first version of this solver spent 37 step halvings on one frame (a row without free
     # variables); with the curvature floor few steps are shorter than the Newton step
@@ -225,20 +235,20 @@ def test_benchmark_shaped_problem_needs_few_short_steps():
     F = rng.uniform(300.0, 5000.0, nm)
     tau = np.einsum("fdm,fm->fd", R, rng.uniform(0.0, 0.6, (nf, nm)) * F)
     fp = SumSquares().build(StaticOptimizationProblem.create(R, tau, F))
-    res = bm.batched_solve_problem(fp)
+    res = bm.batched_solve_problem(fp, {"engine": engine})
     assert np.all(res.status == OPTIMAL)
     assert fp.kkt_residual(res.z, res.lam).max() <= 1e-9
     assert res.extras["short_steps"].max() <= 5
     assert res.iterations is not None and res.iterations.max() <= 8
 
 
-def test_infeasible_frame_not_converged_but_finite():
+def test_infeasible_frame_not_converged_but_finite(engine):
     # row needs 100 but the variables give at most 50 + 24 = 74
     A = np.array([[[50.0, 24.0]], [[50.0, 24.0]]])
     b = np.array([[30.0], [100.0]])
     P, q = np.full((2, 2), 2.0), np.zeros((2, 2))
     z, _lam, conv, iters = bm.solve_separable_qp(
-        P, q, A, b, np.zeros((2, 2)), np.ones((2, 2)), max_iter=30
+        P, q, A, b, np.zeros((2, 2)), np.ones((2, 2)), max_iter=30, engine=engine
     )
     assert list(conv) == [True, False] and iters[1] == 30
     assert np.all(np.isfinite(z)) and np.all((z >= 0) & (z <= 1))
@@ -269,3 +279,84 @@ def test_solve_objective_is_the_criterion_value():
     ref = crit.evaluate(p, sol.activations, sol.actuator_controls)
     np.testing.assert_array_equal(sol.objective, ref)
     assert list(sol.status) == ["optimal"] * 30
+
+
+# ---------------------------------------------------------------- the two engines
+@pytest.mark.skipif("compiled" not in ENGINES, reason="Numba is not installed")
+@pytest.mark.parametrize("reserves", [False, True], ids=["muscles", "with-reserves"])
+def test_compiled_engine_is_the_numpy_method(reserves):
+    # the same iteration from the same (cold) start: the same Newton steps and short steps, and
+    # the same answer to rounding (1e-12; the kernel sums in another order)
+    fp = get_sparse_f40e5v14_qp(7, reserves)
+    zn, ln, cn, itn, shn = bm._solve_core(fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, engine="numpy")
+    zc, lc, cc, itc, shc = bm._solve_core(
+        fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, engine="compiled", warm_start=False
+    )
+    assert cn.all() and cc.all()
+    np.testing.assert_array_equal(itc, itn)
+    np.testing.assert_array_equal(shc, shn)
+    np.testing.assert_allclose(zc, zn, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lc, ln, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.skipif("compiled" not in ENGINES, reason="Numba is not installed")
+def test_compiled_engine_threads_and_warm_start_give_the_same_answer():
+    # 600 smooth frames (moments varying slowly, as in a trial): warm starts are taken and save
+    # Newton steps; 1, 2 or 3 threads (blocks of frames, each block's first frame cold) give
+    # the same optimum to 1e-10 (each is converged to ‖Az − b‖∞ ≤ 1e-13·(1 + ‖b‖∞) on a
+    # strictly convex problem)
+    rng = np.random.default_rng(11)
+    nf, nd, nm = 600, 4, 10
+    t = np.linspace(0.0, 1.0, nf)[:, None, None]
+    R = rng.uniform(-0.05, 0.05, (nd, nm)) * (1.0 + 0.3 * np.sin(2 * np.pi * t))
+    F = rng.uniform(500.0, 3000.0, nm)
+    a0 = 0.3 + 0.25 * np.sin(2 * np.pi * t[:, :, 0] + rng.uniform(0, 6, nm))
+    tau = np.einsum("fdm,fm->fd", R, a0 * F)
+    fp = SumSquares().build(StaticOptimizationProblem.create(R, tau, F))
+    cold = bm.batched_solve_problem(fp, {"engine": "compiled", "warm_start": False})
+    assert np.all(cold.status == OPTIMAL)
+    assert cold.iterations is not None
+    for threads in (1, 2, 3):
+        warm = bm.batched_solve_problem(fp, {"engine": "compiled", "threads": threads})
+        assert np.all(warm.status == OPTIMAL) and warm.settings["threads"] == threads
+        assert fp.kkt_residual(warm.z, warm.lam).max() <= 1e-9
+        np.testing.assert_allclose(warm.z, cold.z, rtol=0, atol=1e-10)
+        assert warm.iterations is not None
+        assert warm.iterations.sum() < cold.iterations.sum()
+
+
+def test_engine_and_threads_settings_are_checked(monkeypatch):
+    fp = get_sparse_f40e5v14_qp(0)
+    with pytest.raises(SolverError, match="unknown engine"):
+        bm.batched_solve_problem(fp, {"engine": "gpu"})
+    with pytest.raises(SolverError, match="threads must be"):
+        bm.batched_solve_problem(fp, {"engine": "compiled", "threads": 0})
+    monkeypatch.setattr(bm, "_numba_available", lambda: False)
+    with pytest.raises(SolverError, match="needs Numba"):
+        bm.batched_solve_problem(fp, {"engine": "compiled"})
+    # "auto" falls back to numpy, and says so in the settings it records
+    res = bm.batched_solve_problem(fp)
+    assert res.settings["engine"] == "numpy" and np.all(res.status == OPTIMAL)
+
+
+@pytest.mark.skipif("compiled" not in ENGINES, reason="Numba is not installed")
+def test_compiled_kkt_residual_is_the_numpy_formula(monkeypatch):
+    # FrameProblem.kkt_residual with multipliers given runs the compiled one-pass kernel: it must
+    # give the numpy formula's values (1e-12 relative: summation order) on points that are not
+    # optimal — on bounds, near bounds, outside them, with infinite bounds — and keep a NaN
+    from musclesolve.staticopt import frameproblem as fpm
+
+    fp = get_sparse_f40e5v14_qp(8, reserves=True)
+    rng = np.random.default_rng(8)
+    z = rng.uniform(-0.2, 1.2, (fp.n_frames, fp.n_vars))
+    z[:, :4] = np.clip(z[:, :4], 0.0, 1.0)  # exactly on the bounds
+    z[:3, 5] = 1.0 + 5e-8  # within the bound tolerance
+    lam = rng.normal(0.0, 0.01, (fp.n_frames, fp.n_eq))
+    z[7, 2] = np.nan
+    compiled = fp.kkt_residual(z, lam)
+    monkeypatch.setattr(fpm, "_compiled_kkt", lambda: None)
+    reference = fp.kkt_residual(z, lam)
+    assert np.isnan(compiled[7]) and np.isnan(reference[7])
+    ok = np.arange(fp.n_frames) != 7
+    np.testing.assert_allclose(compiled[ok], reference[ok], rtol=1e-12, atol=0)
+    assert np.all(reference[ok] > 0)

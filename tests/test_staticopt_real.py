@@ -48,11 +48,16 @@ def real(request) -> tuple[str, StaticOptimizationProblem]:
     return request.param, _problem(request.param)
 
 
-def test_batched_matches_quadprog_on_real_problems(real):
+ENGINES = ["numpy", "compiled"] if bm._numba_available() else ["numpy"]
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_batched_matches_quadprog_on_real_problems(real, engine):
     case, prob = real
     if "quadprog" not in available_backends():
         pytest.skip("quadprog is not installed")
-    sol = solve(prob)
+    sol = solve(prob, settings={"engine": engine})
+    assert sol.settings["batched"]["engine"] == engine
     assert sol.solver == "batched" and sol.all_optimal, case
     # the batched solver's promise on every frame: KKT residual ≤ 1e-9 (moment rows in N·m,
     # stationarity in the cost's units)
@@ -68,15 +73,25 @@ def test_batched_matches_quadprog_on_real_problems(real):
     np.testing.assert_allclose(sol.actuator_controls, ref.actuator_controls, rtol=0, atol=1e-8)
 
 
-def test_real_problems_converge_in_few_newton_steps(real):
+@pytest.mark.parametrize("engine", ENGINES)
+def test_real_problems_converge_in_few_newton_steps(real, engine):
     case, prob = real
     fp = SumSquares().build(prob)
-    res = bm.batched_solve_problem(fp)
+    res = bm.batched_solve_problem(fp, {"engine": engine, "warm_start": False})
     assert np.all(res.status == OPTIMAL), case
     # with backtracking (and the rounding-level moment arms in the Hessian) gait2392 took up to
     # 11 Newton steps and 54 step halvings per frame on average; now ≤ 8 steps (measured: g10
     # 6, g2392 8), with 10 as the bound that a regression would cross
     assert res.iterations is not None and res.iterations.max() <= 10, case
+    if engine == "compiled":
+        # the warm start (previous frame's multiplier) on a trial, smooth in time: measured
+        # mean Newton steps 3.66 → 2.37 (g10) and 5.64 → 3.53 (g2392); asserted: at least a
+        # fifth fewer, and the same optimum (1e-10: both converged on a strictly convex QP)
+        warm = bm.batched_solve_problem(fp, {"engine": engine})
+        assert np.all(warm.status == OPTIMAL), case
+        assert warm.iterations is not None
+        assert warm.iterations.mean() <= 0.8 * res.iterations.mean(), case
+        np.testing.assert_allclose(warm.z, res.z, rtol=0, atol=1e-10)
 
 
 def test_rounding_level_moment_arms_are_left_out_of_the_hessian_only(real):

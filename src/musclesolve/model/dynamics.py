@@ -494,9 +494,9 @@ class InverseDynamics:
         if not names or nf == 0:
             return out
         J0, Jw, R, p = self.load_jacobians(qa, bodies=names, transforms=True)
-        for g, loads in enumerate(groups):
-            W = self.body_wrenches(qa, loads, (R, p), bodies=names)
-            out[:, :, g] = np.einsum("fbin,fbi->fn", J0, W[:, :, 0:3]) + np.einsum(
-                "fbin,fbi->fn", Jw, W[:, :, 3:6]
-            )
+        W = np.stack([self.body_wrenches(qa, loads, (R, p), bodies=names) for loads in groups], -1)
+        nb = len(names)
+        # Q = Σ_b J0_bᵀ F_b + Jw_bᵀ M_b for every group at once: (n, 6·nb) @ (6·nb, n_groups)
+        J = np.concatenate([J0, Jw], axis=2).reshape(nf, nb * 6, self.n)
+        out += np.matmul(J.transpose(0, 2, 1), W.reshape(nf, nb * 6, len(groups)))
         return out

@@ -80,7 +80,13 @@ def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> 
         out=A[:, :, nm : nm + na],
     )
     A[:, :, nm + na :] = 0.0
-    b = problem.moments - np.einsum("fdm,fm->fd", problem.moment_arms, problem.passive_force)
+    if np.any(problem.passive_force):
+        b = (
+            problem.moments
+            - np.matmul(problem.moment_arms, problem.passive_force[:, :, None])[:, :, 0]
+        )
+    else:  # ideal and rigid-tendon muscles without passive force: b = τ
+        b = problem.moments.copy()
     nv = nm + na + n_extra
     P = np.zeros((nf, nv))
     P[:, nm : nm + na] = 2.0 * problem.actuator_weights

@@ -13,6 +13,8 @@ qpsolvers.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -145,6 +147,16 @@ class FrameProblem:
         nf = self.n_frames
         if self.G is not None:
             return np.full(nf, np.nan)
+        kernel = _compiled_kkt() if lam is not None and (self.p is None or self.C is None) else None
+        if kernel is not None and lam is not None:
+            out = np.empty(nf)
+            f64 = np.float64
+            kernel(
+                *(np.ascontiguousarray(x, dtype=f64) for x in (self.A, self.b, self.P, self.q)),
+                *(np.ascontiguousarray(x, dtype=f64) for x in (self.lb, self.ub, z, lam)),
+                out,
+            )
+            return out
         primal = _row_max(np.abs(np.einsum("fev,fv->fe", self.A, z) - self.b))
         grad = self.gradient(z)
         span = self.ub - self.lb
@@ -166,6 +178,18 @@ class FrameProblem:
         np.maximum(viol, self.lb - z, out=viol)
         np.maximum(viol, z - self.ub, out=viol)
         return np.maximum(primal, _row_max(viol))
+
+
+@functools.cache
+def _compiled_kkt() -> Callable[..., None] | None:
+    """The compiled KKT residual (one pass per frame instead of ~15 numpy passes), or None
+    without Numba."""
+    try:
+        from musclesolve.staticopt.backends._batched_kernel import kkt_residuals
+    except ImportError:
+        return None
+    kernel: Callable[..., None] = kkt_residuals
+    return kernel
 
 
 def _row_max(x: np.ndarray) -> np.ndarray:

@@ -196,8 +196,8 @@ def solve(
     x = z[:, nm : nm + na]
     forces = a * problem.strength + problem.passive_force
     act_forces = x * problem.actuator_optimal_force
-    res_mom = np.einsum("fdk,fk->fd", problem.actuator_matrix, act_forces)
-    resid = np.einsum("fdm,fm->fd", problem.moment_arms, forces) + res_mom - problem.moments
+    res_mom = np.matmul(problem.actuator_matrix, act_forces[:, :, None])[:, :, 0]
+    resid = np.matmul(problem.moment_arms, forces[:, :, None])[:, :, 0] + res_mom - problem.moments
     if crit.two_stage:
         objective = crit.evaluate(problem, a, x)
     else:  # = crit.evaluate(problem, a, x), without building fp a second time

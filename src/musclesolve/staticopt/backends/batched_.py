@@ -27,7 +27,18 @@ Stationarity and complementarity hold by construction at every iterate; the stop
 (typically infeasible ones, whose dual is unbounded) are returned with status FAILED;
 :func:`musclesolve.staticopt.solve` then tells infeasible frames from failures.
 
-Implementation (what makes it fast; see ``benchmarks/solvers.py``):
+Two engines run this method (setting ``engine``):
+
+- ``"compiled"`` (the default when Numba is installed): :mod:`._batched_kernel`, frame by frame
+  in machine code with a sparse Cholesky factor in a fill-reducing order, optionally warm-started
+  from the previous frame's multiplier (a trial is smooth in time: a third fewer Newton steps on
+  the reference gait trials) and split over threads by blocks of frames. Numba compiles it on
+  first use (about 20 s on a 2-core machine) and caches it on disk.
+- ``"numpy"``: all frames at once in numpy, described below; the fallback without Numba.
+
+Both take the same steps from the same start (tested), so they agree to rounding.
+
+Implementation of the numpy engine (what makes it fast; see ``benchmarks/solvers.py``):
 
 - *Sparsity.* Moment-arm matrices are sparse (a muscle crosses 1–3 of 23 dofs). The union over
   frames of the nonzero pattern of A is found once; A's nonzeros are kept as a list (values
@@ -60,7 +71,12 @@ the continuous quadratic knapsack problem, Math Program 112:473–491.
 
 from __future__ import annotations
 
+import functools
+import importlib.util
+import itertools
+import os
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -80,7 +96,17 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # entries of A below this fraction of their row's largest (|A_jv|/√P_v, over the frames)
     # are left out of the dual Hessian only (rounding-level moment arms; see _hessian_pattern)
     "hessian_drop_tol": 1e-10,
+    # "compiled": the Numba kernel (frame by frame in machine code, _batched_kernel.py);
+    # "numpy": all frames at once in numpy; "auto": compiled when Numba is installed
+    "engine": "auto",
+    # compiled engine only: start each frame from the previous frame's multiplier when that is
+    # already close (see _batched_kernel.WARM_ACCEPT); the numpy engine always starts cold
+    "warm_start": True,
+    # compiled engine only: threads over blocks of frames ("auto": the cores this process may
+    # use, one per 256 frames at least)
+    "threads": "auto",
 }
+ENGINES = ("auto", "compiled", "numpy")
 
 
 # --------------------------------------------------------------------------- sparse structure
@@ -267,7 +293,13 @@ def _hessian_pattern(
     ``drop_tol`` (an inexact Newton step, still an ascent direction, followed by the exact line
     search).
     """
-    mag = np.maximum(A.max(axis=0, initial=0.0), -A.min(axis=0, initial=0.0))  # max_f |A_fjv|
+    if _numba_available():  # one pass over A instead of two
+        from musclesolve.staticopt.backends._batched_kernel import abs_max_over_frames
+
+        mag = np.empty(A.shape[1:])
+        abs_max_over_frames(np.ascontiguousarray(A, dtype=np.float64), mag)
+    else:
+        mag = np.maximum(A.max(axis=0, initial=0.0), -A.min(axis=0, initial=0.0))  # max_f |A_fjv|
     nz = mag > 0.0
     if drop_tol <= 0.0:
         return nz, nz
@@ -656,6 +688,9 @@ def solve_separable_qp(
     hessian_drop_tol: float = DEFAULT_SETTINGS["hessian_drop_tol"],
     armijo: float | None = None,
     max_backtracks: int | None = None,
+    engine: str = DEFAULT_SETTINGS["engine"],
+    warm_start: bool = DEFAULT_SETTINGS["warm_start"],
+    threads: int | str = DEFAULT_SETTINGS["threads"],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Solve every frame's separable QP (see the module docstring).
 
@@ -667,7 +702,7 @@ def solve_separable_qp(
         Equality rows A z = b.
     lam0 : (n_frames, n_eq), optional
         Starting multipliers (default: those of the problem without bounds).
-    tol, max_iter, regularization, hessian_drop_tol
+    tol, max_iter, regularization, hessian_drop_tol, engine, warm_start, threads
         See ``DEFAULT_SETTINGS``.
     armijo, max_backtracks
         Ignored (the backtracking line search they tuned is now an exact line search); kept so
@@ -690,6 +725,9 @@ def solve_separable_qp(
         max_iter=max_iter,
         regularization=regularization,
         hessian_drop_tol=hessian_drop_tol,
+        engine=engine,
+        warm_start=warm_start,
+        threads=threads,
     )
     return z, lam, conv, iters
 
@@ -707,11 +745,30 @@ def _solve_core(
     max_iter: int = DEFAULT_SETTINGS["max_iter"],
     regularization: float = DEFAULT_SETTINGS["regularization"],
     hessian_drop_tol: float = DEFAULT_SETTINGS["hessian_drop_tol"],
+    engine: str = DEFAULT_SETTINGS["engine"],
+    warm_start: bool = DEFAULT_SETTINGS["warm_start"],
+    threads: int | str = DEFAULT_SETTINGS["threads"],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`solve_separable_qp`, also returning the short steps (t* < 1) per frame."""
     nf, ne, nv = A.shape
     if not np.all(P > 0):
         raise SolverError("batched solver: every variable needs a positive quadratic cost (P > 0)")
+    if _engine(engine) == "compiled":
+        return _solve_compiled(
+            P,
+            q,
+            A,
+            b,
+            lb,
+            ub,
+            lam0=lam0,
+            tol=tol,
+            max_iter=max_iter,
+            regularization=regularization,
+            hessian_drop_tol=hessian_drop_tol,
+            warm_start=warm_start,
+            threads=threads,
+        )
     z_out = np.empty((nf, nv))  # frames first (the result's layout)
     lam_out = np.empty((nf, ne))
     conv = np.zeros(nf, dtype=bool)
@@ -821,6 +878,164 @@ def _solve_core(
     return z_out, lam_a, conv, iters, short
 
 
+@functools.cache
+def _numba_available() -> bool:
+    return importlib.util.find_spec("numba") is not None
+
+
+def _engine(engine: str) -> str:
+    """The engine that runs: ``"auto"`` is ``"compiled"`` when Numba is installed."""
+    if engine not in ENGINES:
+        raise SolverError(f"batched solver: unknown engine {engine!r}; known: {list(ENGINES)}")
+    if engine == "auto":
+        return "compiled" if _numba_available() else "numpy"
+    if engine == "compiled" and not _numba_available():
+        raise SolverError(
+            "batched solver: engine 'compiled' needs Numba (pip install numba); "
+            "engine 'numpy' runs without it"
+        )
+    return engine
+
+
+_KCACHE: dict[tuple[tuple[int, ...], bytes, bytes], tuple[np.ndarray, ...]] = {}
+
+
+def _kernel_structure(nz: np.ndarray, hz: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The compiled kernel's index arrays for a pattern (cached, like :func:`_structure`).
+
+    Rows are renumbered in a minimum-degree order of the dual Hessian's pattern (``perm``:
+    internal row i is row perm[i] of A). Then: A's entries by column (``nz_ptr``, ``nz_row``;
+    internal rows ascending), whether each enters the dual Hessian (``in_h``), per column the
+    pairs of its Hessian entries (``pair_ptr``, ``pair_a``, ``pair_b``; a's row ≤ b's row,
+    a = b included), and the symbolic Cholesky factor (``lp``, ``li``: the columns of the
+    nonzeros right of the diagonal in each row of Lᵀ, ascending)."""
+    key = (nz.shape, np.packbits(nz).tobytes(), np.packbits(hz).tobytes())
+    got = _KCACHE.get(key)
+    if got is not None:
+        return got
+    ne, nv = nz.shape
+    hpat = (hz.astype(np.int64) @ hz.T.astype(np.int64)) > 0
+    perm = _min_degree(hpat)
+    nzp, hzp = nz[perm], hz[perm]
+    cols, rows = np.nonzero(nzp.T)  # by column, internal rows ascending
+    nz_ptr = np.searchsorted(cols, np.arange(nv + 1)).astype(np.int64)
+    in_h = hzp[rows, cols]
+    pa, pb, ptr = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)], [0]
+    for v in range(nv):
+        ks = np.flatnonzero(in_h[nz_ptr[v] : nz_ptr[v + 1]]) + nz_ptr[v]
+        ia, ib = np.triu_indices(ks.size)
+        pa.append(ks[ia])
+        pb.append(ks[ib])
+        ptr.append(ptr[-1] + ia.size)
+    lpat = hpat[np.ix_(perm, perm)] | np.eye(ne, dtype=bool)
+    for j in range(ne):  # symbolic elimination: the fill of the Cholesky factor
+        nb = np.flatnonzero(lpat[j + 1 :, j]) + j + 1
+        lpat[np.ix_(nb, nb)] = True
+    upper = np.triu(lpat.T, 1)  # row j: the rows i > j where L[i, j] ≠ 0
+    ucols, urows = np.nonzero(upper.T)
+    order = np.lexsort((ucols, urows))
+    lp = np.searchsorted(urows[order], np.arange(ne + 1)).astype(np.int64)
+    got = (
+        perm.astype(np.int64),
+        nz_ptr,
+        rows.astype(np.int64),
+        in_h.astype(np.bool_),
+        np.asarray(ptr, dtype=np.int64),
+        np.concatenate(pa).astype(np.int64),
+        np.concatenate(pb).astype(np.int64),
+        lp,
+        ucols[order].astype(np.int64),
+    )
+    if len(_KCACHE) >= 16:
+        _KCACHE.pop(next(iter(_KCACHE)))
+    _KCACHE[key] = got
+    return got
+
+
+_POOL: ThreadPoolExecutor | None = None
+_FRAMES_PER_THREAD = 256  # below this a thread's share costs more than it saves
+
+
+def _cores() -> int:
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(os.cpu_count() or 1, 1)
+
+
+def _threads(threads: int | str, n_frames: int) -> int:
+    """The number of threads for ``n_frames`` frames (see ``DEFAULT_SETTINGS["threads"]``)."""
+    if threads == "auto":
+        return max(1, min(_cores(), n_frames // _FRAMES_PER_THREAD))
+    if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
+        raise SolverError(
+            f"batched solver: threads must be 'auto' or an integer ≥ 1, got {threads!r}"
+        )
+    return max(1, min(int(threads), n_frames))
+
+
+def _solve_compiled(
+    P: np.ndarray,
+    q: np.ndarray,
+    A: np.ndarray,
+    b: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    *,
+    lam0: np.ndarray | None,
+    tol: float,
+    max_iter: int,
+    regularization: float,
+    hessian_drop_tol: float,
+    warm_start: bool,
+    threads: int | str,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_solve_core` by the compiled kernel (same method, frame by frame; with several
+    threads, each takes a contiguous block of frames — the kernel releases the GIL)."""
+    from musclesolve.staticopt.backends._batched_kernel import solve_frames as _kernel
+
+    global _POOL
+    solve_frames: Any = _kernel
+    nf, ne, nv = A.shape
+    nz, hz = _hessian_pattern(A, P, hessian_drop_tol)
+    structure = _kernel_structure(nz, hz)
+    z = np.empty((nf, nv))
+    lam = np.empty((nf, ne))
+    conv = np.zeros(nf, dtype=np.bool_)
+    iters = np.zeros(nf, dtype=np.int64)
+    short = np.zeros(nf, dtype=np.int64)
+    f64 = np.float64
+    use_lam0 = lam0 is not None
+    ins = [np.ascontiguousarray(x, dtype=f64) for x in (P, q, A, b, lb, ub)]
+    lam_in = np.ascontiguousarray(lam0, dtype=f64) if use_lam0 else np.zeros((nf, ne))
+    outs = (z, lam, conv, iters, short)
+
+    def run(f0: int, f1: int) -> None:
+        solve_frames(
+            *(x[f0:f1] for x in ins),
+            lam_in[f0:f1],
+            use_lam0,
+            bool(warm_start),
+            *structure,
+            float(tol),
+            int(max_iter),
+            float(regularization),
+            *(o[f0:f1] for o in outs),
+        )
+
+    n_thr = _threads(threads, nf)
+    if n_thr == 1:
+        run(0, nf)
+    else:
+        if _POOL is None or _POOL._max_workers < n_thr:
+            _POOL = ThreadPoolExecutor(max_workers=max(n_thr, _cores()))
+        edges = np.linspace(0, nf, n_thr + 1).astype(int)
+        futures = [_POOL.submit(run, int(a), int(b)) for a, b in itertools.pairwise(edges)]
+        for fut in futures:
+            fut.result()
+    return z, lam, conv, iters, short
+
+
 class BatchedBackend:
     """Backend ``"batched"``: :func:`solve_separable_qp` on every frame at once."""
 
@@ -842,6 +1057,10 @@ def batched_solve_problem(
             f"batched solver: unknown settings {sorted(unknown)}; known: {sorted(opts)}"
         )
     opts.update(settings or {})
+    # what ran, as recorded in Solution.settings
+    opts["engine"] = _engine(str(opts["engine"]))
+    if opts["engine"] == "compiled":
+        opts["threads"] = _threads(opts["threads"], fp.n_frames)
     if fp.kind != "separable_qp":
         raise SolverError(
             f"batched solver handles separable QPs only (got a {fp.kind!r} problem: inequality "
