@@ -11,6 +11,10 @@ over the fastest qpsolvers backend (the issue-3 target: ≥ 20×, same answer to
 frame on the 18-muscle problem) and where the time of its ``solve`` call goes (criterion →
 FrameProblem, the backend itself, the rest: objective, KKT and moment residuals, Solution).
 
+The batched solver runs with its defaults (the compiled engine when Numba is installed, threads
+over blocks of frames when there are enough frames); rows "batched (numpy engine)" and "batched
+(1 thread)", measured in the same run, show what the engine and the threads each contribute.
+
 The machine may be shared: every figure is the best of ``--repeat`` runs (the qpsolvers and CasADi
 backends: of ``--repeat-slow`` runs when one run takes less than ``--slow-s`` seconds, else one
 run), and the worst run is reported too.
@@ -55,6 +59,22 @@ TARGET_US_REAL = {"g10": 20.0, "g2392": 100.0}
 TARGET_SPEEDUP = 20.0
 TARGET_DEV = 1e-8
 TARGET_US_18 = 20.0
+# the batched solver's defaults are the main row; these rows show what each part contributes
+# (measured in the same run): the numpy engine (no Numba), and the compiled engine on one thread
+VARIANTS: dict[str, dict[str, Any]] = {
+    "batched (numpy engine)": {"engine": "numpy"},
+    "batched (1 thread)": {"threads": 1},
+}
+
+
+def _variant_applies(name: str, ref: Any) -> bool:
+    """A variant row is shown only where it differs from the defaults that ran."""
+    ran = ref.settings.get("batched", {})
+    if name == "batched (1 thread)":
+        return ran.get("engine") == "compiled" and ran.get("threads", 1) > 1
+    if name == "batched (numpy engine)":
+        return ran.get("engine") != "numpy"
+    return True
 
 
 def make_problem(
@@ -106,10 +126,16 @@ def _real_section(args: argparse.Namespace, backends: list[str]) -> tuple[pd.Dat
         bd = _breakdown(p, args.repeat)
         exact = solve(p, solver="quadprog") if "quadprog" in available_backends() else None
         best: tuple[float, str] = (np.inf, "—")
-        for name in backends:
+        for name in [*backends, *VARIANTS]:
             if name == "batched":
                 sol, wall, worst = ref, t_ref, t_ref_worst
                 dev = np.nan if exact is None else np.abs(ref.activations - exact.activations).max()
+            elif name in VARIANTS:
+                if not _variant_applies(name, ref):
+                    continue
+                run = functools.partial(solve, p, settings=VARIANTS[name])
+                sol, wall, worst = _timed(run, args.repeat)
+                dev = float(np.abs(sol.activations - ref.activations).max())
             else:
                 run = functools.partial(solve, p, solver=name)
                 sol, wall, worst = _timed(run, 1)
@@ -131,6 +157,7 @@ def _real_section(args: argparse.Namespace, backends: list[str]) -> tuple[pd.Dat
                     "us_per_frame_worst": worst / p.n_frames * 1e6,
                     "max_activation_dev": dev,
                     "reference": "quadprog" if name == "batched" else "batched",
+                    "settings": _settings_label(sol),
                     "max_kkt_residual": float(np.nanmax(sol.kkt_residuals)),
                     "max_moment_residual_Nm": float(np.abs(sol.moment_residuals).max()),
                     "frames_not_optimal": int((sol.status != "optimal").sum()),
@@ -155,6 +182,16 @@ def _real_section(args: argparse.Namespace, backends: list[str]) -> tuple[pd.Dat
             f"{bd['mean_newton_steps']:.2f}, max {bd['max_newton_steps']:.0f}"
         )
     return pd.DataFrame(rows), lines
+
+
+def _settings_label(sol: Any) -> str:
+    """engine/threads of a batched run (what ran, from the Solution), else ''."""
+    ran = sol.settings.get("batched")
+    if not ran or "batched" not in sol.solver.split("+")[0]:
+        return ""
+    if ran.get("engine") == "compiled":
+        return f"compiled, {ran.get('threads')} thread(s)"
+    return str(ran.get("engine", ""))
 
 
 def _timed(fn: Callable[[], Any], repeat: int) -> tuple[Any, float, float]:
@@ -211,10 +248,16 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
         ref, t_ref, t_ref_worst = _timed(functools.partial(solve, p), args.repeat)
         parts[shape] = _breakdown(p, args.repeat)
         exact = solve(p, solver="quadprog") if "quadprog" in available_backends() else None
-        for name in backends:
+        for name in [*backends, *VARIANTS]:
             if name == "batched":
                 sol, wall, worst = ref, t_ref, t_ref_worst
                 dev = np.nan if exact is None else np.abs(ref.activations - exact.activations).max()
+            elif name in VARIANTS:
+                if not _variant_applies(name, ref):
+                    continue
+                run = functools.partial(solve, p, settings=VARIANTS[name])
+                sol, wall, worst = _timed(run, args.repeat)
+                dev = float(np.abs(sol.activations - ref.activations).max())
             else:
                 run = functools.partial(solve, p, solver=name)
                 sol, wall, worst = _timed(run, 1)
@@ -233,6 +276,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
                     "us_per_frame_worst": worst / n_frames * 1e6,
                     "max_activation_dev": dev,
                     "reference": "quadprog" if name == "batched" else "batched",
+                    "settings": _settings_label(sol),
                     "max_kkt_residual": float(np.nanmax(sol.kkt_residuals)),
                     "max_moment_residual_Nm": float(np.abs(sol.moment_residuals).max()),
                     "frames_not_optimal": int((sol.status != "optimal").sum()),
@@ -272,6 +316,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
         "reference",
         "max_kkt_residual",
         "frames_not_optimal",
+        "settings",
     ]
     table = df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}")
     if real_lines:

@@ -44,6 +44,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 REF = (ROOT / ".." / "shared" / "reference" / "opensim-4.6").resolve()
 RESULTS = ROOT / "benchmarks" / "results"
+#: IPOPT tolerance of the second, untimed OpenSim SO run (OpenSim's default: 1e-4)
+TIGHT_CONVERGENCE = 1e-10
 #: OpenSim 4.6 figures recorded in ../shared/DESIGN.md ("Speed"), ms per frame.
 RECORDED_MS = {
     "g10": {"id": 1.5, "geometry": 10.0, "so": 22.0},
@@ -94,6 +96,16 @@ def _opensim_worker(case: str, outdir: Path) -> None:
         tool.run()
         res["so_s"] = time.perf_counter() - t0
         res["so_name"] = tool.getName()
+        # the same analysis with IPOPT run to a tight tolerance (not timed): how far OpenSim's
+        # default answer (optimizer_convergence_criterion 1e-4) is from the exact optimum
+        tool = opensim.AnalyzeTool("setup_so_physiology_true.xml")
+        tight = outdir / "tight"
+        tight.mkdir()
+        tool.setResultsDir(str(tight))
+        so = opensim.StaticOptimization.safeDownCast(tool.getAnalysisSet().get(0))
+        so.setConvergenceCriterion(TIGHT_CONVERGENCE)
+        so.setMaxIterations(2000)
+        tool.run()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from geometry import opensim_geometry_s_per_frame  # the same loop as benchmarks/geometry.py
 
@@ -116,8 +128,9 @@ def _opensim_python(explicit: str | None) -> str | None:
     return None
 
 
-def _opensim(py: str, case: str, n_frames: int) -> tuple[dict[str, float], Any, Any]:
-    """Run the worker; OpenSim's seconds per frame and its SO forces and activations."""
+def _opensim(py: str, case: str, n_frames: int) -> tuple[dict[str, float], Any, Any, Any]:
+    """Run the worker; OpenSim's seconds per frame, its SO forces and activations, and its SO
+    forces with IPOPT run to ``TIGHT_CONVERGENCE``."""
     import json
     import subprocess
 
@@ -134,12 +147,13 @@ def _opensim(py: str, case: str, n_frames: int) -> tuple[dict[str, float], Any, 
         name = res["so_name"]
         f = read_storage(Path(td) / f"{name}_StaticOptimization_force.sto")
         a = read_storage(Path(td) / f"{name}_StaticOptimization_activation.sto")
+        f_tight = read_storage(Path(td) / "tight" / f"{name}_StaticOptimization_force.sto")
     per_frame = {
         "id": res["id_s"] / n_frames,
         "geometry": res["geometry_s_per_frame"],
         "so": res["so_s"] / n_frames,
     }
-    return per_frame, f, a
+    return per_frame, f, a, f_tight
 
 
 # ------------------------------------------------------------------------------- ours
@@ -251,13 +265,17 @@ def main() -> None:
         sol = ours["solution"]
         names = list(sol.muscle_names)
         if osim is not None:
-            os_ms, f_os, a_os = _opensim(osim, case, nf)
+            os_ms, f_os, a_os, f_tight = _opensim(osim, case, nf)
             src = "measured"
             df = float(np.abs(sol.forces - f_os.columns(names)).max())
             da = float(np.abs(sol.activations - a_os.columns(names)).max())
+            dt = float(np.abs(sol.forces - f_tight.columns(names)).max())
+            dd = float(np.abs(f_tight.columns(names) - f_os.columns(names)).max())
             notes.append(
                 f"{case}: {nf} frames; largest difference to OpenSim's SO of this run: "
-                f"force {df:.3g} N, activation {da:.3g}; our SO all optimal: {sol.all_optimal}"
+                f"force {df:.3g} N, activation {da:.3g}; our SO all optimal: {sol.all_optimal}; "
+                f"to OpenSim's SO with optimizer_convergence_criterion {TIGHT_CONVERGENCE:g}: "
+                f"force {dt:.3g} N (OpenSim default vs tight: {dd:.3g} N)"
             )
         else:
             os_ms = {k: v / 1e3 for k, v in RECORDED_MS[case].items()}

@@ -513,20 +513,24 @@ def kkt_residuals(
     in one pass per frame (the same formula; see that method)."""
     nf, ne, nv = A.shape
     Az = np.empty(ne)
+    At = np.empty(nv)  # Aᵀλ
     for f in range(nf):
-        for j in range(ne):
-            Az[j] = 0.0
+        for v in range(nv):
+            At[v] = 0.0
+        for j in range(ne):  # row by row: contiguous in A
+            s = 0.0
+            lj = lam[f, j]
+            for v in range(nv):
+                a = A[f, j, v]
+                s += a * z[f, v]
+                At[v] += a * lj
+            Az[j] = s
         res = 0.0
         for v in range(nv):
             zv = z[f, v]
             lo = lb[f, v]
             hi = ub[f, v]
-            s = 0.0  # (Aᵀλ)_v
-            for j in range(ne):
-                a = A[f, j, v]
-                Az[j] += a * zv
-                s += a * lam[f, j]
-            r = P[f, v] * zv + q[f, v] - s
+            r = P[f, v] * zv + q[f, v] - At[v]
             span = hi - lo
             tolb = 1e-7 * max(span if np.isfinite(span) else 1.0, 1.0)
             at_lo = zv <= lo + tolb

@@ -103,7 +103,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # already close (see _batched_kernel.WARM_ACCEPT); the numpy engine always starts cold
     "warm_start": True,
     # compiled engine only: threads over blocks of frames ("auto": the cores this process may
-    # use, one per 256 frames at least)
+    # use, as many as the problem's size pays for; see _WORK_PER_THREAD)
     "threads": "auto",
 }
 ENGINES = ("auto", "compiled", "numpy")
@@ -748,8 +748,10 @@ def _solve_core(
     engine: str = DEFAULT_SETTINGS["engine"],
     warm_start: bool = DEFAULT_SETTINGS["warm_start"],
     threads: int | str = DEFAULT_SETTINGS["threads"],
+    info: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`solve_separable_qp`, also returning the short steps (t* < 1) per frame."""
+    """:func:`solve_separable_qp`, also returning the short steps (t* < 1) per frame (and in
+    ``info``, when given, the number of threads the compiled engine used)."""
     nf, ne, nv = A.shape
     if not np.all(P > 0):
         raise SolverError("batched solver: every variable needs a positive quadratic cost (P > 0)")
@@ -768,6 +770,7 @@ def _solve_core(
             hessian_drop_tol=hessian_drop_tol,
             warm_start=warm_start,
             threads=threads,
+            info=info,
         )
     z_out = np.empty((nf, nv))  # frames first (the result's layout)
     lam_out = np.empty((nf, ne))
@@ -953,7 +956,10 @@ def _kernel_structure(nz: np.ndarray, hz: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 _POOL: ThreadPoolExecutor | None = None
-_FRAMES_PER_THREAD = 256  # below this a thread's share costs more than it saves
+# work (frames × (entries of A + Hessian pairs + factor entries + variables)) per thread below
+# which a thread's start costs more than it saves (measured: gait10dof18musc, 151 frames, 22 000:
+# no gain; gait2392, 91 frames, 125 000, and 1000 frames of 6 × 18, 110 000: 1.3–1.6× on 2 cores)
+_WORK_PER_THREAD = 50_000
 
 
 def _cores() -> int:
@@ -963,10 +969,12 @@ def _cores() -> int:
         return max(os.cpu_count() or 1, 1)
 
 
-def _threads(threads: int | str, n_frames: int) -> int:
-    """The number of threads for ``n_frames`` frames (see ``DEFAULT_SETTINGS["threads"]``)."""
+def _threads(threads: int | str, n_frames: int, work: int | None = None) -> int:
+    """The number of threads (see ``DEFAULT_SETTINGS["threads"]``); ``work``: the problem's
+    size as ``_WORK_PER_THREAD`` counts it (default: 1000 per frame)."""
     if threads == "auto":
-        return max(1, min(_cores(), n_frames // _FRAMES_PER_THREAD))
+        total = n_frames * 1000 if work is None else work
+        return max(1, min(_cores(), total // _WORK_PER_THREAD, n_frames))
     if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
         raise SolverError(
             f"batched solver: threads must be 'auto' or an integer ≥ 1, got {threads!r}"
@@ -989,6 +997,7 @@ def _solve_compiled(
     hessian_drop_tol: float,
     warm_start: bool,
     threads: int | str,
+    info: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_solve_core` by the compiled kernel (same method, frame by frame; with several
     threads, each takes a contiguous block of frames — the kernel releases the GIL)."""
@@ -1023,7 +1032,11 @@ def _solve_compiled(
             *(o[f0:f1] for o in outs),
         )
 
-    n_thr = _threads(threads, nf)
+    n_thr = _threads(
+        threads, nf, nf * (structure[2].size + structure[5].size + structure[8].size + nv)
+    )
+    if info is not None:
+        info["threads"] = n_thr
     if n_thr == 1:
         run(0, nf)
     else:
@@ -1059,16 +1072,16 @@ def batched_solve_problem(
     opts.update(settings or {})
     # what ran, as recorded in Solution.settings
     opts["engine"] = _engine(str(opts["engine"]))
-    if opts["engine"] == "compiled":
-        opts["threads"] = _threads(opts["threads"], fp.n_frames)
     if fp.kind != "separable_qp":
         raise SolverError(
             f"batched solver handles separable QPs only (got a {fp.kind!r} problem: inequality "
             "rows, power terms or variables without quadratic cost)"
         )
+    info: dict[str, Any] = {}
     z, lam, conv, iters, short = _solve_core(
-        fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, lam0=lam0, **opts
+        fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, lam0=lam0, info=info, **opts
     )
+    opts.update(info)  # the threads that ran
     status = np.where(conv, OPTIMAL, FAILED)
     reasons = [""] * fp.n_frames
     for i in np.flatnonzero(~conv):
