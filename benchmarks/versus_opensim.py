@@ -44,8 +44,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 REF = (ROOT / ".." / "shared" / "reference" / "opensim-4.6").resolve()
 RESULTS = ROOT / "benchmarks" / "results"
-#: IPOPT tolerance of the second, untimed OpenSim SO run (OpenSim's default: 1e-4)
-TIGHT_CONVERGENCE = 1e-10
+#: IPOPT tolerance of the optional second, untimed OpenSim SO run (``--tight``; the setups' 1e-4)
+TIGHT_CONVERGENCE = 1e-6
 #: OpenSim 4.6 figures recorded in ../shared/DESIGN.md ("Speed"), ms per frame.
 RECORDED_MS = {
     "g10": {"id": 1.5, "geometry": 10.0, "so": 22.0},
@@ -74,7 +74,34 @@ def _cwd(path: Path) -> Iterator[None]:
 
 
 # ------------------------------------------------------------------------------- OpenSim
-def _opensim_worker(case: str, outdir: Path) -> None:
+def _opensim_tight_run(opensim: Any, case: str, outdir: Path) -> None:
+    """OpenSim's SO once more (not timed) with IPOPT asked for ``TIGHT_CONVERGENCE`` instead of
+    the setup's 1e-4: how far OpenSim's default answer is from the optimum of its own problem.
+
+    The property has to be in the setup file (set through the API after loading, the tool runs
+    with the file's value), so the case folder is copied and its setup edited. OpenSim's IPOPT
+    reports failure on most frames at this tolerance and keeps its last iterate."""
+    import re
+    import shutil
+
+    work = outdir / "case"
+    shutil.copytree(REF / case, work)
+    setup = work / "setup_so_physiology_true.xml"
+    text = setup.read_text()
+    text = re.sub(
+        r"<optimizer_convergence_criterion>[^<]*<",
+        f"<optimizer_convergence_criterion>{TIGHT_CONVERGENCE:g}<",
+        text,
+    )
+    text = re.sub(r"<optimizer_max_iterations>[^<]*<", "<optimizer_max_iterations>1000<", text)
+    setup.write_text(text)
+    with _cwd(work):
+        tool = opensim.AnalyzeTool(setup.name)
+        tool.setResultsDir(str(outdir))
+        tool.run()
+
+
+def _opensim_worker(case: str, outdir: Path, tight: bool = False) -> None:
     """Child process: OpenSim only (no casadi). Times ID, geometry and SO; writes JSON + .sto."""
     import json
 
@@ -96,16 +123,8 @@ def _opensim_worker(case: str, outdir: Path) -> None:
         tool.run()
         res["so_s"] = time.perf_counter() - t0
         res["so_name"] = tool.getName()
-        # the same analysis with IPOPT run to a tight tolerance (not timed): how far OpenSim's
-        # default answer (optimizer_convergence_criterion 1e-4) is from the exact optimum
-        tool = opensim.AnalyzeTool("setup_so_physiology_true.xml")
-        tight = outdir / "tight"
-        tight.mkdir()
-        tool.setResultsDir(str(tight))
-        so = opensim.StaticOptimization.safeDownCast(tool.getAnalysisSet().get(0))
-        so.setConvergenceCriterion(TIGHT_CONVERGENCE)
-        so.setMaxIterations(2000)
-        tool.run()
+    if tight:
+        _opensim_tight_run(opensim, case, outdir / "tight")
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from geometry import opensim_geometry_s_per_frame  # the same loop as benchmarks/geometry.py
 
@@ -128,9 +147,11 @@ def _opensim_python(explicit: str | None) -> str | None:
     return None
 
 
-def _opensim(py: str, case: str, n_frames: int) -> tuple[dict[str, float], Any, Any, Any]:
-    """Run the worker; OpenSim's seconds per frame, its SO forces and activations, and its SO
-    forces with IPOPT run to ``TIGHT_CONVERGENCE``."""
+def _opensim(
+    py: str, case: str, n_frames: int, tight: bool = False
+) -> tuple[dict[str, float], Any, Any, Any]:
+    """Run the worker; OpenSim's seconds per frame, its SO forces and activations, and (with
+    ``tight``, else None) its SO forces with IPOPT asked for ``TIGHT_CONVERGENCE``."""
     import json
     import subprocess
 
@@ -138,7 +159,14 @@ def _opensim(py: str, case: str, n_frames: int) -> tuple[dict[str, float], Any, 
 
     with tempfile.TemporaryDirectory() as td:
         subprocess.run(
-            [py, str(Path(__file__).resolve()), "--opensim-worker", case, td],
+            [
+                py,
+                str(Path(__file__).resolve()),
+                "--opensim-worker",
+                case,
+                td,
+                *(["--tight"] if tight else []),
+            ],
             check=True,
             cwd=td,
             stdout=subprocess.DEVNULL,  # OpenSim prints model summaries
@@ -147,7 +175,11 @@ def _opensim(py: str, case: str, n_frames: int) -> tuple[dict[str, float], Any, 
         name = res["so_name"]
         f = read_storage(Path(td) / f"{name}_StaticOptimization_force.sto")
         a = read_storage(Path(td) / f"{name}_StaticOptimization_activation.sto")
-        f_tight = read_storage(Path(td) / "tight" / f"{name}_StaticOptimization_force.sto")
+        f_tight = (
+            read_storage(Path(td) / "tight" / f"{name}_StaticOptimization_force.sto")
+            if tight
+            else None
+        )
     per_frame = {
         "id": res["id_s"] / n_frames,
         "geometry": res["geometry_s_per_frame"],
@@ -251,10 +283,16 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=7, help="best of N for the marginal timings")
     ap.add_argument("--no-compile", action="store_true", help="skip the compiled variant")
     ap.add_argument("--opensim-python", help="a Python that can import opensim")
+    ap.add_argument(
+        "--tight",
+        action="store_true",
+        help=f"also run OpenSim's SO (untimed) with IPOPT tolerance {TIGHT_CONVERGENCE:g} "
+        "instead of the setup's 1e-4 and report our distance to it (slow: minutes)",
+    )
     ap.add_argument("--opensim-worker", nargs=2, metavar=("CASE", "OUTDIR"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.opensim_worker:
-        _opensim_worker(args.opensim_worker[0], Path(args.opensim_worker[1]))
+        _opensim_worker(args.opensim_worker[0], Path(args.opensim_worker[1]), args.tight)
         return
     osim = _opensim_python(args.opensim_python)
     rows: list[dict[str, Any]] = []
@@ -265,18 +303,24 @@ def main() -> None:
         sol = ours["solution"]
         names = list(sol.muscle_names)
         if osim is not None:
-            os_ms, f_os, a_os, f_tight = _opensim(osim, case, nf)
+            os_ms, f_os, a_os, f_tight = _opensim(osim, case, nf, args.tight)
             src = "measured"
-            df = float(np.abs(sol.forces - f_os.columns(names)).max())
+            dfs = np.abs(sol.forces - f_os.columns(names)).max(axis=1)
             da = float(np.abs(sol.activations - a_os.columns(names)).max())
-            dt = float(np.abs(sol.forces - f_tight.columns(names)).max())
-            dd = float(np.abs(f_tight.columns(names) - f_os.columns(names)).max())
             notes.append(
                 f"{case}: {nf} frames; largest difference to OpenSim's SO of this run: "
-                f"force {df:.3g} N, activation {da:.3g}; our SO all optimal: {sol.all_optimal}; "
-                f"to OpenSim's SO with optimizer_convergence_criterion {TIGHT_CONVERGENCE:g}: "
-                f"force {dt:.3g} N (OpenSim default vs tight: {dd:.3g} N)"
+                f"force {dfs.max():.3g} N ({int((dfs > 5).sum())} frames over 5 N), activation "
+                f"{da:.3g}; our SO all optimal: {sol.all_optimal}"
             )
+            if f_tight is not None:
+                dts = np.abs(sol.forces - f_tight.columns(names)).max(axis=1)
+                dd = float(np.abs(f_tight.columns(names) - f_os.columns(names)).max())
+                notes.append(
+                    f"{case}: OpenSim's SO with optimizer_convergence_criterion "
+                    f"{TIGHT_CONVERGENCE:g} (untimed) moves {dd:.3g} N from its default answer; "
+                    f"ours differs from it by {dts.max():.3g} N ({int((dts > 5).sum())} frames "
+                    "over 5 N)"
+                )
         else:
             os_ms = {k: v / 1e3 for k, v in RECORDED_MS[case].items()}
             src = "recorded (DESIGN.md)"

@@ -1,7 +1,7 @@
 """The batched separable-QP solver (backends/batched_.py): its sparse pieces against dense numpy,
 its answers against quadprog and against the KKT conditions, frame independence, warm starts,
 the safeguards (rows without free variables, infeasible frames) and the structure cache — for
-both engines (numpy, and the compiled Numba kernel of backends/_batched_kernel.py)."""
+both engines (numpy, and the compiled Numba kernel of staticopt/_kernels.py)."""
 
 from __future__ import annotations
 
@@ -360,3 +360,31 @@ def test_compiled_kkt_residual_is_the_numpy_formula(monkeypatch):
     ok = np.arange(fp.n_frames) != 7
     np.testing.assert_allclose(compiled[ok], reference[ok], rtol=1e-12, atol=0)
     assert np.all(reference[ok] > 0)
+
+
+@pytest.mark.skipif("compiled" not in ENGINES, reason="Numba is not installed")
+@pytest.mark.parametrize("reserves", [False, True], ids=["muscles", "with-reserves"])
+def test_compiled_engine_reports_the_kkt_residual_of_its_answer(reserves):
+    # the kernel computes the KKT residual at the z and λ it returns (solve() then uses it):
+    # it must equal FrameProblem.kkt_residual(z, λ) — the same formula, summed in another order
+    # over A's pattern only (the other entries are zero): both are O(1e-11) here and agree to
+    # 1e-11, a few hundred ulps of the N·m-sized sums they come from
+    fp = get_sparse_f40e5v14_qp(9, reserves)
+    res = bm.batched_solve_problem(fp, {"engine": "compiled"})
+    assert res.kkt is not None and np.all(res.status == OPTIMAL)
+    ref = fp.kkt_residual(res.z, res.lam)
+    assert ref.max() <= 1e-9
+    np.testing.assert_allclose(res.kkt, ref, rtol=0, atol=1e-11)
+    # and solve() reports it
+    p = StaticOptimizationProblem.create(
+        np.full((3, 1, 2), 0.05), np.array([[10.0], [20.0], [30.0]]), np.array([1000.0, 500.0])
+    )
+    sol = solve(p, settings={"engine": "compiled"})
+    fp1 = SumSquares().build(p)
+    z = np.concatenate([sol.activations, sol.actuator_controls], axis=1)
+    np.testing.assert_allclose(
+        sol.kkt_residuals,
+        fp1.kkt_residual(z, bm.batched_solve_problem(fp1).lam),
+        rtol=0,
+        atol=1e-11,
+    )

@@ -120,3 +120,25 @@ def test_from_tables():
         StaticOptimizationProblem.from_tables(moments, ma.assign(**{"ham@ankle": 0.01}), strengths)
     with pytest.raises(InputError, match="muscle 'sol' has no strength"):
         StaticOptimizationProblem.from_tables(moments, ma.assign(**{"sol@knee": 0.01}), strengths)
+
+
+def test_equality_rows_compiled_and_numpy_are_identical(monkeypatch):
+    # base_frame_problem builds A = [R·diag(F), G·diag(g), 0] with a one-pass compiled kernel
+    # when Numba is installed, else with numpy: the same products, so bit-identical
+    import importlib.util
+
+    from musclesolve.staticopt import criteria
+
+    if importlib.util.find_spec("numba") is None:
+        pytest.skip("Numba is not installed")
+    rng = np.random.default_rng(3)
+    R = rng.uniform(-0.05, 0.05, (7, 3, 5))
+    F = rng.uniform(500.0, 3000.0, (7, 5))
+    tau = rng.uniform(-10, 10, (7, 3))
+    p = StaticOptimizationProblem.create(R, tau, F, reserves=[2.0, None, 1.0])
+    compiled = criteria.base_frame_problem(p, n_extra=2)
+    monkeypatch.setattr(criteria, "_compiled_build", lambda: None)
+    reference = criteria.base_frame_problem(p, n_extra=2)
+    assert compiled.A.shape == (7, 3, 5 + 2 + 2)
+    np.testing.assert_array_equal(compiled.A, reference.A)
+    np.testing.assert_array_equal(compiled.b, reference.b)

@@ -22,7 +22,9 @@ Sources
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+import importlib.util
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
@@ -65,6 +67,17 @@ def _muscle_weights(problem: StaticOptimizationProblem, weights: Any) -> np.ndar
     return w
 
 
+@functools.cache
+def _compiled_build() -> Callable[..., None] | None:
+    """The compiled one-pass builder of the equality rows, or None without Numba."""
+    if importlib.util.find_spec("numba") is None:
+        return None
+    from musclesolve.staticopt._kernels import build_rows
+
+    kernel: Callable[..., None] = build_rows
+    return kernel
+
+
 def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> FrameProblem:
     """Equality rows, bounds and the actuators' Σ c_k x_k² of a problem; muscle cost zero.
 
@@ -73,13 +86,23 @@ def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> 
     nf, nd, nm = problem.moment_arms.shape
     na = problem.n_actuators
     A = np.empty((nf, nd, nm + na + n_extra))  # filled in place: no (n_frames, …) temporaries
-    np.multiply(problem.moment_arms, problem.strength[:, None, :], out=A[:, :, :nm])
-    np.multiply(
-        problem.actuator_matrix,
-        problem.actuator_optimal_force[None, None, :],
-        out=A[:, :, nm : nm + na],
-    )
-    A[:, :, nm + na :] = 0.0
+    build = _compiled_build()
+    if build is not None:  # one pass instead of three
+        build(
+            np.ascontiguousarray(problem.moment_arms),
+            np.ascontiguousarray(problem.strength),
+            np.ascontiguousarray(problem.actuator_matrix),
+            np.ascontiguousarray(problem.actuator_optimal_force),
+            A,
+        )
+    else:
+        np.multiply(problem.moment_arms, problem.strength[:, None, :], out=A[:, :, :nm])
+        np.multiply(
+            problem.actuator_matrix,
+            problem.actuator_optimal_force[None, None, :],
+            out=A[:, :, nm : nm + na],
+        )
+        A[:, :, nm + na :] = 0.0
     if np.any(problem.passive_force):
         b = (
             problem.moments

@@ -185,7 +185,7 @@ def _compiled_kkt() -> Callable[..., None] | None:
     """The compiled KKT residual (one pass per frame instead of ~15 numpy passes), or None
     without Numba."""
     try:
-        from musclesolve.staticopt.backends._batched_kernel import kkt_residuals
+        from musclesolve.staticopt._kernels import kkt_residuals
     except ImportError:
         return None
     kernel: Callable[..., None] = kkt_residuals

@@ -202,7 +202,10 @@ def solve(
         objective = crit.evaluate(problem, a, x)
     else:  # = crit.evaluate(problem, a, x), without building fp a second time
         objective = fp.objective(np.concatenate([a, x, _aux_values(crit, problem, a, x)], axis=1))
-    kkt = final_fp.kkt_residual(z, lam if not bad.any() else None)
+    if res.kkt is not None and not crit.two_stage and not bad.any() and np.array_equal(z, res.z):
+        kkt = res.kkt  # the backend's own, at the same z and λ
+    else:
+        kkt = final_fp.kkt_residual(z, lam if not bad.any() else None)
     if elastic_kkt is not None:
         kkt = np.where(bad, elastic_kkt, kkt)
     status_str = np.array(STATUSES, dtype=object)[status]

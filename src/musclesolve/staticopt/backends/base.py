@@ -27,6 +27,8 @@ class BackendResult:
     lam : (n_frames, n_eq) equality multipliers (cost-gradient convention ∇f = Aᵀλ + …) or None
     iterations : (n_frames,) int or None
     settings : the solver settings actually used
+    kkt : (n_frames,) the KKT residual at (z, lam) by the formula of
+        :meth:`FrameProblem.kkt_residual`, where the backend computes it itself (else None)
     """
 
     z: np.ndarray
@@ -36,6 +38,7 @@ class BackendResult:
     iterations: np.ndarray | None = None
     settings: Mapping[str, Any] = field(default_factory=dict)
     extras: dict[str, Any] = field(default_factory=dict)
+    kkt: np.ndarray | None = None
 
 
 class Backend(Protocol):

@@ -29,11 +29,11 @@ Stationarity and complementarity hold by construction at every iterate; the stop
 
 Two engines run this method (setting ``engine``):
 
-- ``"compiled"`` (the default when Numba is installed): :mod:`._batched_kernel`, frame by frame
-  in machine code with a sparse Cholesky factor in a fill-reducing order, optionally warm-started
-  from the previous frame's multiplier (a trial is smooth in time: a third fewer Newton steps on
-  the reference gait trials) and split over threads by blocks of frames. Numba compiles it on
-  first use (about 20 s on a 2-core machine) and caches it on disk.
+- ``"compiled"`` (the default when Numba is installed): :mod:`musclesolve.staticopt._kernels`,
+  frame by frame in machine code with a sparse Cholesky factor in a fill-reducing order,
+  optionally warm-started from the previous frame's multiplier (a trial is smooth in time: a
+  third fewer Newton steps on the reference gait trials) and split over threads by blocks of
+  frames. Numba compiles it on first use (about 20 s on a 2-core machine) and caches it on disk.
 - ``"numpy"``: all frames at once in numpy, described below; the fallback without Numba.
 
 Both take the same steps from the same start (tested), so they agree to rounding.
@@ -96,11 +96,11 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # entries of A below this fraction of their row's largest (|A_jv|/√P_v, over the frames)
     # are left out of the dual Hessian only (rounding-level moment arms; see _hessian_pattern)
     "hessian_drop_tol": 1e-10,
-    # "compiled": the Numba kernel (frame by frame in machine code, _batched_kernel.py);
+    # "compiled": the Numba kernel (frame by frame in machine code, staticopt/_kernels.py);
     # "numpy": all frames at once in numpy; "auto": compiled when Numba is installed
     "engine": "auto",
     # compiled engine only: start each frame from the previous frame's multiplier when that is
-    # already close (see _batched_kernel.WARM_ACCEPT); the numpy engine always starts cold
+    # already close (see staticopt._kernels.WARM_ACCEPT); the numpy engine always starts cold
     "warm_start": True,
     # compiled engine only: threads over blocks of frames ("auto": the cores this process may
     # use, as many as the problem's size pays for; see _WORK_PER_THREAD)
@@ -294,7 +294,7 @@ def _hessian_pattern(
     search).
     """
     if _numba_available():  # one pass over A instead of two
-        from musclesolve.staticopt.backends._batched_kernel import abs_max_over_frames
+        from musclesolve.staticopt._kernels import abs_max_over_frames
 
         mag = np.empty(A.shape[1:])
         abs_max_over_frames(np.ascontiguousarray(A, dtype=np.float64), mag)
@@ -1001,7 +1001,7 @@ def _solve_compiled(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_solve_core` by the compiled kernel (same method, frame by frame; with several
     threads, each takes a contiguous block of frames — the kernel releases the GIL)."""
-    from musclesolve.staticopt.backends._batched_kernel import solve_frames as _kernel
+    from musclesolve.staticopt._kernels import solve_frames as _kernel
 
     global _POOL
     solve_frames: Any = _kernel
@@ -1013,11 +1013,12 @@ def _solve_compiled(
     conv = np.zeros(nf, dtype=np.bool_)
     iters = np.zeros(nf, dtype=np.int64)
     short = np.zeros(nf, dtype=np.int64)
+    kkt = np.empty(nf)
     f64 = np.float64
     use_lam0 = lam0 is not None
     ins = [np.ascontiguousarray(x, dtype=f64) for x in (P, q, A, b, lb, ub)]
     lam_in = np.ascontiguousarray(lam0, dtype=f64) if use_lam0 else np.zeros((nf, ne))
-    outs = (z, lam, conv, iters, short)
+    outs = (z, lam, conv, iters, short, kkt)
 
     def run(f0: int, f1: int) -> None:
         solve_frames(
@@ -1037,6 +1038,7 @@ def _solve_compiled(
     )
     if info is not None:
         info["threads"] = n_thr
+        info["kkt"] = kkt
     if n_thr == 1:
         run(0, nf)
     else:
@@ -1081,6 +1083,7 @@ def batched_solve_problem(
     z, lam, conv, iters, short = _solve_core(
         fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, lam0=lam0, info=info, **opts
     )
+    kkt = info.pop("kkt", None)
     opts.update(info)  # the threads that ran
     status = np.where(conv, OPTIMAL, FAILED)
     reasons = [""] * fp.n_frames
@@ -1097,4 +1100,5 @@ def batched_solve_problem(
         iterations=iters,
         settings=opts,
         extras={"short_steps": short},
+        kkt=kkt,
     )

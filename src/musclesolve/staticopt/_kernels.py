@@ -1,10 +1,13 @@
-"""The batched solver's compiled engine: the same dual semismooth Newton method as
-:mod:`musclesolve.staticopt.backends.batched_`, frame by frame in machine code (Numba).
+"""Compiled kernels of static optimisation (Numba): the batched solver's compiled engine — the
+same dual semismooth Newton method as :mod:`musclesolve.staticopt.backends.batched_`, frame by
+frame in machine code — and one-pass helpers (building the equality rows, the KKT residual, the
+pattern of A over the frames).
 
 Per frame the work is tiny (a 6 × 18 or 23 × 92 problem, 2–5 Newton steps), so in numpy it is
 the fixed cost of each array operation that dominates; here every frame runs its iteration in
-one compiled loop: dense Cholesky of the (n_eq × n_eq) dual Hessian, Aᵀλ and A z over the
-sparse pattern of A, the exact line search on a sorted list of breakpoints. The mathematics —
+one compiled loop: a sparse Cholesky factor of the (n_eq × n_eq) dual Hessian in a
+fill-reducing order, Aᵀλ and A z over the sparse pattern of A, the exact line search over the
+breakpoints in time order. The mathematics —
 start, Newton system with its regularization and curvature floor, the full step where it halves
 ‖b − A z‖∞ and the exact line search elsewhere, the stopping test — is that of the numpy engine
 (see its module docstring), so the two agree to rounding.
@@ -17,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["solve_frames"]
+__all__ = ["WARM_ACCEPT", "abs_max_over_frames", "build_rows", "kkt_residuals", "solve_frames"]
 
 # reassociation and contraction (vectorized sums, fused multiply-add) only: NaN and inf keep
 # their IEEE meaning (they are tested for)
@@ -256,6 +259,36 @@ def _residual(
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _nanmax(acc: float, x: float) -> float:
+    """max(acc, x) that keeps a NaN (from either) — as numpy's maximum."""
+    if acc != acc or x != x:
+        return np.nan
+    return x if x > acc else acc
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _variable_violation(r: float, z: float, lo: float, hi: float) -> float:
+    """One variable's part of the KKT residual (``FrameProblem.kkt_residual``): with
+    r = ∂f/∂z − (Aᵀλ), |r| off its bounds, −r at the lower bound only, r at the upper bound
+    only, nothing when fixed at both (within 1e-7 of the bound span, at least 1e-7); and the
+    bound violations lb − z, z − ub."""
+    span = hi - lo
+    tolb = 1e-7 * max(span if np.isfinite(span) else 1.0, 1.0)
+    at_lo = z <= lo + tolb
+    at_hi = z >= hi - tolb
+    if at_lo and at_hi:
+        viol = 0.0
+    elif at_lo:
+        viol = -r
+    elif at_hi:
+        viol = r
+    else:
+        viol = abs(r)
+    viol = _nanmax(viol, lo - z)
+    return _nanmax(viol, z - hi)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def _z_and_residual(
     val: np.ndarray,
     qf: np.ndarray,
@@ -310,9 +343,12 @@ def solve_frames(
     conv: np.ndarray,
     iters: np.ndarray,
     short: np.ndarray,
+    kkt_out: np.ndarray,
 ) -> None:
     """Solve every frame's separable QP; results written into ``z_out``, ``lam_out``,
-    ``conv``, ``iters`` (Newton steps) and ``short`` (steps with t* < 1).
+    ``conv``, ``iters`` (Newton steps), ``short`` (steps with t* < 1) and ``kkt_out`` (the KKT
+    residual at the returned z and λ, the formula of ``FrameProblem.kkt_residual``, over A's
+    pattern: the entries outside it are zero).
 
     Structure (the union over the frames of A's pattern, from ``batched_._kernel_structure``),
     with the rows renumbered in a fill-reducing order (internal row i is row ``perm[i]`` of A):
@@ -487,14 +523,17 @@ def solve_frames(
             z_out[f, v] = z[v]
         for j in range(ne):
             lam_out[f, perm[j]] = lam[j]
-
-
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _nanmax(acc: float, x: float) -> float:
-    """max(acc, x) that keeps a NaN (from either) — as numpy's maximum."""
-    if acc != acc or x != x:
-        return np.nan
-    return x if x > acc else acc
+        # KKT residual: ‖A z − b‖∞ (r is b − A z at this z), then per variable the
+        # stationarity / dual-sign violation of P z + q − Aᵀλ and the bound violations
+        res = 0.0
+        for j in range(ne):
+            res = _nanmax(res, abs(r[j]))
+        _at(val, lam, nz_ptr, nz_row, w, nv)
+        for v in range(nv):
+            res = _nanmax(
+                res, _variable_violation(Pf[v] * z[v] + qf[v] - w[v], z[v], lbf[v], ubf[v])
+            )
+        kkt_out[f] = res
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
@@ -530,22 +569,7 @@ def kkt_residuals(
             zv = z[f, v]
             lo = lb[f, v]
             hi = ub[f, v]
-            r = P[f, v] * zv + q[f, v] - At[v]
-            span = hi - lo
-            tolb = 1e-7 * max(span if np.isfinite(span) else 1.0, 1.0)
-            at_lo = zv <= lo + tolb
-            at_hi = zv >= hi - tolb
-            if at_lo and at_hi:
-                viol = 0.0
-            elif at_lo:
-                viol = -r
-            elif at_hi:
-                viol = r
-            else:
-                viol = abs(r)
-            res = _nanmax(res, viol)
-            res = _nanmax(res, lo - zv)
-            res = _nanmax(res, zv - hi)
+            res = _nanmax(res, _variable_violation(P[f, v] * zv + q[f, v] - At[v], zv, lo, hi))
         for j in range(ne):
             res = _nanmax(res, abs(Az[j] - b[f, j]))
         out[f] = res
@@ -562,3 +586,21 @@ def abs_max_over_frames(A: np.ndarray, out: np.ndarray) -> None:
         for j in range(ne):
             for v in range(nv):
                 out[j, v] = _nanmax(out[j, v], abs(A[f, j, v]))
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def build_rows(R: np.ndarray, F: np.ndarray, G: np.ndarray, g: np.ndarray, A: np.ndarray) -> None:
+    """A[f] = [R[f]·diag(F[f]), G[f]·diag(g), 0] in one pass (the equality rows of a
+    static-optimisation problem: moment arms × strengths, actuator matrix × optimal forces,
+    zero columns for auxiliary variables)."""
+    nf, nd, nm = R.shape
+    na = G.shape[2]
+    nv = A.shape[2]
+    for f in range(nf):
+        for d in range(nd):
+            for m in range(nm):
+                A[f, d, m] = R[f, d, m] * F[f, m]
+            for k in range(na):
+                A[f, d, nm + k] = G[f, d, k] * g[k]
+            for v in range(nm + na, nv):
+                A[f, d, v] = 0.0
