@@ -142,3 +142,8 @@ def test_equality_rows_compiled_and_numpy_are_identical(monkeypatch):
     assert compiled.A.shape == (7, 3, 5 + 2 + 2)
     np.testing.assert_array_equal(compiled.A, reference.A)
     np.testing.assert_array_equal(compiled.b, reference.b)
+    # the compiled pass also records max_f |A| (the batched solver's pattern), exactly
+    assert reference.A_abs_max is None and compiled.A_abs_max is not None
+    np.testing.assert_array_equal(compiled.A_abs_max, np.abs(reference.A).max(axis=0))
+    # a subset of the frames has another maximum: it is not carried over
+    assert compiled.subset(np.array([0, 2])).A_abs_max is None

@@ -87,13 +87,16 @@ def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> 
     na = problem.n_actuators
     A = np.empty((nf, nd, nm + na + n_extra))  # filled in place: no (n_frames, …) temporaries
     build = _compiled_build()
-    if build is not None:  # one pass instead of three
+    mag = None
+    if build is not None:  # one pass instead of three, with max_f |A| on the way
+        mag = np.empty(A.shape[1:])
         build(
             np.ascontiguousarray(problem.moment_arms),
             np.ascontiguousarray(problem.strength),
             np.ascontiguousarray(problem.actuator_matrix),
             np.ascontiguousarray(problem.actuator_optimal_force),
             A,
+            mag,
         )
     else:
         np.multiply(problem.moment_arms, problem.strength[:, None, :], out=A[:, :, :nm])
@@ -122,7 +125,15 @@ def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> 
     lb[:, nm + na :] = -np.inf
     ub[:, nm + na :] = np.inf
     return FrameProblem(
-        P=P, q=np.zeros((nf, nv)), A=A, b=b, lb=lb, ub=ub, n_muscles=nm, n_actuators=na
+        P=P,
+        q=np.zeros((nf, nv)),
+        A=A,
+        b=b,
+        lb=lb,
+        ub=ub,
+        n_muscles=nm,
+        n_actuators=na,
+        A_abs_max=mag,
     )
 
 

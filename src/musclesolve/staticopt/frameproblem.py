@@ -29,7 +29,7 @@ class FrameProblem:
     Shapes: ``P, q, lb, ub, C`` (n_frames, n_vars); ``A`` (n_frames, n_eq, n_vars); ``b``
     (n_frames, n_eq); ``G`` (n_frames, n_ineq, n_vars) and ``h`` (n_frames, n_ineq) or None;
     ``p`` the exponent of the ``C`` terms (None: no such term); ``const`` (n_frames,) a constant
-    added to the objective.
+    added to the objective; ``A_abs_max`` (n_eq, n_vars) max over the frames of |A| if known.
     """
 
     P: np.ndarray
@@ -45,6 +45,9 @@ class FrameProblem:
     const: np.ndarray | None = None
     n_muscles: int = 0
     n_actuators: int = 0
+    #: (n_eq, n_vars) max over the frames of |A|, when the builder computed it on the way
+    #: (the batched solver's sparsity pattern); None otherwise
+    A_abs_max: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -94,6 +97,7 @@ class FrameProblem:
             h=s(self.h),
             C=s(self.C),
             const=s(self.const),
+            A_abs_max=None,
         )
 
     def objective(self, z: np.ndarray) -> np.ndarray:
@@ -137,6 +141,7 @@ class FrameProblem:
             ub=pad(self.ub, np.inf),
             G=G,
             C=None if self.C is None else pad(self.C, 0.0),
+            A_abs_max=None,
         )
 
     def kkt_residual(self, z: np.ndarray, lam: np.ndarray | None = None) -> np.ndarray:

@@ -278,7 +278,7 @@ def _structure(nz: np.ndarray, hz: np.ndarray | None = None) -> _Structure:
 
 
 def _hessian_pattern(
-    A: np.ndarray, P: np.ndarray, drop_tol: float
+    A: np.ndarray, P: np.ndarray, drop_tol: float, mag: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The nonzero pattern of A (union over the frames) and the part of it used in the dual
     Hessian.
@@ -291,9 +291,11 @@ def _hessian_pattern(
     and the dual function keep every entry, so the iteration still converges to the exact
     solution of the given problem: the Newton system is only perturbed at the relative level
     ``drop_tol`` (an inexact Newton step, still an ascent direction, followed by the exact line
-    search).
+    search). ``mag``: max over the frames of |A| when already known.
     """
-    if _numba_available():  # one pass over A instead of two
+    if mag is not None:
+        pass
+    elif _numba_available():  # one pass over A instead of two
         from musclesolve.staticopt._kernels import abs_max_over_frames
 
         mag = np.empty(A.shape[1:])
@@ -749,9 +751,11 @@ def _solve_core(
     warm_start: bool = DEFAULT_SETTINGS["warm_start"],
     threads: int | str = DEFAULT_SETTINGS["threads"],
     info: dict[str, Any] | None = None,
+    a_abs_max: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`solve_separable_qp`, also returning the short steps (t* < 1) per frame (and in
-    ``info``, when given, the number of threads the compiled engine used)."""
+    ``info``, when given, the number of threads the compiled engine used and its KKT
+    residuals); ``a_abs_max``: max over the frames of |A| when known."""
     nf, ne, nv = A.shape
     if not np.all(P > 0):
         raise SolverError("batched solver: every variable needs a positive quadratic cost (P > 0)")
@@ -771,6 +775,7 @@ def _solve_core(
             warm_start=warm_start,
             threads=threads,
             info=info,
+            a_abs_max=a_abs_max,
         )
     z_out = np.empty((nf, nv))  # frames first (the result's layout)
     lam_out = np.empty((nf, ne))
@@ -780,7 +785,7 @@ def _solve_core(
     if nf == 0:
         return z_out, lam_out, conv, iters, short
 
-    st = _structure(*_hessian_pattern(A, P, hessian_drop_tol))
+    st = _structure(*_hessian_pattern(A, P, hessian_drop_tol, a_abs_max))
     ops = _Ops(st)
     bt = np.ascontiguousarray(b.T[st.perm])
     n_nz, n_pairs = st.row.size, st.pair_a.size
@@ -998,6 +1003,7 @@ def _solve_compiled(
     warm_start: bool,
     threads: int | str,
     info: dict[str, Any] | None = None,
+    a_abs_max: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_solve_core` by the compiled kernel (same method, frame by frame; with several
     threads, each takes a contiguous block of frames — the kernel releases the GIL)."""
@@ -1006,7 +1012,7 @@ def _solve_compiled(
     global _POOL
     solve_frames: Any = _kernel
     nf, ne, nv = A.shape
-    nz, hz = _hessian_pattern(A, P, hessian_drop_tol)
+    nz, hz = _hessian_pattern(A, P, hessian_drop_tol, a_abs_max)
     structure = _kernel_structure(nz, hz)
     z = np.empty((nf, nv))
     lam = np.empty((nf, ne))
@@ -1081,7 +1087,7 @@ def batched_solve_problem(
         )
     info: dict[str, Any] = {}
     z, lam, conv, iters, short = _solve_core(
-        fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, lam0=lam0, info=info, **opts
+        fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, lam0=lam0, info=info, a_abs_max=fp.A_abs_max, **opts
     )
     kkt = info.pop("kkt", None)
     opts.update(info)  # the threads that ran
