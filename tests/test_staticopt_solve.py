@@ -353,3 +353,20 @@ def test_no_warning_when_all_optimal():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         solve(get_f20d3m8_problem(12))
+
+
+def test_reported_moment_residuals_and_reserve_moments_are_recomputable():
+    # solve() computes R·F + G·x·F^opt − τ in one compiled pass (when Numba is installed):
+    # recomputed here with einsum from the reported forces, to rounding (1e-12 N·m: sums of a
+    # few terms of up to ~100 N·m)
+    rng = np.random.default_rng(12)
+    R = rng.uniform(-0.05, 0.05, (20, 3, 6))
+    F = rng.uniform(500.0, 3000.0, 6)
+    tau = np.einsum("fdm,fm->fd", R, rng.uniform(0.0, 0.8, (20, 6)) * F) + 5.0
+    p = StaticOptimizationProblem.create(R, tau, F, reserves=[2.0, 1.0, None])
+    sol = solve(p)
+    res_mom = np.einsum("fdk,fk->fd", p.actuator_matrix, sol.actuator_forces)
+    resid = np.einsum("fdm,fm->fd", p.moment_arms, sol.forces) + res_mom - p.moments
+    np.testing.assert_allclose(sol.reserve_moments, res_mom, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sol.moment_residuals, resid, rtol=0, atol=1e-12)
+    assert np.abs(sol.reserve_moments).max() > 1e-3  # the reserves do carry moment here

@@ -614,3 +614,29 @@ def build_rows(
                 mag[d, nm + k] = max(mag[d, nm + k], abs(a))
             for v in range(nm + na, nv):
                 A[f, d, v] = 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def moment_residuals(
+    R: np.ndarray,
+    forces: np.ndarray,
+    G: np.ndarray,
+    act: np.ndarray,
+    tau: np.ndarray,
+    reserve: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """reserve = G·act (the actuators' generalized forces) and out = R·forces + reserve − τ
+    per frame, in one pass over R."""
+    nf, nd, nm = R.shape
+    na = G.shape[2]
+    for f in range(nf):
+        for d in range(nd):
+            s = 0.0
+            for m in range(nm):
+                s += R[f, d, m] * forces[f, m]
+            g = 0.0
+            for k in range(na):
+                g += G[f, d, k] * act[f, k]
+            reserve[f, d] = g
+            out[f, d] = s + g - tau[f, d]

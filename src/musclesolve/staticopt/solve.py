@@ -13,6 +13,7 @@ still reported). The re-solve uses the batched solver when the elastic problem i
 
 from __future__ import annotations
 
+import importlib.util
 import time
 import warnings
 from collections.abc import Mapping
@@ -196,12 +197,12 @@ def solve(
     x = z[:, nm : nm + na]
     forces = a * problem.strength + problem.passive_force
     act_forces = x * problem.actuator_optimal_force
-    res_mom = np.matmul(problem.actuator_matrix, act_forces[:, :, None])[:, :, 0]
-    resid = np.matmul(problem.moment_arms, forces[:, :, None])[:, :, 0] + res_mom - problem.moments
+    res_mom, resid = _moment_residuals(problem, forces, act_forces)
     if crit.two_stage:
         objective = crit.evaluate(problem, a, x)
     else:  # = crit.evaluate(problem, a, x), without building fp a second time
-        objective = fp.objective(np.concatenate([a, x, _aux_values(crit, problem, a, x)], axis=1))
+        aux = _aux_values(crit, problem, a, x)
+        objective = fp.objective(z if aux.shape[1] == 0 else np.concatenate([a, x, aux], axis=1))
     if res.kkt is not None and not crit.two_stage and not bad.any() and np.array_equal(z, res.z):
         kkt = res.kkt  # the backend's own, at the same z and λ
     else:
@@ -233,6 +234,32 @@ def solve(
     )
     _report(sol, strict)
     return sol
+
+
+def _moment_residuals(
+    problem: StaticOptimizationProblem, forces: np.ndarray, act_forces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The actuators' generalized forces G·x·F^opt and the moment residuals R·F + G·x·F^opt − τ
+    (one compiled pass over R when Numba is installed)."""
+    if importlib.util.find_spec("numba") is not None:
+        from musclesolve.staticopt._kernels import moment_residuals
+
+        kernel: Any = moment_residuals
+        nf, nd = problem.moments.shape
+        res_mom, resid = np.empty((nf, nd)), np.empty((nf, nd))
+        kernel(
+            np.ascontiguousarray(problem.moment_arms),
+            np.ascontiguousarray(forces),
+            np.ascontiguousarray(problem.actuator_matrix),
+            np.ascontiguousarray(act_forces),
+            np.ascontiguousarray(problem.moments),
+            res_mom,
+            resid,
+        )
+        return res_mom, resid
+    res_mom = np.matmul(problem.actuator_matrix, act_forces[:, :, None])[:, :, 0]
+    resid = np.matmul(problem.moment_arms, forces[:, :, None])[:, :, 0] + res_mom - problem.moments
+    return res_mom, resid
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
