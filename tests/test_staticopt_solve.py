@@ -370,3 +370,24 @@ def test_reported_moment_residuals_and_reserve_moments_are_recomputable():
     np.testing.assert_allclose(sol.reserve_moments, res_mom, rtol=0, atol=1e-12)
     np.testing.assert_allclose(sol.moment_residuals, resid, rtol=0, atol=1e-12)
     assert np.abs(sol.reserve_moments).max() > 1e-3  # the reserves do carry moment here
+
+
+def test_power_below_two_with_idle_reserves():
+    # Σ a^1.5 with reserve actuators that the muscles leave at zero: the power term must not be
+    # put on the actuators (0·|x|^1.5 has a NaN Hessian at x = 0, which stopped IPOPT on every
+    # frame of the reference gait trials); the reserves' own cost is quadratic
+    p0 = get_f20d3m8_problem(4)
+    p = StaticOptimizationProblem.create(
+        p0.moment_arms, p0.moments, p0.strength, reserves=[1.0, 1.0, 1.0]
+    )
+    crit = Power(1.5)
+    sol = solve(p, crit)
+    assert sol.solver == "casadi" and sol.all_optimal
+    # IPOPT at tol 1e-12; 1e-5 on the KKT residual (measured 2.7e-6 on one frame, ≤ 2e-9 on the
+    # others): a muscle approaching a = 0 as an interior point keeps the barrier's μ/a in its
+    # stationarity, and the gradient 1.5·a^0.5 is steep there
+    assert np.nanmax(sol.kkt_residuals) <= 1e-5
+    assert np.abs(sol.moment_residuals).max() <= 1e-8
+    # optimality against a feasible competitor: the Σa² solution is no better for Σa^1.5
+    q2 = solve(p)
+    assert np.all(sol.objective <= crit.evaluate(p, q2.activations, q2.actuator_controls) + 1e-9)

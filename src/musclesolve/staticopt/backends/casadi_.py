@@ -57,9 +57,16 @@ def casadi_solve_problem(
     q = ca.SX.sym("q", nv)
     obj = 0.5 * ca.dot(P, z * z) + ca.dot(q, z)
     pars = [ca.vec(A), b, P, q]
-    if fp.p is not None and fp.C is not None:
-        C = ca.SX.sym("C", nv)
-        obj = obj + ca.dot(C, ca.fabs(z) ** fp.p)
+    # the power terms on the variables that have them in some frame only: 0·|z|^p has the
+    # Hessian 0·p(p−1)|z|^(p−2) = NaN at z = 0 for p < 2 (an actuator at 0 would stop IPOPT)
+    powered = (
+        np.flatnonzero(np.any(fp.C != 0, axis=0))
+        if fp.p is not None and fp.C is not None
+        else np.zeros(0, dtype=np.int64)
+    )
+    if powered.size:
+        C = ca.SX.sym("C", powered.size)
+        obj = obj + ca.dot(C, ca.fabs(z[powered.tolist()]) ** fp.p)
         pars.append(C)
     g = [ca.mtimes(A, z) - b]
     if ni:
@@ -88,8 +95,9 @@ def casadi_solve_problem(
     lam_g0 = np.zeros(ne + ni)
     for f in range(nf):
         pv = [fp.A[f].ravel(order="F"), fp.b[f], fp.P[f], fp.q[f]]
-        if fp.p is not None and fp.C is not None:
-            pv.append(fp.C[f])
+        if powered.size:
+            assert fp.C is not None
+            pv.append(fp.C[f, powered])
         if ni:
             assert fp.G is not None and fp.h is not None
             pv += [fp.G[f].ravel(order="F"), fp.h[f]]
