@@ -273,3 +273,40 @@ def test_arm26_opensim_setup_through_run(phys):
     assert s.all_optimal and r.time.size == a.time.size == 121
     assert np.max(np.abs(s.activations - a.columns(s.muscle_names))) <= 0.025
     assert np.max(np.abs(s.forces - f.columns(s.muscle_names))) <= 4.0
+
+
+def test_model_functions_are_built_once_per_process(tmp_path):
+    # a second trial of the same model file (same path, size and mtime, same options) reuses
+    # the model and its CasADi functions; the answer is the same; a changed file is rebuilt
+    import os
+    import shutil
+    from pathlib import Path
+
+    import pandas as pd
+
+    from musclesolve import model_pipeline as mp
+    from musclesolve.bundled import bundled_model_path
+    from musclesolve.demo_trial import data_dir, demo_setup_path
+
+    folder = tmp_path / "trial"
+    shutil.copytree(data_dir(), folder)
+    shutil.copy(bundled_model_path("gait10dof18musc"), folder / "model.json")
+    toml = folder / demo_setup_path().name
+    text = toml.read_text()
+    assert 'file = "bundled:gait10dof18musc"' in text
+    toml.write_text(text.replace('file = "bundled:gait10dof18musc"', 'file = "model.json"'))
+    setup = read_any_setup(toml)
+    mp._MODEL_CACHE.clear()
+    first = run(setup, write=False)
+    assert len(mp._MODEL_CACHE) == 1
+    (entry,) = mp._MODEL_CACHE.values()
+    second = run(setup, write=False)
+    (again,) = mp._MODEL_CACHE.values()
+    assert all(a is b for a, b in zip(entry, again, strict=True))
+    pd.testing.assert_frame_equal(first.forces, second.forces)
+    # touching the model file (new modification time) builds it again
+    model_file = Path(setup.model)
+    st = model_file.stat()
+    os.utime(model_file, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
+    run(setup, write=False)
+    assert len(mp._MODEL_CACHE) == 2

@@ -19,8 +19,10 @@ Moment matching with τ from the same model and accelerations is OpenSim's accel
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -339,6 +341,59 @@ def build_model_problem(
     return problem, data
 
 
+# Models read and their functions built, per process (most recent last): a batch worker or a
+# script running many trials of one model builds the CasADi functions once (≈ 0.3–0.8 s).
+_MODEL_CACHE: collections.OrderedDict[tuple[Any, ...], tuple[Any, Any, Any]] = (
+    collections.OrderedDict()
+)
+_MODEL_CACHE_SIZE = 4
+
+
+def _model_and_functions(setup: Setup) -> tuple[Any, Any, Any]:
+    """(model, InverseDynamics, PathGeometry) of the setup's model file, from the per-process
+    cache when the same file (same path, size and modification time) was built with the same
+    options; else read and built (the model is immutable, the functions are pure)."""
+    from pathlib import Path
+
+    from musclesolve.model.dynamics import InverseDynamics
+    from musclesolve.model.paths import PathGeometry
+
+    if setup.model is None:
+        raise InputError("the setup names no model file")
+    p = Path(setup.model)
+    key: tuple[Any, ...] | None = None
+    try:
+        st = p.resolve().stat()
+        key = (
+            str(p.resolve()),
+            st.st_size,
+            st.st_mtime_ns,
+            setup.compile,
+            os.environ.get("MUSCLESOLVE_COMPILE"),
+            setup.ignore_wrapping,
+            setup.moment_arm_method,
+        )
+    except OSError:
+        pass  # _read_model names the problem
+    if key is not None and key in _MODEL_CACHE:
+        _MODEL_CACHE.move_to_end(key)
+        return _MODEL_CACHE[key]
+    model = _read_model(p)
+    idyn = InverseDynamics(model, compile=setup.compile)
+    geo = PathGeometry(
+        model,
+        idyn.kin,
+        ignore_wrapping=setup.ignore_wrapping,
+        moment_arm_method=setup.moment_arm_method,
+        compile=setup.compile,
+    )
+    if key is not None:
+        _MODEL_CACHE[key] = (model, idyn, geo)
+        while len(_MODEL_CACHE) > _MODEL_CACHE_SIZE:
+            _MODEL_CACHE.popitem(last=False)
+    return model, idyn, geo
+
+
 def _read_model(path: Any) -> Any:
     from pathlib import Path
 
@@ -395,7 +450,7 @@ def solve_model_trial(setup: Setup) -> TrialResults:
 
     with steps(5 + bool(setup.contact_joints), f"trial {setup.name}") as step:
         step("model")
-        model = _read_model(setup.model)
+        model, idyn, geo = _model_and_functions(setup)
         step("kinematics")
         kin = trial_kinematics(
             model,
@@ -426,6 +481,8 @@ def solve_model_trial(setup: Setup) -> TrialResults:
             ignore_wrapping=setup.ignore_wrapping,
             moment_arm_method=setup.moment_arm_method,
             compile=setup.compile,
+            dynamics=idyn,
+            geometry=geo,
         )
         step("static optimisation")
         sol = solve(

@@ -64,9 +64,9 @@ def casadi_solve_problem(
         if fp.p is not None and fp.C is not None
         else np.zeros(0, dtype=np.int64)
     )
-    if powered.size:
+    if powered.size and fp.p is not None:
         C = ca.SX.sym("C", powered.size)
-        obj = obj + ca.dot(C, ca.fabs(z[powered.tolist()]) ** fp.p)
+        obj = obj + ca.dot(C, ca.fabs(z[powered.tolist()]) ** float(fp.p))
         pars.append(C)
     g = [ca.mtimes(A, z) - b]
     if ni:
