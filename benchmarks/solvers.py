@@ -127,24 +127,12 @@ def _real_section(args: argparse.Namespace, backends: list[str]) -> tuple[pd.Dat
         exact = solve(p, solver="quadprog") if "quadprog" in available_backends() else None
         best: tuple[float, str] = (np.inf, "—")
         for name in [*backends, *VARIANTS]:
-            if name == "batched":
-                sol, wall, worst = ref, t_ref, t_ref_worst
-                dev = np.nan if exact is None else np.abs(ref.activations - exact.activations).max()
-            elif name in VARIANTS:
-                if not _variant_applies(name, ref):
-                    continue
-                run = functools.partial(solve, p, settings=VARIANTS[name])
-                sol, wall, worst = _timed(run, args.repeat)
-                dev = float(np.abs(sol.activations - ref.activations).max())
-            else:
-                run = functools.partial(solve, p, solver=name)
-                sol, wall, worst = _timed(run, 1)
-                if wall < args.slow_s and args.repeat_slow > 1:
-                    _, w2, worst2 = _timed(run, args.repeat_slow - 1)
-                    wall, worst = min(wall, w2), max(worst, worst2)
-                dev = float(np.abs(sol.activations - ref.activations).max())
-                if name in QP_SETTINGS and wall < best[0]:
-                    best = (wall, name)
+            got = _measure(name, p, args, (ref, t_ref, t_ref_worst), exact)
+            if got is None:
+                continue
+            sol, wall, worst, dev = got
+            if name in QP_SETTINGS and wall < best[0]:
+                best = (wall, name)
             rows.append(
                 {
                     "problem": label,
@@ -182,6 +170,33 @@ def _real_section(args: argparse.Namespace, backends: list[str]) -> tuple[pd.Dat
             f"{bd['mean_newton_steps']:.2f}, max {bd['max_newton_steps']:.0f}"
         )
     return pd.DataFrame(rows), lines
+
+
+def _measure(
+    name: str,
+    p: StaticOptimizationProblem,
+    args: argparse.Namespace,
+    ref_run: tuple[Any, float, float],
+    exact: Any,
+) -> tuple[Any, float, float, float] | None:
+    """(solution, best wall [s], worst wall [s], max |Δa|) of one backend or variant row on
+    ``p`` (the batched default's own run is ``ref_run``; its deviation is against quadprog,
+    the others' against it); None for a variant that would repeat the defaults."""
+    ref, t_ref, t_ref_worst = ref_run
+    if name == "batched":
+        dev = np.nan if exact is None else float(np.abs(ref.activations - exact.activations).max())
+        return ref, t_ref, t_ref_worst, dev
+    if name in VARIANTS:
+        if not _variant_applies(name, ref):
+            return None
+        sol, wall, worst = _timed(functools.partial(solve, p, settings=VARIANTS[name]), args.repeat)
+    else:
+        run = functools.partial(solve, p, solver=name)
+        sol, wall, worst = _timed(run, 1)
+        if wall < args.slow_s and args.repeat_slow > 1:
+            _, w2, worst2 = _timed(run, args.repeat_slow - 1)
+            wall, worst = min(wall, w2), max(worst, worst2)
+    return sol, wall, worst, float(np.abs(sol.activations - ref.activations).max())
 
 
 def _settings_label(sol: Any) -> str:
@@ -249,22 +264,10 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
         parts[shape] = _breakdown(p, args.repeat)
         exact = solve(p, solver="quadprog") if "quadprog" in available_backends() else None
         for name in [*backends, *VARIANTS]:
-            if name == "batched":
-                sol, wall, worst = ref, t_ref, t_ref_worst
-                dev = np.nan if exact is None else np.abs(ref.activations - exact.activations).max()
-            elif name in VARIANTS:
-                if not _variant_applies(name, ref):
-                    continue
-                run = functools.partial(solve, p, settings=VARIANTS[name])
-                sol, wall, worst = _timed(run, args.repeat)
-                dev = float(np.abs(sol.activations - ref.activations).max())
-            else:
-                run = functools.partial(solve, p, solver=name)
-                sol, wall, worst = _timed(run, 1)
-                if wall < args.slow_s and args.repeat_slow > 1:
-                    _, w2, worst2 = _timed(run, args.repeat_slow - 1)
-                    wall, worst = min(wall, w2), max(worst, worst2)
-                dev = float(np.abs(sol.activations - ref.activations).max())
+            got = _measure(name, p, args, (ref, t_ref, t_ref_worst), exact)
+            if got is None:
+                continue
+            sol, wall, worst, dev = got
             rows.append(
                 {
                     "problem": shape,
