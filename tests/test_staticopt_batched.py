@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from musclesolve.errors import SolverError
-from musclesolve.staticopt import StaticOptimizationProblem, SumSquares, solve
+from musclesolve.staticopt import StaticOptimizationProblem, SumSquares, _accel, solve
 from musclesolve.staticopt.backends import OPTIMAL, available_backends
 from musclesolve.staticopt.backends import batched_ as bm
 from musclesolve.staticopt.frameproblem import FrameProblem
@@ -46,7 +46,7 @@ def get_sparse_f40e5v14_qp(seed: int = 0, reserves: bool = False) -> FrameProble
     return FrameProblem(P=P, q=q, A=A, b=b, lb=lb, ub=ub, n_muscles=nm, n_actuators=nv - nm)
 
 
-ENGINES = ["numpy", "compiled"] if bm._numba_available() else ["numpy"]
+ENGINES = ["numpy", "compiled"] if _accel.compiled_available() else ["numpy"]
 
 
 @pytest.fixture(params=ENGINES)
@@ -331,7 +331,7 @@ def test_engine_and_threads_settings_are_checked(monkeypatch):
         bm.batched_solve_problem(fp, {"engine": "gpu"})
     with pytest.raises(SolverError, match="threads must be"):
         bm.batched_solve_problem(fp, {"engine": "compiled", "threads": 0})
-    monkeypatch.setattr(bm, "_numba_available", lambda: False)
+    monkeypatch.setattr(_accel, "compiled_available", lambda: False)
     with pytest.raises(SolverError, match="needs Numba"):
         bm.batched_solve_problem(fp, {"engine": "compiled"})
     # "auto" falls back to numpy, and says so in the settings it records
@@ -344,8 +344,6 @@ def test_compiled_kkt_residual_is_the_numpy_formula(monkeypatch):
     # FrameProblem.kkt_residual with multipliers given runs the compiled one-pass kernel: it must
     # give the numpy formula's values (1e-12 relative: summation order) on points that are not
     # optimal — on bounds, near bounds, outside them, with infinite bounds — and keep a NaN
-    from musclesolve.staticopt import frameproblem as fpm
-
     fp = get_sparse_f40e5v14_qp(8, reserves=True)
     rng = np.random.default_rng(8)
     z = rng.uniform(-0.2, 1.2, (fp.n_frames, fp.n_vars))
@@ -354,7 +352,7 @@ def test_compiled_kkt_residual_is_the_numpy_formula(monkeypatch):
     lam = rng.normal(0.0, 0.01, (fp.n_frames, fp.n_eq))
     z[7, 2] = np.nan
     compiled = fp.kkt_residual(z, lam)
-    monkeypatch.setattr(fpm, "_compiled_kkt", lambda: None)
+    monkeypatch.setattr(_accel, "compiled_available", lambda: False)
     reference = fp.kkt_residual(z, lam)
     assert np.isnan(compiled[7]) and np.isnan(reference[7])
     ok = np.arange(fp.n_frames) != 7

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from musclesolve.errors import InputError
-from musclesolve.staticopt import StaticOptimizationProblem
+from musclesolve.staticopt import StaticOptimizationProblem, _accel
 
 
 def get_f2d1m3_problem(**kw):
@@ -125,11 +125,9 @@ def test_from_tables():
 def test_equality_rows_compiled_and_numpy_are_identical(monkeypatch):
     # base_frame_problem builds A = [R·diag(F), G·diag(g), 0] with a one-pass compiled kernel
     # when Numba is installed, else with numpy: the same products, so bit-identical
-    import importlib.util
-
     from musclesolve.staticopt import criteria
 
-    if importlib.util.find_spec("numba") is None:
+    if not _accel.compiled_available():
         pytest.skip("Numba is not installed")
     rng = np.random.default_rng(3)
     R = rng.uniform(-0.05, 0.05, (7, 3, 5))
@@ -137,7 +135,7 @@ def test_equality_rows_compiled_and_numpy_are_identical(monkeypatch):
     tau = rng.uniform(-10, 10, (7, 3))
     p = StaticOptimizationProblem.create(R, tau, F, reserves=[2.0, None, 1.0])
     compiled = criteria.base_frame_problem(p, n_extra=2)
-    monkeypatch.setattr(criteria, "_compiled_build", lambda: None)
+    monkeypatch.setattr(_accel, "compiled_available", lambda: False)
     reference = criteria.base_frame_problem(p, n_extra=2)
     assert compiled.A.shape == (7, 3, 5 + 2 + 2)
     np.testing.assert_array_equal(compiled.A, reference.A)

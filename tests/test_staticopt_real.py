@@ -17,7 +17,7 @@ import functools
 import numpy as np
 import pytest
 
-from musclesolve.staticopt import StaticOptimizationProblem, SumSquares, solve
+from musclesolve.staticopt import StaticOptimizationProblem, SumSquares, _accel, solve
 from musclesolve.staticopt.backends import OPTIMAL, available_backends
 from musclesolve.staticopt.backends import batched_ as bm
 from tests.conftest import shared_path
@@ -48,7 +48,7 @@ def real(request) -> tuple[str, StaticOptimizationProblem]:
     return request.param, _problem(request.param)
 
 
-ENGINES = ["numpy", "compiled"] if bm._numba_available() else ["numpy"]
+ENGINES = ["numpy", "compiled"] if _accel.compiled_available() else ["numpy"]
 
 
 @pytest.mark.parametrize("engine", ENGINES)

@@ -22,15 +22,14 @@ Sources
 
 from __future__ import annotations
 
-import functools
-import importlib.util
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
 
 from musclesolve.errors import InputError
+from musclesolve.staticopt import _accel
 from musclesolve.staticopt.frameproblem import FrameProblem
 from musclesolve.staticopt.problem import StaticOptimizationProblem
 
@@ -67,17 +66,6 @@ def _muscle_weights(problem: StaticOptimizationProblem, weights: Any) -> np.ndar
     return w
 
 
-@functools.cache
-def _compiled_build() -> Callable[..., None] | None:
-    """The compiled one-pass builder of the equality rows, or None without Numba."""
-    if importlib.util.find_spec("numba") is None:
-        return None
-    from musclesolve.staticopt._kernels import build_rows
-
-    kernel: Callable[..., None] = build_rows
-    return kernel
-
-
 def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> FrameProblem:
     """Equality rows, bounds and the actuators' Σ c_k x_k² of a problem; muscle cost zero.
 
@@ -86,7 +74,7 @@ def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> 
     nf, nd, nm = problem.moment_arms.shape
     na = problem.n_actuators
     A = np.empty((nf, nd, nm + na + n_extra))  # filled in place: no (n_frames, …) temporaries
-    build = _compiled_build()
+    build = _accel.kernel("build_rows")
     mag = None
     if build is not None:  # one pass instead of three, with max_f |A| on the way
         mag = np.empty(A.shape[1:])

@@ -13,11 +13,11 @@ qpsolvers.
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
+
+from musclesolve.staticopt import _accel
 
 __all__ = ["FrameProblem"]
 
@@ -152,7 +152,11 @@ class FrameProblem:
         nf = self.n_frames
         if self.G is not None:
             return np.full(nf, np.nan)
-        kernel = _compiled_kkt() if lam is not None and (self.p is None or self.C is None) else None
+        kernel = (
+            _accel.kernel("kkt_residuals")
+            if lam is not None and (self.p is None or self.C is None)
+            else None
+        )
         if kernel is not None and lam is not None:
             out = np.empty(nf)
             f64 = np.float64
@@ -183,18 +187,6 @@ class FrameProblem:
         np.maximum(viol, self.lb - z, out=viol)
         np.maximum(viol, z - self.ub, out=viol)
         return np.maximum(primal, _row_max(viol))
-
-
-@functools.cache
-def _compiled_kkt() -> Callable[..., None] | None:
-    """The compiled KKT residual (one pass per frame instead of ~15 numpy passes), or None
-    without Numba."""
-    try:
-        from musclesolve.staticopt._kernels import kkt_residuals
-    except ImportError:
-        return None
-    kernel: Callable[..., None] = kkt_residuals
-    return kernel
 
 
 def _row_max(x: np.ndarray) -> np.ndarray:

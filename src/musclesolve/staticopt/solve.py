@@ -13,7 +13,6 @@ still reported). The re-solve uses the batched solver when the elastic problem i
 
 from __future__ import annotations
 
-import importlib.util
 import time
 import warnings
 from collections.abc import Mapping
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from musclesolve.errors import FrameWarning, InfeasibleFrameError, SolverError
+from musclesolve.staticopt import _accel
 from musclesolve.staticopt.backends import (
     FAILED,
     INFEASIBLE,
@@ -241,10 +241,8 @@ def _moment_residuals(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The actuators' generalized forces G·x·F^opt and the moment residuals R·F + G·x·F^opt − τ
     (one compiled pass over R when Numba is installed)."""
-    if importlib.util.find_spec("numba") is not None:
-        from musclesolve.staticopt._kernels import moment_residuals
-
-        kernel: Any = moment_residuals
+    kernel = _accel.kernel("moment_residuals")
+    if kernel is not None:
         nf, nd = problem.moments.shape
         res_mom, resid = np.empty((nf, nd)), np.empty((nf, nd))
         kernel(

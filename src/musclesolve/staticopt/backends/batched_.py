@@ -71,8 +71,6 @@ the continuous quadratic knapsack problem, Math Program 112:473–491.
 
 from __future__ import annotations
 
-import functools
-import importlib.util
 import itertools
 import os
 from collections.abc import Mapping
@@ -84,6 +82,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from musclesolve.errors import SolverError
+from musclesolve.staticopt import _accel
 from musclesolve.staticopt.backends.base import FAILED, OPTIMAL, BackendResult
 from musclesolve.staticopt.frameproblem import FrameProblem
 
@@ -296,10 +295,10 @@ def _hessian_pattern(
     if mag is not None:
         pass
     elif _numba_available():  # one pass over A instead of two
-        from musclesolve.staticopt._kernels import abs_max_over_frames
-
+        abs_max = _accel.kernel("abs_max_over_frames")
+        assert abs_max is not None
         mag = np.empty(A.shape[1:])
-        abs_max_over_frames(np.ascontiguousarray(A, dtype=np.float64), mag)
+        abs_max(np.ascontiguousarray(A, dtype=np.float64), mag)
     else:
         mag = np.maximum(A.max(axis=0, initial=0.0), -A.min(axis=0, initial=0.0))  # max_f |A_fjv|
     nz = mag > 0.0
@@ -886,9 +885,8 @@ def _solve_core(
     return z_out, lam_a, conv, iters, short
 
 
-@functools.cache
 def _numba_available() -> bool:
-    return importlib.util.find_spec("numba") is not None
+    return _accel.compiled_available()
 
 
 def _engine(engine: str) -> str:
@@ -1007,10 +1005,9 @@ def _solve_compiled(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_solve_core` by the compiled kernel (same method, frame by frame; with several
     threads, each takes a contiguous block of frames — the kernel releases the GIL)."""
-    from musclesolve.staticopt._kernels import solve_frames as _kernel
-
     global _POOL
-    solve_frames: Any = _kernel
+    solve_frames = _accel.kernel("solve_frames")
+    assert solve_frames is not None
     nf, ne, nv = A.shape
     nz, hz = _hessian_pattern(A, P, hessian_drop_tol, a_abs_max)
     structure = _kernel_structure(nz, hz)
