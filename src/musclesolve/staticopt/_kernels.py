@@ -1,18 +1,19 @@
 """Compiled kernels of static optimisation (Numba): the batched solver's compiled engine — the
 same dual semismooth Newton method as :mod:`musclesolve.staticopt.backends.batched_`, frame by
-frame in machine code — and one-pass helpers (building the equality rows, the KKT residual, the
-pattern of A over the frames).
+frame in machine code — and one-pass helpers (the equality rows with the pattern of A over the
+frames, the KKT residual, the moment residuals). Reached through
+:func:`musclesolve.staticopt._accel.kernel`, which gives None without Numba.
 
 Per frame the work is tiny (a 6 × 18 or 23 × 92 problem, 2–5 Newton steps), so in numpy it is
 the fixed cost of each array operation that dominates; here every frame runs its iteration in
 one compiled loop: a sparse Cholesky factor of the (n_eq × n_eq) dual Hessian in a
 fill-reducing order, Aᵀλ and A z over the sparse pattern of A, the exact line search over the
-breakpoints in time order. The mathematics —
-start, Newton system with its regularization and curvature floor, the full step where it halves
-‖b − A z‖∞ and the exact line search elsewhere, the stopping test — is that of the numpy engine
-(see its module docstring), so the two agree to rounding.
+breakpoints in time order. The mathematics (start, Newton system with its regularization and
+curvature floor, the full step where it halves ‖b − A z‖∞ and the exact line search elsewhere,
+the stopping test) is that of the numpy engine, see its module docstring; from the same start
+the two take the same steps and agree to rounding (tested).
 
-Numba compiles the kernel on first use and caches it on disk (``cache=True``).
+Numba compiles each kernel on first use and caches it on disk (``cache=True``).
 """
 
 from __future__ import annotations
@@ -20,10 +21,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["WARM_ACCEPT", "abs_max_over_frames", "build_rows", "kkt_residuals", "solve_frames"]
+__all__ = [
+    "WARM_ACCEPT",
+    "abs_max_over_frames",
+    "build_rows",
+    "kkt_residuals",
+    "moment_residuals",
+    "solve_frames",
+]
 
-# reassociation and contraction (vectorized sums, fused multiply-add) only: NaN and inf keep
-# their IEEE meaning (they are tested for)
+# reassociation and contraction (vectorized sums, fused multiply-add), reciprocals and no
+# signed zeros; not "nnan"/"ninf": NaN and inf keep their IEEE meaning (they are tested for)
 _FAST = {"reassoc", "contract", "arcp", "nsz"}
 # warm start: the previous frame's multiplier is kept when ‖b − A z(λ)‖∞ ≤ WARM_ACCEPT·(1 + ‖b‖∞).
 # On the reference gait trials (smooth in time) that is nearly every frame and the Newton steps
