@@ -1,15 +1,23 @@
-"""Whether the compiled kernels (:mod:`musclesolve.staticopt._kernels`, Numba) can be used, and
-the one way to get one. Without Numba every caller falls back to its numpy code."""
+"""Whether the compiled kernels (:mod:`musclesolve.staticopt._kernels`, Numba) can be used, the
+one way to get one, and the threads that run them over blocks of frames (the kernels release
+the GIL). Without Numba every caller falls back to its numpy code."""
 
 from __future__ import annotations
 
 import functools
 import importlib
 import importlib.util
+import itertools
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-__all__ = ["compiled_available", "kernel"]
+import numpy as np
+
+__all__ = ["compiled_available", "cores", "kernel", "run_blocks"]
+
+_POOL: ThreadPoolExecutor | None = None
 
 
 @functools.cache
@@ -30,3 +38,24 @@ def kernel(name: str) -> Callable[..., Any] | None:
     module = importlib.import_module("musclesolve.staticopt._kernels")
     fn: Callable[..., Any] = getattr(module, name)
     return fn
+
+
+def cores() -> int:
+    """The cores this process may use."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(os.cpu_count() or 1, 1)
+
+
+def run_blocks(fn: Callable[[int, int], Any], n_frames: int, n_threads: int) -> list[Any]:
+    """fn(f0, f1) on ``n_threads`` contiguous blocks of the frames (in this thread when 1);
+    the blocks' results in order. An exception in a block is raised here."""
+    global _POOL
+    if n_threads <= 1 or n_frames <= 1:
+        return [fn(0, n_frames)]
+    if _POOL is None or _POOL._max_workers < n_threads:
+        _POOL = ThreadPoolExecutor(max_workers=max(n_threads, cores()))
+    edges = np.linspace(0, n_frames, n_threads + 1).astype(int)
+    futures = [_POOL.submit(fn, int(a), int(b)) for a, b in itertools.pairwise(edges)]
+    return [f.result() for f in futures]

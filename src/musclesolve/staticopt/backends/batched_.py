@@ -71,10 +71,7 @@ the continuous quadratic knapsack problem, Math Program 112:473–491.
 
 from __future__ import annotations
 
-import itertools
-import os
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -958,18 +955,10 @@ def _kernel_structure(nz: np.ndarray, hz: np.ndarray) -> tuple[np.ndarray, ...]:
     return got
 
 
-_POOL: ThreadPoolExecutor | None = None
 # work (frames × (entries of A + Hessian pairs + factor entries + variables)) per thread below
 # which a thread's start costs more than it saves (measured: gait10dof18musc, 151 frames, 22 000:
 # no gain; gait2392, 91 frames, 125 000, and 1000 frames of 6 × 18, 110 000: 1.3–1.6× on 2 cores)
 _WORK_PER_THREAD = 50_000
-
-
-def _cores() -> int:
-    try:
-        return max(len(os.sched_getaffinity(0)), 1)
-    except AttributeError:  # pragma: no cover - not on Linux
-        return max(os.cpu_count() or 1, 1)
 
 
 def _threads(threads: int | str, n_frames: int, work: int | None = None) -> int:
@@ -977,7 +966,7 @@ def _threads(threads: int | str, n_frames: int, work: int | None = None) -> int:
     size as ``_WORK_PER_THREAD`` counts it (default: 1000 per frame)."""
     if threads == "auto":
         total = n_frames * 1000 if work is None else work
-        return max(1, min(_cores(), total // _WORK_PER_THREAD, n_frames))
+        return max(1, min(_accel.cores(), total // _WORK_PER_THREAD, n_frames))
     if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
         raise SolverError(
             f"batched solver: threads must be 'auto' or an integer ≥ 1, got {threads!r}"
@@ -1005,7 +994,6 @@ def _solve_compiled(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_solve_core` by the compiled kernel (same method, frame by frame; with several
     threads, each takes a contiguous block of frames — the kernel releases the GIL)."""
-    global _POOL
     solve_frames = _accel.kernel("solve_frames")
     assert solve_frames is not None
     nf, ne, nv = A.shape
@@ -1042,15 +1030,7 @@ def _solve_compiled(
     if info is not None:
         info["threads"] = n_thr
         info["kkt"] = kkt
-    if n_thr == 1:
-        run(0, nf)
-    else:
-        if _POOL is None or _POOL._max_workers < n_thr:
-            _POOL = ThreadPoolExecutor(max_workers=max(n_thr, _cores()))
-        edges = np.linspace(0, nf, n_thr + 1).astype(int)
-        futures = [_POOL.submit(run, int(a), int(b)) for a, b in itertools.pairwise(edges)]
-        for fut in futures:
-            fut.result()
+    _accel.run_blocks(run, nf, n_thr)
     return z, lam, conv, iters, short
 
 
