@@ -386,3 +386,31 @@ def test_compiled_engine_reports_the_kkt_residual_of_its_answer(reserves):
         rtol=0,
         atol=1e-11,
     )
+
+
+@pytest.mark.skipif("compiled" not in ENGINES, reason="Numba is not installed")
+def test_first_compile_of_the_solver_is_announced_once(monkeypatch, caplog):
+    # the first use after installation compiles for ~20 s: say so (INFO, which the CLI shows),
+    # once per process, and only when Numba has nothing cached on disk
+    import logging
+
+    cached_on_disk = _accel._cached_on_disk
+    monkeypatch.setattr(_accel, "_ANNOUNCED", set())
+    monkeypatch.setattr(_accel, "_cached_on_disk", lambda fn: False)
+    with caplog.at_level(logging.INFO, logger="musclesolve"):
+        _accel.kernel("solve_frames")
+        _accel.kernel("solve_frames")
+        _accel.kernel("build_rows")
+    notes = [r for r in caplog.records if "compiling the static-optimisation solver" in r.message]
+    assert len(notes) == 1
+    # once compiled (here: by solving a frame) nothing is said
+    bm.batched_solve_problem(
+        get_sparse_f40e5v14_qp(0).subset(np.array([0])), {"engine": "compiled"}
+    )
+    monkeypatch.setattr(_accel, "_cached_on_disk", cached_on_disk)
+    monkeypatch.setattr(_accel, "_ANNOUNCED", set())
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="musclesolve"):
+        _accel.kernel("solve_frames")
+    assert _accel._cached_on_disk(_accel.kernel("solve_frames"))
+    assert not [r for r in caplog.records if "compiling" in r.message]

@@ -8,6 +8,7 @@ import functools
 import importlib
 import importlib.util
 import itertools
+import logging
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -18,6 +19,8 @@ import numpy as np
 __all__ = ["compiled_available", "cores", "kernel", "run_blocks"]
 
 _POOL: ThreadPoolExecutor | None = None
+_ANNOUNCED: set[str] = set()
+log = logging.getLogger("musclesolve")
 
 
 @functools.cache
@@ -37,7 +40,25 @@ def kernel(name: str) -> Callable[..., Any] | None:
         return None
     module = importlib.import_module("musclesolve.staticopt._kernels")
     fn: Callable[..., Any] = getattr(module, name)
+    if name not in _ANNOUNCED:
+        _ANNOUNCED.add(name)
+        if name == "solve_frames" and not _cached_on_disk(fn):
+            log.info(
+                "compiling the static-optimisation solver (first use after installation, about "
+                "20 s; cached on disk for later runs)"
+            )
     return fn
+
+
+def _cached_on_disk(fn: Any) -> bool:
+    """Whether Numba has an on-disk cache index for the kernel (Numba's internals: when they
+    cannot be read, say yes — this only decides whether to announce a compile)."""
+    try:
+        if fn.signatures:
+            return True
+        return bool(os.path.exists(fn._cache._cache_file._index_path))
+    except Exception:
+        return True
 
 
 def cores() -> int:
