@@ -414,3 +414,26 @@ def test_first_compile_of_the_solver_is_announced_once(monkeypatch, caplog):
         _accel.kernel("solve_frames")
     assert _accel._cached_on_disk(_accel.kernel("solve_frames"))
     assert not [r for r in caplog.records if "compiling" in r.message]
+
+
+@pytest.mark.skipif("compiled" not in ENGINES, reason="Numba is not installed")
+def test_threaded_solve_works_in_a_forked_child():
+    # the thread pool of the parent does not survive a fork (its threads are gone): a child
+    # process forked after a threaded solve must start its own pool, not wait forever
+    import multiprocessing as mp
+
+    rng = np.random.default_rng(13)
+    R = rng.uniform(-0.05, 0.05, (600, 4, 10))
+    F = rng.uniform(500.0, 3000.0, 10)
+    tau = np.einsum("fdm,fm->fd", R, rng.uniform(0.0, 0.5, (600, 10)) * F)
+    fp = SumSquares().build(StaticOptimizationProblem.create(R, tau, F))
+    parent = bm.batched_solve_problem(fp, {"engine": "compiled", "threads": 2})
+    assert parent.settings["threads"] == 2
+    ctx = mp.get_context("fork")
+    with ctx.Pool(1) as pool:
+        z = pool.apply_async(_threaded_z, (fp,)).get(timeout=120)
+    np.testing.assert_array_equal(z, parent.z)
+
+
+def _threaded_z(fp: FrameProblem) -> np.ndarray:
+    return bm.batched_solve_problem(fp, {"engine": "compiled", "threads": 2}).z

@@ -23,6 +23,16 @@ _ANNOUNCED: set[str] = set()
 log = logging.getLogger("musclesolve")
 
 
+def _forget_pool() -> None:
+    """In a forked child the pool's threads do not exist: start a new pool there."""
+    global _POOL
+    _POOL = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
 @functools.cache
 def _numba_installed() -> bool:
     return importlib.util.find_spec("numba") is not None
