@@ -80,7 +80,7 @@ import pandas as pd
 
 from musclesolve.errors import InputError
 from musclesolve.io.atomic import atomic_write
-from musclesolve.setup import _SECTIONS, Setup, setup_from_dict
+from musclesolve.setup import _SECTIONS, INPUT_FILE_FIELDS, PATH_KEYS, Setup, setup_from_dict
 
 __all__ = [
     "MARKER_NAME",
@@ -106,29 +106,6 @@ DEFAULT_ROOT = "batch_results"
 log = logging.getLogger("musclesolve")
 
 _MARKER_FORMAT = 1
-_PATH_KEYS: dict[str, tuple[str, ...]] = {
-    "model": ("file",),
-    "inputs": (
-        "coordinates",
-        "external_loads",
-        "moments",
-        "moment_arms",
-        "strengths",
-        "passive_force",
-    ),
-    "optimization": ("actuators",),
-    "output": ("folder",),
-}
-_INPUT_FIELDS = (
-    "model",
-    "coordinates",
-    "external_loads",
-    "moments",
-    "moment_arms",
-    "strengths",
-    "passive_force",
-    "actuators",
-)
 _CSV_COLUMNS = ("setup", "name", "output")
 _TRIAL_KEYS = {"name", "setup", "output"}
 
@@ -378,7 +355,7 @@ def _external_loads_datafile(path: Path) -> Path | None:
 def input_files(setup: Setup) -> list[Path]:
     """Every input file a setup names (and the data file of an ExternalLoads XML)."""
     files: list[Path] = []
-    for f in _INPUT_FIELDS:
+    for f in INPUT_FILE_FIELDS:
         p = getattr(setup, f)
         if p is not None:
             files.append(Path(p))
@@ -567,7 +544,7 @@ def _absolutize(raw: Mapping[str, Any], base: Path) -> dict[str, dict[str, Any]]
             out[sec] = body  # setup_from_dict reports it
             continue
         new = dict(body)
-        for key in _PATH_KEYS.get(sec, ()):
+        for key in PATH_KEYS.get(sec, ()):
             v = new.get(key)
             if isinstance(v, str) and v and not Path(v).is_absolute():
                 new[key] = str((base / v).resolve())

@@ -38,6 +38,7 @@ __all__ = [
     "ModelTrialData",
     "actuator_matrix",
     "build_model_problem",
+    "model_functions",
     "solve_model_trial",
     "trial_kinematics",
 ]
@@ -263,28 +264,22 @@ def build_model_problem(
     (StaticOptimizationProblem, ModelTrialData)
     """
     from musclesolve.inverse_dynamics import body_loads
-    from musclesolve.model.dynamics import InverseDynamics
-    from musclesolve.model.paths import PathGeometry
     from musclesolve.muscles.strength import muscle_strength
     from musclesolve.staticopt import StaticOptimizationProblem
 
     names = tuple(model.coordinate_names)
     dofs = tuple(model.independent_coordinate_names)
     idx = [names.index(d) for d in dofs]
-    idyn = dynamics if dynamics is not None else InverseDynamics(model, compile=compile)
+    idyn, geo = model_functions(
+        model,
+        compile=compile,
+        ignore_wrapping=ignore_wrapping,
+        moment_arm_method=moment_arm_method,
+        dynamics=dynamics,
+        geometry=geometry,
+    )
     loads = body_loads(model, external_loads, kin.time)
     tau_all = idyn.generalized_forces(kin.q, kin.u, kin.udot, loads)
-    geo = (
-        geometry
-        if geometry is not None
-        else PathGeometry(
-            model,
-            idyn.kin,
-            ignore_wrapping=ignore_wrapping,
-            moment_arm_method=moment_arm_method,
-            compile=compile,
-        )
-    )
     L, V, R = geo.evaluate(kin.q, kin.u)
     params = [m.parameters for m in model.muscles]
     if any(p is None for p in params):
@@ -341,6 +336,36 @@ def build_model_problem(
     return problem, data
 
 
+def model_functions(
+    model: Any,
+    *,
+    compile: bool | None = None,
+    ignore_wrapping: bool = False,
+    moment_arm_method: str = "exact",
+    dynamics: Any = None,
+    geometry: Any = None,
+) -> tuple[Any, Any]:
+    """The :class:`~musclesolve.model.dynamics.InverseDynamics` and
+    :class:`~musclesolve.model.paths.PathGeometry` of ``model``; either one given is used as
+    it is, the other is built."""
+    from musclesolve.model.dynamics import InverseDynamics
+    from musclesolve.model.paths import PathGeometry
+
+    idyn = dynamics if dynamics is not None else InverseDynamics(model, compile=compile)
+    geo = (
+        geometry
+        if geometry is not None
+        else PathGeometry(
+            model,
+            idyn.kin,
+            ignore_wrapping=ignore_wrapping,
+            moment_arm_method=moment_arm_method,
+            compile=compile,
+        )
+    )
+    return idyn, geo
+
+
 # Models read and their functions built, per process (most recent last): a batch worker or a
 # script running many trials of one model builds the CasADi functions once (≈ 0.3–0.8 s).
 _MODEL_CACHE: collections.OrderedDict[tuple[Any, ...], tuple[Any, Any, Any]] = (
@@ -354,9 +379,6 @@ def _model_and_functions(setup: Setup) -> tuple[Any, Any, Any]:
     cache when the same file (same path, size and modification time) was built with the same
     options; else read and built (the model is immutable, the functions are pure)."""
     from pathlib import Path
-
-    from musclesolve.model.dynamics import InverseDynamics
-    from musclesolve.model.paths import PathGeometry
 
     if setup.model is None:
         raise InputError("the setup names no model file")
@@ -379,13 +401,11 @@ def _model_and_functions(setup: Setup) -> tuple[Any, Any, Any]:
         _MODEL_CACHE.move_to_end(key)
         return _MODEL_CACHE[key]
     model = _read_model(p)
-    idyn = InverseDynamics(model, compile=setup.compile)
-    geo = PathGeometry(
+    idyn, geo = model_functions(
         model,
-        idyn.kin,
+        compile=setup.compile,
         ignore_wrapping=setup.ignore_wrapping,
         moment_arm_method=setup.moment_arm_method,
-        compile=setup.compile,
     )
     if key is not None:
         _MODEL_CACHE[key] = (model, idyn, geo)

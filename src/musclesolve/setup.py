@@ -63,19 +63,29 @@ TASKS = ("static_optimization", "inverse_dynamics", "joint_reaction")
 MUSCLE_MODES = ("ideal", "rigid_tendon", "rigid_tendon_passive", "compliant_tendon")
 CRITERIA = ("sum_squares", "power", "stress", "volume", "minmax", "linear", "composite")
 
+#: [inputs] entries that name files (paths relative to the setup file)
+INPUT_FILE_KEYS = (
+    "coordinates",
+    "external_loads",
+    "moments",
+    "moment_arms",
+    "strengths",
+    "passive_force",
+)
+#: per section, the entries that are paths
+PATH_KEYS: dict[str, tuple[str, ...]] = {
+    "model": ("file",),
+    "inputs": INPUT_FILE_KEYS,
+    "optimization": ("actuators",),
+    "output": ("folder",),
+}
+#: the Setup fields that hold input files
+INPUT_FILE_FIELDS = ("model", *INPUT_FILE_KEYS, "actuators")
+
 _SECTIONS = {
     "trial": {"name", "task"},
     "model": {"file", "ignore_wrapping", "moment_arm_method", "compile"},
-    "inputs": {
-        "coordinates",
-        "external_loads",
-        "moments",
-        "moment_arms",
-        "strengths",
-        "passive_force",
-        "time_range",
-        "step_interval",
-    },
+    "inputs": {*INPUT_FILE_KEYS, "time_range", "step_interval"},
     "processing": {"lowpass_hz", "method"},
     "optimization": {
         "criterion",
@@ -195,14 +205,7 @@ def setup_from_dict(raw: Mapping[str, Any], *, base: Path, source: Path | None =
         if model["moment_arm_method"] not in ("exact", "opensim"):
             raise InputError(f"{where}: [model] moment_arm_method must be 'exact' or 'opensim'")
         kw["moment_arm_method"] = model["moment_arm_method"]
-    for key in (
-        "coordinates",
-        "external_loads",
-        "moments",
-        "moment_arms",
-        "strengths",
-        "passive_force",
-    ):
+    for key in INPUT_FILE_KEYS:
         if key in inputs:
             kw[key] = _path(base, inputs[key], f"{where} [inputs] {key}")
     if "time_range" in inputs:
