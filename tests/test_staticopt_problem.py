@@ -123,8 +123,10 @@ def test_from_tables():
 
 
 def test_equality_rows_compiled_and_numpy_are_identical(monkeypatch):
-    # base_frame_problem builds A = [R·diag(F), G·diag(g), 0] with a one-pass compiled kernel
-    # when Numba is installed, else with numpy: the same products, so bit-identical
+    # base_frame_problem gives A = [R·diag(F), G·diag(g), 0] in factored form; A is built from
+    # it on first use, by a one-pass compiled kernel when Numba is installed, else by numpy:
+    # the same products, so bit-identical. max_f |A| (the batched solver's pattern) is
+    # computed from the factors without building A, exactly.
     from musclesolve.staticopt import criteria
 
     if not _accel.compiled_available():
@@ -135,13 +137,23 @@ def test_equality_rows_compiled_and_numpy_are_identical(monkeypatch):
     tau = rng.uniform(-10, 10, (7, 3))
     p = StaticOptimizationProblem.create(R, tau, F, reserves=[2.0, None, 1.0])
     compiled = criteria.base_frame_problem(p, n_extra=2)
+    assert compiled.rows is not None and not compiled.has_dense_A
+    assert (compiled.n_frames, compiled.n_eq, compiled.n_vars) == (7, 3, 5 + 2 + 2)
+    mag = compiled.rows.abs_max()
+    sub = compiled.subset(np.array([0, 2]))
+    assert not sub.has_dense_A and sub.A_abs_max is None
+    A_c = compiled.A
+    assert compiled.has_dense_A and compiled.A is A_c  # built once, kept
     monkeypatch.setattr(_accel, "compiled_available", lambda: False)
     reference = criteria.base_frame_problem(p, n_extra=2)
-    assert compiled.A.shape == (7, 3, 5 + 2 + 2)
-    np.testing.assert_array_equal(compiled.A, reference.A)
+    assert A_c.shape == (7, 3, 5 + 2 + 2)
+    np.testing.assert_array_equal(A_c, reference.A)
     np.testing.assert_array_equal(compiled.b, reference.b)
-    # the compiled pass also records max_f |A| (the batched solver's pattern), exactly
-    assert reference.A_abs_max is None and compiled.A_abs_max is not None
-    np.testing.assert_array_equal(compiled.A_abs_max, np.abs(reference.A).max(axis=0))
-    # a subset of the frames has another maximum: it is not carried over
-    assert compiled.subset(np.array([0, 2])).A_abs_max is None
+    np.testing.assert_array_equal(mag, np.abs(reference.A).max(axis=0))
+    np.testing.assert_array_equal(reference.rows.abs_max(), mag)
+    np.testing.assert_array_equal(sub.A, reference.A[[0, 2]])
+    # replace() keeps A unbuilt; a new A drops the factors
+    again = criteria.base_frame_problem(p).replace(q=np.ones((7, 7)))
+    assert not again.has_dense_A and again.rows is not None
+    dense = again.replace(A=np.zeros((7, 3, 7)))
+    assert dense.rows is None and not np.any(dense.A)

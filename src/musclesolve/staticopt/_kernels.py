@@ -1,17 +1,21 @@
 """Compiled kernels of static optimisation (Numba): the batched solver's compiled engine — the
-same dual semismooth Newton method as :mod:`musclesolve.staticopt.backends.batched_`, frame by
-frame in machine code — and one-pass helpers (the equality rows with the pattern of A over the
-frames, the KKT residual, the moment residuals). Reached through
+same dual semismooth Newton method as :mod:`musclesolve.staticopt.backends.batched_`, in
+machine code — and one-pass helpers (the equality rows with the pattern of A over the frames,
+the KKT residual, the moment residuals). Reached through
 :func:`musclesolve.staticopt._accel.kernel`, which gives None without Numba.
 
 Per frame the work is tiny (a 6 × 18 or 23 × 92 problem, 2–5 Newton steps), so in numpy it is
-the fixed cost of each array operation that dominates; here every frame runs its iteration in
-one compiled loop: a sparse Cholesky factor of the (n_eq × n_eq) dual Hessian in a
-fill-reducing order, Aᵀλ and A z over the sparse pattern of A, the exact line search over the
-breakpoints in time order. The mathematics (start, Newton system with its regularization and
-curvature floor, the full step where it halves ‖b − A z‖∞ and the exact line search elsewhere,
-the stopping test) is that of the numpy engine, see its module docstring; from the same start
-the two take the same steps and agree to rounding (tested).
+the fixed cost of each array operation that dominates, and in a frame-by-frame loop it is the
+index arithmetic of the sparse operations. Here ``LANES`` frames are solved side by side: each
+sparse operation — the (n_eq × n_eq) dual Hessian on its pattern, its Cholesky factor in a
+fill-reducing order, Aᵀλ and A z over the pattern of A — walks its index arrays once for all
+lanes, the innermost loop (over the lanes, contiguous in memory) in vector instructions. Each
+lane keeps its own iterate, step length and stopping test; the exact line search over the
+breakpoints, taken in time order, runs lane by lane. The mathematics (start, Newton system
+with its regularization and curvature floor, the full step where it halves ‖b − A z‖∞ and
+the exact line search elsewhere, the stopping test) is that of the numpy engine, see its
+module docstring; from the same start the two take the same steps and agree to rounding
+(tested).
 
 Numba compiles each kernel on first use and caches it on disk (``cache=True``).
 """
@@ -27,6 +31,7 @@ __all__ = [
     "build_rows",
     "kkt_residuals",
     "moment_residuals",
+    "rows_abs_max",
     "solve_frames",
 ]
 
@@ -41,43 +46,93 @@ WARM_ACCEPT = 0.7
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _chol_solve(
-    U: np.ndarray, x: np.ndarray, floor: float, lp: np.ndarray, li: np.ndarray, ne: int
-) -> None:
-    """Overwrite x with H⁻¹x, H symmetric positive definite given by its upper triangle U
-    (overwritten by the factor U = Lᵀ, H = L Lᵀ), on the factor's symbolic pattern: row j of
-    U has its nonzeros off the diagonal at columns ``li[lp[j]:lp[j+1]]`` (ascending; the rows
-    are in a fill-reducing order). Pivots are raised to ``floor`` (rounding on a nearly
-    singular system)."""
-    for j in range(ne):
-        s = U[j, j]
-        if not s > floor:  # also NaN
-            s = floor
-        ljj = np.sqrt(s)
-        U[j, j] = ljj
-        il = 1.0 / ljj
-        for a in range(lp[j], lp[j + 1]):
-            U[j, li[a]] *= il
-        for a in range(lp[j], lp[j + 1]):
-            k = li[a]
-            lkj = U[j, k]
-            for c in range(a, lp[j + 1]):
-                i = li[c]
-                U[k, i] -= U[j, i] * lkj
-    for j in range(ne):  # L y = x
-        y = x[j] / U[j, j]
-        x[j] = y
-        for a in range(lp[j], lp[j + 1]):
-            x[li[a]] -= U[j, li[a]] * y
-    for j in range(ne - 1, -1, -1):  # Lᵀ x = y
-        t = x[j]
-        for a in range(lp[j], lp[j + 1]):
-            t -= U[j, li[a]] * x[li[a]]
-        x[j] = t / U[j, j]
+def _nanmax(acc: float, x: float) -> float:
+    """max(acc, x) that keeps a NaN (from either) — as numpy's maximum."""
+    if acc != acc or x != x:
+        return np.nan
+    return x if x > acc else acc
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _hessian(
+def _variable_violation(r: float, z: float, lo: float, hi: float) -> float:
+    """One variable's part of the KKT residual (``FrameProblem.kkt_residual``): with
+    r = ∂f/∂z − (Aᵀλ), |r| off its bounds, −r at the lower bound only, r at the upper bound
+    only, nothing when fixed at both (within 1e-7 of the bound span, at least 1e-7); and the
+    bound violations lb − z, z − ub."""
+    span = hi - lo
+    tolb = 1e-7 * max(span if np.isfinite(span) else 1.0, 1.0)
+    at_lo = z <= lo + tolb
+    at_hi = z >= hi - tolb
+    if at_lo and at_hi:
+        viol = 0.0
+    elif at_lo:
+        viol = -r
+    elif at_hi:
+        viol = r
+    else:
+        viol = abs(r)
+    viol = _nanmax(viol, lo - z)
+    return _nanmax(viol, z - hi)
+
+
+# frames solved side by side in solve_frames (the lanes of its vector arithmetic): a multiple
+# of 16, the compiler's vector loop here (4 doubles × 4); 32 measured faster than 16 and as
+# fast as 64 on the benchmark problems
+LANES = 32
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _chol_solve_lanes(
+    U: np.ndarray,
+    x: np.ndarray,
+    floor: np.ndarray,
+    lp: np.ndarray,
+    li: np.ndarray,
+    ne: int,
+    il: np.ndarray,
+) -> None:
+    """Per lane l: overwrite x[:, l] with H⁻¹x[:, l], H symmetric positive definite given by
+    its upper triangle U[:, :, l] (overwritten by the factor U = Lᵀ, H = L Lᵀ), on the
+    factor's symbolic pattern: row j of U has its nonzeros off the diagonal at columns
+    ``li[lp[j]:lp[j+1]]`` (ascending; the rows are in a fill-reducing order). Pivots are
+    raised to ``floor[l]`` (rounding on a nearly singular system). ``il``: scratch (LANES,)."""
+    nl = x.shape[1]
+    for j in range(ne):
+        for l in range(nl):
+            s = U[j, j, l]
+            if not s > floor[l]:  # also NaN
+                s = floor[l]
+            ljj = np.sqrt(s)
+            U[j, j, l] = ljj
+            il[l] = 1.0 / ljj
+        for a in range(lp[j], lp[j + 1]):
+            k = li[a]
+            for l in range(nl):
+                U[j, k, l] *= il[l]
+        for a in range(lp[j], lp[j + 1]):
+            k = li[a]
+            for c in range(a, lp[j + 1]):
+                i = li[c]
+                for l in range(nl):
+                    U[k, i, l] -= U[j, i, l] * U[j, k, l]
+    for j in range(ne):  # L y = x
+        for l in range(nl):
+            x[j, l] /= U[j, j, l]
+        for a in range(lp[j], lp[j + 1]):
+            i = li[a]
+            for l in range(nl):
+                x[i, l] -= U[j, i, l] * x[j, l]
+    for j in range(ne - 1, -1, -1):  # Lᵀ x = y
+        for a in range(lp[j], lp[j + 1]):
+            i = li[a]
+            for l in range(nl):
+                x[j, l] -= U[j, i, l] * x[i, l]
+        for l in range(nl):
+            x[j, l] /= U[j, j, l]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _hessian_lanes(
     prod: np.ndarray,
     free: np.ndarray,
     pair_ptr: np.ndarray,
@@ -89,21 +144,104 @@ def _hessian(
     ne: int,
     nv: int,
 ) -> None:
-    """Upper triangle of A diag(free/P) Aᵀ (no regularization) on the factor's pattern, from
-    the per-frame products ``prod`` = a_iv a_kv / P_v of the pairs (i ≤ k) of Hessian entries
-    sharing column v."""
+    """Per lane: the upper triangle of A diag(free/P) Aᵀ (no regularization) on the factor's
+    pattern, from the products ``prod[p, l]`` = a_iv a_kv / P_v of the pairs (i ≤ k) of
+    Hessian entries sharing column v; ``free[v, l]`` is 1.0 (free) or 0.0."""
+    nl = prod.shape[1]
     for j in range(ne):
-        U[j, j] = 0.0
+        for l in range(nl):
+            U[j, j, l] = 0.0
         for a in range(lp[j], lp[j + 1]):
-            U[j, li[a]] = 0.0
+            k = li[a]
+            for l in range(nl):
+                U[j, k, l] = 0.0
     for v in range(nv):
-        if free[v]:
-            for p in range(pair_ptr[v], pair_ptr[v + 1]):
-                U[pair_i[p], pair_k[p]] += prod[p]
+        for p in range(pair_ptr[v], pair_ptr[v + 1]):
+            i = pair_i[p]
+            k = pair_k[p]
+            for l in range(nl):
+                U[i, k, l] += prod[p, l] * free[v, l]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _curvature_floor(
+def _at_lanes(
+    val: np.ndarray, x: np.ndarray, nz_ptr: np.ndarray, nz_row: np.ndarray, out: np.ndarray, nv: int
+) -> None:
+    """out[:, l] = Aᵀx[:, l] over the pattern of A, per lane."""
+    nl = out.shape[1]
+    for v in range(nv):
+        for l in range(nl):
+            out[v, l] = 0.0
+        for k in range(nz_ptr[v], nz_ptr[v + 1]):
+            j = nz_row[k]
+            for l in range(nl):
+                out[v, l] += val[k, l] * x[j, l]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _residual_lanes(
+    val: np.ndarray,
+    bf: np.ndarray,
+    z: np.ndarray,
+    nz_ptr: np.ndarray,
+    nz_row: np.ndarray,
+    r: np.ndarray,
+    rn: np.ndarray,
+    ne: int,
+    nv: int,
+) -> None:
+    """r = b − A z over the pattern of A and rn = ‖r‖∞ (NaN if r has a NaN), per lane."""
+    nl = r.shape[1]
+    for j in range(ne):
+        for l in range(nl):
+            r[j, l] = bf[j, l]
+    for v in range(nv):
+        for k in range(nz_ptr[v], nz_ptr[v + 1]):
+            j = nz_row[k]
+            for l in range(nl):
+                r[j, l] -= val[k, l] * z[v, l]
+    for l in range(nl):
+        rn[l] = 0.0
+    for j in range(ne):
+        for l in range(nl):
+            rn[l] = _nanmax(rn[l], abs(r[j, l]))
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _z_and_residual_lanes(
+    val: np.ndarray,
+    qf: np.ndarray,
+    inv_p: np.ndarray,
+    lbf: np.ndarray,
+    ubf: np.ndarray,
+    bf: np.ndarray,
+    lam: np.ndarray,
+    nz_ptr: np.ndarray,
+    nz_row: np.ndarray,
+    u: np.ndarray,
+    z: np.ndarray,
+    free: np.ndarray,
+    r: np.ndarray,
+    rn: np.ndarray,
+    ne: int,
+    nv: int,
+) -> None:
+    """u = (Aᵀλ − q)/P, z = clip(u, lb, ub), the free mask (1.0/0.0), r = b − A z and
+    rn = ‖r‖∞, per lane."""
+    nl = u.shape[1]
+    _at_lanes(val, lam, nz_ptr, nz_row, u, nv)
+    for v in range(nv):
+        for l in range(nl):
+            uv = (u[v, l] - qf[v, l]) * inv_p[v, l]
+            zv = min(max(uv, lbf[v, l]), ubf[v, l])
+            u[v, l] = uv
+            z[v, l] = zv
+            free[v, l] = 1.0 if zv == uv else 0.0
+    _residual_lanes(val, bf, z, nz_ptr, nz_row, r, rn, ne, nv)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _curvature_floor_lane(
     val: np.ndarray,
     inv_p: np.ndarray,
     lb: np.ndarray,
@@ -118,33 +256,35 @@ def _curvature_floor(
     out: np.ndarray,
     ne: int,
     nv: int,
+    l: int,
 ) -> None:
-    """Per row j: |r_j|/δ_j (see ``_Ops.curvature_floor`` of the numpy engine)."""
+    """Lane l, per row j: |r_j|/δ_j (see ``_Ops.curvature_floor`` of the numpy engine);
+    written to out[j, l]."""
     for j in range(ne):
-        delta[j] = abs(r[j]) / hd[j] if hd[j] > 0.0 else np.inf
+        delta[j] = abs(r[j, l]) / hd[j, l] if hd[j, l] > 0.0 else np.inf
     for v in range(nv):
         for k in range(nz_ptr[v], nz_ptr[v + 1]):
             if not in_h[k]:
                 continue
             j = nz_row[k]
-            rate = val[k] * inv_p[v]
+            rate = val[k, l] * inv_p[v, l]
             if rate == 0.0:
                 continue
-            dist = lb[v] - u[v] if rate * r[j] > 0.0 else u[v] - ub[v]
+            dist = lb[v, l] - u[v, l] if rate * r[j, l] > 0.0 else u[v, l] - ub[v, l]
             gap = dist / abs(rate)
-            rest = abs(r[j]) - hd[j] * gap
+            rest = abs(r[j, l]) - hd[j, l] * gap
             if gap >= 0.0 and rest > 0.0:
-                cand = gap + rest / (hd[j] + val[k] * rate)
+                cand = gap + rest / (hd[j, l] + val[k, l] * rate)
                 if cand < delta[j]:
                     delta[j] = cand
     for j in range(ne):
-        ar = abs(r[j])
+        ar = abs(r[j, l])
         c = ar / delta[j] if ar > 0.0 else 0.0
-        out[j] = c if np.isfinite(c) else 0.0
+        out[j, l] = c if np.isfinite(c) else 0.0
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _line_search(
+def _line_search_lane(
     lb: np.ndarray,
     ub: np.ndarray,
     u: np.ndarray,
@@ -154,24 +294,25 @@ def _line_search(
     nv: int,
     t_ev: np.ndarray,
     d_ev: np.ndarray,
+    l: int,
 ) -> float:
-    """The maximiser t* > 0 of φ(t) = θ(λ + t d) (see ``_Ops.line_search`` of the numpy
-    engine): φ'(t) is piecewise linear and non-increasing, its slope changes by the curvature
-    c_v w_v = P_v w_v² of a variable where it comes free (−) or reaches a bound (+). The
-    breakpoints are taken in time order by selection (the root is usually within the first
-    few), then by a sort of the rest."""
+    """Lane l: the maximiser t* > 0 of φ(t) = θ(λ + t d) (see ``_Ops.line_search`` of the
+    numpy engine): φ'(t) is piecewise linear and non-increasing, its slope changes by the
+    curvature c_v w_v = P_v w_v² of a variable where it comes free (−) or reaches a bound
+    (+). The breakpoints are taken in time order by selection (the root is usually within
+    the first few), then by a sort of the rest."""
     total = 0.0
     s0 = 0.0
     n_ev = 0
     first = np.inf
     for v in range(nv):
-        wv = w[v]
+        wv = w[v, l]
         if wv == 0.0:
             continue
-        cw = P[v] * wv * wv
+        cw = P[v, l] * wv * wv
         total += cw
-        ta = (lb[v] - u[v]) / wv
-        tb = (ub[v] - u[v]) / wv
+        ta = (lb[v, l] - u[v, l]) / wv
+        tb = (ub[v, l] - u[v, l]) / wv
         t_in = min(ta, tb)
         t_out = max(ta, tb)
         if t_in <= 0.0 and t_out > 0.0:
@@ -226,108 +367,13 @@ def _line_search(
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _at(
-    val: np.ndarray, x: np.ndarray, nz_ptr: np.ndarray, nz_row: np.ndarray, out: np.ndarray, nv: int
-) -> None:
-    """out = Aᵀx over the pattern of A."""
-    for v in range(nv):
-        s = 0.0
-        for k in range(nz_ptr[v], nz_ptr[v + 1]):
-            s += val[k] * x[nz_row[k]]
-        out[v] = s
-
-
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _residual(
-    val: np.ndarray,
-    bf: np.ndarray,
-    z: np.ndarray,
-    nz_ptr: np.ndarray,
-    nz_row: np.ndarray,
-    r: np.ndarray,
-    ne: int,
-    nv: int,
-) -> float:
-    """r = b − A z over the pattern of A; returns ‖r‖∞ (NaN if r has a NaN)."""
-    for j in range(ne):
-        r[j] = bf[j]
-    for v in range(nv):
-        zv = z[v]
-        if zv != 0.0:
-            for k in range(nz_ptr[v], nz_ptr[v + 1]):
-                r[nz_row[k]] -= val[k] * zv
-    rn = 0.0
-    for j in range(ne):
-        a = abs(r[j])
-        if a > rn or a != a:
-            rn = a
-            if a != a:
-                break
-    return rn
-
-
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _nanmax(acc: float, x: float) -> float:
-    """max(acc, x) that keeps a NaN (from either) — as numpy's maximum."""
-    if acc != acc or x != x:
-        return np.nan
-    return x if x > acc else acc
-
-
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _variable_violation(r: float, z: float, lo: float, hi: float) -> float:
-    """One variable's part of the KKT residual (``FrameProblem.kkt_residual``): with
-    r = ∂f/∂z − (Aᵀλ), |r| off its bounds, −r at the lower bound only, r at the upper bound
-    only, nothing when fixed at both (within 1e-7 of the bound span, at least 1e-7); and the
-    bound violations lb − z, z − ub."""
-    span = hi - lo
-    tolb = 1e-7 * max(span if np.isfinite(span) else 1.0, 1.0)
-    at_lo = z <= lo + tolb
-    at_hi = z >= hi - tolb
-    if at_lo and at_hi:
-        viol = 0.0
-    elif at_lo:
-        viol = -r
-    elif at_hi:
-        viol = r
-    else:
-        viol = abs(r)
-    viol = _nanmax(viol, lo - z)
-    return _nanmax(viol, z - hi)
-
-
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _z_and_residual(
-    val: np.ndarray,
-    qf: np.ndarray,
-    inv_p: np.ndarray,
-    lbf: np.ndarray,
-    ubf: np.ndarray,
-    bf: np.ndarray,
-    lam: np.ndarray,
-    nz_ptr: np.ndarray,
-    nz_row: np.ndarray,
-    u: np.ndarray,
-    z: np.ndarray,
-    free: np.ndarray,
-    r: np.ndarray,
-    ne: int,
-    nv: int,
-) -> float:
-    """u = (Aᵀλ − q)/P, z = clip(u, lb, ub), the free mask and r = b − A z; returns ‖r‖∞."""
-    _at(val, lam, nz_ptr, nz_row, u, nv)
-    for v in range(nv):
-        u[v] = (u[v] - qf[v]) * inv_p[v]
-        z[v] = min(max(u[v], lbf[v]), ubf[v])
-        free[v] = z[v] == u[v]
-    return _residual(val, bf, z, nz_ptr, nz_row, r, ne, nv)
-
-
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def solve_frames(
     P: np.ndarray,
     q: np.ndarray,
-    A: np.ndarray,
+    R: np.ndarray,
+    F: np.ndarray,
+    Ga: np.ndarray,
+    g: np.ndarray,
     b: np.ndarray,
     lb: np.ndarray,
     ub: np.ndarray,
@@ -352,11 +398,23 @@ def solve_frames(
     iters: np.ndarray,
     short: np.ndarray,
     kkt_out: np.ndarray,
+    res_out: np.ndarray,
+    lanes: int = LANES,
 ) -> None:
     """Solve every frame's separable QP; results written into ``z_out``, ``lam_out``,
-    ``conv``, ``iters`` (Newton steps), ``short`` (steps with t* < 1) and ``kkt_out`` (the KKT
+    ``conv``, ``iters`` (Newton steps), ``short`` (steps with t* < 1), ``kkt_out`` (the KKT
     residual at the returned z and λ, the formula of ``FrameProblem.kkt_residual``, over A's
-    pattern: the entries outside it are zero).
+    pattern: the entries outside it are zero) and ``res_out`` (A z − b at the returned z).
+
+    A is given in factored form, A_f = [R_f·diag(F_f), Ga_f·diag(g), 0] (see
+    ``frameproblem.EqualityRows``; a dense A is R = A, F = 1 and no Ga columns): the kernel
+    reads the entries of its pattern and never builds it.
+
+    The frames are split into LANES contiguous runs, solved side by side: lane l takes the
+    frames of run l in order, and every arithmetic step is done for all lanes at once (the
+    innermost loop, over lanes, is what the compiler turns into vector instructions). Each
+    lane has its own iterate, step length and stopping test; a lane that has converged stays
+    as it is while the others go on. The warm start takes a lane's previous frame.
 
     Structure (the union over the frames of A's pattern, from ``batched_._kernel_structure``),
     with the rows renumbered in a fill-reducing order (internal row i is row ``perm[i]`` of A):
@@ -364,11 +422,21 @@ def solve_frames(
     entry enters the dual Hessian, ``pair_ptr``/``pair_a``/``pair_b`` per column the pairs of
     its Hessian entries (a's row ≤ b's row), ``lp``/``li`` the Cholesky factor's pattern.
     """
-    nf, ne, nv = A.shape
+    nf, ne = b.shape
+    nv = P.shape[1]
+    nm = R.shape[2]
+    na = g.size
+    if nf == 0:
+        return
     n_nz = nz_row.size
     n_pair = pair_a.size
-    val = np.empty(n_nz)
-    prod = np.empty(n_pair)
+    # lanes of at least 8 frames (each lane's first frame starts cold) down to 16 lanes;
+    # below 16 frames one lane per frame (then the arithmetic is not in vector instructions)
+    L = lanes
+    while L > 16 and nf < 8 * L:
+        L //= 2
+    if nf < L:
+        L = 16 if nf >= 16 else nf
     pair_i = np.empty(n_pair, dtype=np.int64)
     pair_k = np.empty(n_pair, dtype=np.int64)
     for p in range(n_pair):
@@ -378,170 +446,293 @@ def solve_frames(
     for v in range(nv):
         for k in range(nz_ptr[v], nz_ptr[v + 1]):
             col[k] = v
-    U = np.empty((ne, ne))
-    hd = np.empty(ne)
-    fl = np.empty(ne)
+    src_row = np.empty(n_nz, dtype=np.int64)
+    for k in range(n_nz):
+        src_row[k] = perm[nz_row[k]]
+    val = np.empty((n_nz, L))
+    prod = np.empty((n_pair, L))
+    U = np.zeros((ne, ne, L))
+    hd = np.empty((ne, L))
+    fl = np.zeros((ne, L))
     delta = np.empty(ne)
-    lam = np.empty(ne)
-    d = np.empty(ne)
-    r = np.empty(ne)
-    r_t = np.empty(ne)
-    inv_p = np.empty(nv)
-    u = np.empty(nv)
-    u_t = np.empty(nv)
-    w = np.empty(nv)
-    z = np.empty(nv)
-    z_t = np.empty(nv)
-    free = np.empty(nv, dtype=np.bool_)
+    lam = np.zeros((ne, L))
+    lam_c = np.empty((ne, L))
+    d = np.empty((ne, L))
+    r = np.empty((ne, L))
+    r_t = np.empty((ne, L))
+    bf = np.empty((ne, L))
+    Pf = np.empty((nv, L))
+    qf = np.empty((nv, L))
+    lbf = np.empty((nv, L))
+    ubf = np.empty((nv, L))
+    inv_p = np.empty((nv, L))
+    u = np.empty((nv, L))
+    u_t = np.empty((nv, L))
+    w = np.empty((nv, L))
+    z = np.empty((nv, L))
+    z_t = np.empty((nv, L))
+    free = np.empty((nv, L))
+    ones = np.ones((nv, L))
     t_ev = np.empty(2 * nv)
     d_ev = np.empty(2 * nv)
-    bf = np.empty(ne)
-    free_all = np.ones(nv, dtype=np.bool_)
-    skip = 0
-    rejects = 0
-    rn = 0.0
-    for f in range(nf):
-        for j in range(ne):
-            bf[j] = b[f, perm[j]]
-        Pf = P[f]
-        qf = q[f]
-        lbf = lb[f]
-        ubf = ub[f]
-        for k in range(n_nz):
-            val[k] = A[f, perm[nz_row[k]], col[k]]
+    eps = np.empty(L)
+    tolf = np.empty(L)
+    bmax = np.empty(L)
+    rn = np.zeros(L)
+    rn_t = np.empty(L)
+    slope = np.empty(L)
+    t = np.empty(L)
+    il = np.empty(L)
+    # lane l: frames first[l] + s for the steps s < count[l]
+    run = (nf + L - 1) // L
+    first = np.empty(L, dtype=np.int64)
+    count = np.empty(L, dtype=np.int64)
+    for l in range(L):
+        first[l] = min(l * run, nf)
+        count[l] = min(run, nf - first[l])
+    frame = np.empty(L, dtype=np.int64)
+    active = np.zeros(L, dtype=np.bool_)  # lane has a frame at this step
+    going = np.zeros(L, dtype=np.bool_)  # ... and is still iterating
+    started = np.zeros(L, dtype=np.bool_)
+    done = np.zeros(L, dtype=np.bool_)
+    prev_ok = np.zeros(L, dtype=np.bool_)  # the lane's previous frame converged
+    it = np.zeros(L, dtype=np.int64)
+    skip = np.zeros(L, dtype=np.int64)
+    rejects = np.zeros(L, dtype=np.int64)
+    for s in range(run):
+        for l in range(L):
+            active[l] = s < count[l]
+            # a lane without a frame at this step repeats a frame of the problem (its
+            # arithmetic is done and discarded)
+            frame[l] = first[l] + s if active[l] else 0
+        for l in range(L):
+            f = frame[l]
+            for j in range(ne):
+                bf[j, l] = b[f, perm[j]]
+            for v in range(nv):
+                Pf[v, l] = P[f, v]
+                qf[v, l] = q[f, v]
+                lbf[v, l] = lb[f, v]
+                ubf[v, l] = ub[f, v]
+            for k in range(n_nz):
+                c = col[k]
+                if c < nm:
+                    val[k, l] = R[f, src_row[k], c] * F[f, c]
+                elif c < nm + na:
+                    val[k, l] = Ga[f, src_row[k], c - nm] * g[c - nm]
+                else:
+                    val[k, l] = 0.0
         for v in range(nv):
-            inv_p[v] = 1.0 / Pf[v]
+            for l in range(L):
+                inv_p[v, l] = 1.0 / Pf[v, l]
         for p in range(n_pair):
-            prod[p] = val[pair_a[p]] * val[pair_b[p]] * inv_p[col[pair_a[p]]]
-        bmax = 0.0
+            ka = pair_a[p]
+            kb = pair_b[p]
+            c = col[ka]
+            for l in range(L):
+                prod[p, l] = val[ka, l] * val[kb, l] * inv_p[c, l]
+        for l in range(L):
+            bmax[l] = 0.0
         for j in range(ne):
-            bmax = max(bmax, abs(bf[j]))
-        tolf = tol * (1.0 + bmax)
+            for l in range(L):
+                bmax[l] = max(bmax[l], abs(bf[j, l]))
+        for l in range(L):
+            tolf[l] = tol * (1.0 + bmax[l])
         # regularization: relative to the largest diagonal of A P⁻¹ Aᵀ (all variables free)
         for j in range(ne):
-            hd[j] = 0.0
+            for l in range(L):
+                hd[j, l] = 0.0
         for k in range(n_nz):
             if in_h[k]:
-                hd[nz_row[k]] += val[k] * val[k] * inv_p[col[k]]
-        hmax = 1.0
-        for j in range(ne):
-            hmax = max(hmax, hd[j])
-        eps = regularization * hmax
-        started = False
+                j = nz_row[k]
+                c = col[k]
+                for l in range(L):
+                    hd[j, l] += val[k, l] * val[k, l] * inv_p[c, l]
+        for l in range(L):
+            hmax = 1.0
+            for j in range(ne):
+                hmax = max(hmax, hd[j, l])
+            eps[l] = regularization * hmax
+        # start: λ₀ given; or the lane's previous λ (still in ``lam``) if its residual is
+        # already small (after k rejections in a row, the lane's next 2^k − 1 frames start
+        # cold); or the multiplier of the problem without bounds
+        for l in range(L):
+            started[l] = False
         if use_lam0:
-            for j in range(ne):
-                lam[j] = lam0[f, perm[j]]
-        elif warm and f > 0 and conv[f - 1]:
-            if skip > 0:
-                skip -= 1
-            else:
-                # the previous frame's λ (still in ``lam``), kept if its residual is already
-                # small; after k rejections in a row the next 2^k − 1 frames start cold
-                rn = _z_and_residual(
-                    val, qf, inv_p, lbf, ubf, bf, lam, nz_ptr, nz_row, u, z, free, r, ne, nv
+            for l in range(L):
+                for j in range(ne):
+                    lam[j, l] = lam0[frame[l], perm[j]]
+        else:
+            trying = False
+            for l in range(L):
+                if warm and s > 0 and prev_ok[l]:
+                    if skip[l] > 0:
+                        skip[l] -= 1
+                    else:
+                        trying = True
+                        started[l] = True  # tentatively
+            if trying:
+                _z_and_residual_lanes(
+                    val, qf, inv_p, lbf, ubf, bf, lam, nz_ptr, nz_row, u, z, free, r, rn, ne, nv
                 )
-                if rn <= WARM_ACCEPT * (1.0 + bmax):
-                    started = True
-                    rejects = 0
-                else:
-                    rejects = min(rejects + 1, 6)
-                    skip = (1 << rejects) - 1
-        if not started:
+                for l in range(L):
+                    if started[l]:
+                        if rn[l] <= WARM_ACCEPT * (1.0 + bmax[l]):
+                            rejects[l] = 0
+                        else:
+                            started[l] = False
+                            rejects[l] = min(rejects[l] + 1, 6)
+                            skip[l] = (1 << rejects[l]) - 1
+        cold = False
+        for l in range(L):
+            if not started[l]:
+                cold = True
+        if cold:
             if not use_lam0:
-                # the multiplier of the problem without bounds: (A P⁻¹ Aᵀ + εI) λ = b + A P⁻¹ q
-                _hessian(prod, free_all, pair_ptr, pair_i, pair_k, lp, li, U, ne, nv)
+                # (A P⁻¹ Aᵀ + εI) λ = b + A P⁻¹ q, for the lanes not started
+                _hessian_lanes(prod, ones, pair_ptr, pair_i, pair_k, lp, li, U, ne, nv)
                 for j in range(ne):
-                    U[j, j] += eps
-                    lam[j] = bf[j]
+                    for l in range(L):
+                        U[j, j, l] += eps[l]
+                        lam_c[j, l] = bf[j, l]
                 for v in range(nv):
-                    qv = qf[v] * inv_p[v]
-                    if qv != 0.0:
-                        for k in range(nz_ptr[v], nz_ptr[v + 1]):
-                            lam[nz_row[k]] += val[k] * qv
-                _chol_solve(U, lam, eps, lp, li, ne)
-            for j in range(ne):
-                if not np.isfinite(lam[j]):
-                    lam[j] = 0.0
-            rn = _z_and_residual(
-                val, qf, inv_p, lbf, ubf, bf, lam, nz_ptr, nz_row, u, z, free, r, ne, nv
+                    for k in range(nz_ptr[v], nz_ptr[v + 1]):
+                        j = nz_row[k]
+                        for l in range(L):
+                            lam_c[j, l] += val[k, l] * (qf[v, l] * inv_p[v, l])
+                _chol_solve_lanes(U, lam_c, eps, lp, li, ne, il)
+                for l in range(L):
+                    if not started[l]:
+                        for j in range(ne):
+                            lam[j, l] = lam_c[j, l]
+            for l in range(L):
+                if not started[l]:
+                    for j in range(ne):
+                        if not np.isfinite(lam[j, l]):
+                            lam[j, l] = 0.0
+            _z_and_residual_lanes(
+                val, qf, inv_p, lbf, ubf, bf, lam, nz_ptr, nz_row, u, z, free, r, rn, ne, nv
             )
-        done = False
-        it = 0
+        for l in range(L):
+            it[l] = 0
+            done[l] = False
+            going[l] = active[l]
         while True:
-            if rn <= tolf:
-                done = True
+            any_going = False
+            for l in range(L):
+                if going[l]:
+                    if rn[l] <= tolf[l]:
+                        done[l] = True
+                        going[l] = False
+                    elif it[l] == max_iter:
+                        going[l] = False
+                    else:
+                        any_going = True
+            if not any_going:
                 break
-            if it == max_iter:
-                break
-            # Newton direction: (A D Aᵀ + εI) d = r, with the curvature floor on a frame with
+            # Newton direction: (A D Aᵀ + εI) d = r, with the curvature floor in a lane with
             # a row without free variables
-            _hessian(prod, free, pair_ptr, pair_i, pair_k, lp, li, U, ne, nv)
-            empty = False
+            _hessian_lanes(prod, free, pair_ptr, pair_i, pair_k, lp, li, U, ne, nv)
             for j in range(ne):
-                hd[j] = U[j, j]
-                if hd[j] == 0.0:
-                    empty = True
-            if empty:
-                _curvature_floor(
-                    val, inv_p, lbf, ubf, u, r, hd, nz_ptr, nz_row, in_h, delta, fl, ne, nv
-                )
+                for l in range(L):
+                    hd[j, l] = U[j, j, l]
+                    U[j, j, l] = hd[j, l] + eps[l]
+            for l in range(L):
+                empty = False
                 for j in range(ne):
-                    U[j, j] = max(hd[j] + eps, fl[j])
-            else:
-                for j in range(ne):
-                    U[j, j] = hd[j] + eps
+                    if hd[j, l] == 0.0:
+                        empty = True
+                if empty and going[l]:
+                    _curvature_floor_lane(
+                        val, inv_p, lbf, ubf, u, r, hd, nz_ptr, nz_row, in_h, delta, fl, ne, nv, l
+                    )
+                    for j in range(ne):
+                        U[j, j, l] = max(hd[j, l] + eps[l], fl[j, l])
             for j in range(ne):
-                d[j] = r[j]
-            _chol_solve(U, d, eps, lp, li, ne)
-            slope = 0.0
+                for l in range(L):
+                    d[j, l] = r[j, l]
+            _chol_solve_lanes(U, d, eps, lp, li, ne, il)
+            for l in range(L):
+                slope[l] = 0.0
             for j in range(ne):
-                slope += r[j] * d[j]
-            if not slope > 0.0:  # safeguard (NaN or no ascent from rounding): steepest ascent
-                slope = 0.0
-                for j in range(ne):
-                    d[j] = r[j]
-                    slope += r[j] * r[j]
-            _at(val, d, nz_ptr, nz_row, w, nv)
+                for l in range(L):
+                    slope[l] += r[j, l] * d[j, l]
+            for l in range(L):
+                if not slope[l] > 0.0:  # safeguard (NaN or no ascent): steepest ascent
+                    sl = 0.0
+                    for j in range(ne):
+                        d[j, l] = r[j, l]
+                        sl += r[j, l] * r[j, l]
+                    slope[l] = sl
+            for l in range(L):
+                if not going[l]:  # a lane that has stopped: no step (u, z, r stay as they are)
+                    for j in range(ne):
+                        d[j, l] = 0.0
+            _at_lanes(val, d, nz_ptr, nz_row, w, nv)
             for v in range(nv):
-                w[v] *= inv_p[v]
-                u_t[v] = u[v] + w[v]
-                z_t[v] = min(max(u_t[v], lbf[v]), ubf[v])
-            rn_t = _residual(val, bf, z_t, nz_ptr, nz_row, r_t, ne, nv)
-            t = 1.0
-            if not rn_t <= 0.5 * rn:  # the Newton step where it halves ‖r‖∞, else exact
-                t = _line_search(lbf, ubf, u, w, Pf, slope, nv, t_ev, d_ev)
-                if t < 1.0:
-                    short[f] += 1
-                for v in range(nv):
-                    u_t[v] = u[v] + t * w[v]
-                    z_t[v] = min(max(u_t[v], lbf[v]), ubf[v])
-                rn_t = _residual(val, bf, z_t, nz_ptr, nz_row, r_t, ne, nv)
+                for l in range(L):
+                    wv = w[v, l] * inv_p[v, l]
+                    w[v, l] = wv
+                    ut = u[v, l] + wv
+                    u_t[v, l] = ut
+                    z_t[v, l] = min(max(ut, lbf[v, l]), ubf[v, l])
+            _residual_lanes(val, bf, z_t, nz_ptr, nz_row, r_t, rn_t, ne, nv)
+            searched = False
+            for l in range(L):
+                t[l] = 1.0
+                # the Newton step where it halves ‖r‖∞, else the exact line search
+                if going[l] and not rn_t[l] <= 0.5 * rn[l]:
+                    t[l] = _line_search_lane(lbf, ubf, u, w, Pf, slope[l], nv, t_ev, d_ev, l)
+                    if t[l] < 1.0:
+                        short[frame[l]] += 1
+                    if t[l] != 1.0:
+                        searched = True
+                        for v in range(nv):
+                            ut = u[v, l] + t[l] * w[v, l]
+                            u_t[v, l] = ut
+                            z_t[v, l] = min(max(ut, lbf[v, l]), ubf[v, l])
+            if searched:
+                _residual_lanes(val, bf, z_t, nz_ptr, nz_row, r_t, rn_t, ne, nv)
             for j in range(ne):
-                lam[j] += t * d[j]
-                r[j] = r_t[j]
+                for l in range(L):
+                    lam[j, l] += t[l] * d[j, l]
+            u, u_t = u_t, u
+            z, z_t = z_t, z
+            r, r_t = r_t, r
             for v in range(nv):
-                u[v] = u_t[v]
-                z[v] = z_t[v]
-                free[v] = z[v] == u[v]
-            rn = rn_t
-            it += 1
-        conv[f] = done
-        iters[f] = it
-        for v in range(nv):
-            z_out[f, v] = z[v]
-        for j in range(ne):
-            lam_out[f, perm[j]] = lam[j]
+                for l in range(L):
+                    free[v, l] = 1.0 if z[v, l] == u[v, l] else 0.0
+            for l in range(L):
+                rn[l] = rn_t[l]
+                if going[l]:
+                    it[l] += 1
         # KKT residual: ‖A z − b‖∞ (r is b − A z at this z), then per variable the
         # stationarity / dual-sign violation of P z + q − Aᵀλ and the bound violations
-        res = 0.0
-        for j in range(ne):
-            res = _nanmax(res, abs(r[j]))
-        _at(val, lam, nz_ptr, nz_row, w, nv)
-        for v in range(nv):
-            res = _nanmax(
-                res, _variable_violation(Pf[v] * z[v] + qf[v] - w[v], z[v], lbf[v], ubf[v])
-            )
-        kkt_out[f] = res
+        _at_lanes(val, lam, nz_ptr, nz_row, w, nv)
+        for l in range(L):
+            prev_ok[l] = done[l]
+            if not active[l]:
+                continue
+            f = frame[l]
+            conv[f] = done[l]
+            iters[f] = it[l]
+            for v in range(nv):
+                z_out[f, v] = z[v, l]
+            for j in range(ne):
+                lam_out[f, perm[j]] = lam[j, l]
+                res_out[f, perm[j]] = -r[j, l]
+            res = 0.0
+            for j in range(ne):
+                res = _nanmax(res, abs(r[j, l]))
+            for v in range(nv):
+                zv = z[v, l]
+                res = _nanmax(
+                    res,
+                    _variable_violation(
+                        Pf[v, l] * zv + qf[v, l] - w[v, l], zv, lbf[v, l], ubf[v, l]
+                    ),
+                )
+            kkt_out[f] = res
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
@@ -594,6 +785,22 @@ def abs_max_over_frames(A: np.ndarray, out: np.ndarray) -> None:
         for j in range(ne):
             for v in range(nv):
                 out[j, v] = _nanmax(out[j, v], abs(A[f, j, v]))
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def rows_abs_max(
+    R: np.ndarray, F: np.ndarray, Ga: np.ndarray, g: np.ndarray, out: np.ndarray
+) -> None:
+    """out = max over the frames of |A| for A_f = [R_f·diag(F_f), Ga_f·diag(g), 0] (``out``
+    zeroed by the caller; its columns after the actuators stay 0), without building A."""
+    nf, nd, nm = R.shape
+    na = g.size
+    for f in range(nf):
+        for d in range(nd):
+            for m in range(nm):
+                out[d, m] = max(out[d, m], abs(R[f, d, m] * F[f, m]))
+            for k in range(na):
+                out[d, nm + k] = max(out[d, nm + k], abs(Ga[f, d, k] * g[k]))
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)

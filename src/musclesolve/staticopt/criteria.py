@@ -23,14 +23,13 @@ Sources
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from musclesolve.errors import InputError
-from musclesolve.staticopt import _accel
-from musclesolve.staticopt.frameproblem import FrameProblem
+from musclesolve.staticopt.frameproblem import EqualityRows, FrameProblem
 from musclesolve.staticopt.problem import StaticOptimizationProblem
 
 __all__ = [
@@ -69,31 +68,18 @@ def _muscle_weights(problem: StaticOptimizationProblem, weights: Any) -> np.ndar
 def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> FrameProblem:
     """Equality rows, bounds and the actuators' Σ c_k x_k² of a problem; muscle cost zero.
 
-    A = [R·diag(F^max), G·diag(F^opt)], b = τ − R·F^passive; variables [a, x, extra].
+    A = [R·diag(F^max), G·diag(F^opt)], b = τ − R·F^passive; variables [a, x, extra]. A is
+    given in factored form (``FrameProblem.rows``) and built only where a backend asks for it.
     """
-    nf, nd, nm = problem.moment_arms.shape
+    nf, _, nm = problem.moment_arms.shape
     na = problem.n_actuators
-    A = np.empty((nf, nd, nm + na + n_extra))  # filled in place: no (n_frames, …) temporaries
-    build = _accel.kernel("build_rows")
-    mag = None
-    if build is not None:  # one pass instead of three, with max_f |A| on the way
-        mag = np.empty(A.shape[1:])
-        build(
-            np.ascontiguousarray(problem.moment_arms),
-            np.ascontiguousarray(problem.strength),
-            np.ascontiguousarray(problem.actuator_matrix),
-            np.ascontiguousarray(problem.actuator_optimal_force),
-            A,
-            mag,
-        )
-    else:
-        np.multiply(problem.moment_arms, problem.strength[:, None, :], out=A[:, :, :nm])
-        np.multiply(
-            problem.actuator_matrix,
-            problem.actuator_optimal_force[None, None, :],
-            out=A[:, :, nm : nm + na],
-        )
-        A[:, :, nm + na :] = 0.0
+    rows = EqualityRows(
+        np.ascontiguousarray(problem.moment_arms, dtype=np.float64),
+        np.ascontiguousarray(problem.strength, dtype=np.float64),
+        np.ascontiguousarray(problem.actuator_matrix, dtype=np.float64),
+        np.ascontiguousarray(problem.actuator_optimal_force, dtype=np.float64),
+        n_extra,
+    )
     if np.any(problem.passive_force):
         b = (
             problem.moments
@@ -115,13 +101,12 @@ def base_frame_problem(problem: StaticOptimizationProblem, n_extra: int = 0) -> 
     return FrameProblem(
         P=P,
         q=np.zeros((nf, nv)),
-        A=A,
+        rows=rows,
         b=b,
         lb=lb,
         ub=ub,
         n_muscles=nm,
         n_actuators=na,
-        A_abs_max=mag,
     )
 
 
@@ -172,7 +157,7 @@ class SumSquares(Criterion):
         fp = base_frame_problem(problem)
         P = fp.P.copy()
         P[:, : problem.n_muscles] = 2.0 * _muscle_weights(problem, self.weights)
-        return replace(fp, P=P)
+        return fp.replace(P=P)
 
 
 @dataclass(frozen=True)
@@ -208,14 +193,14 @@ def _power_build(
     if p == 2.0:
         P = fp.P.copy()
         P[:, :nm] = 2.0 * coef
-        return replace(fp, P=P)
+        return fp.replace(P=P)
     if p == 1.0 and bool(np.all(problem.activation_min >= 0)):
         q = fp.q.copy()
         q[:, :nm] = coef
-        return replace(fp, q=q)
+        return fp.replace(q=q)
     C = np.zeros_like(fp.P)
     C[:, :nm] = coef
-    return replace(fp, p=float(p), C=C)
+    return fp.replace(p=float(p), C=C)
 
 
 @dataclass(frozen=True)
@@ -291,7 +276,7 @@ class LinearForce(Criterion):
         q = fp.q.copy()
         q[:, : problem.n_muscles] = w * problem.strength
         const = np.sum(w * problem.passive_force, axis=1)
-        return replace(fp, q=q, const=const)
+        return fp.replace(q=q, const=const)
 
 
 @dataclass(frozen=True)
@@ -327,7 +312,7 @@ class MinMax(Criterion):
         ub[:, :nm] = np.maximum(np.minimum(ub[:, :nm], cap), lb[:, :nm])
         lb[:, nm:] = z[:, nm : nm + na]
         ub[:, nm:] = z[:, nm : nm + na]
-        return replace(fp, lb=lb, ub=ub)
+        return fp.replace(lb=lb, ub=ub)
 
 
 def _bound_build(
@@ -345,7 +330,7 @@ def _bound_build(
     G[:, np.arange(nm), np.arange(nm)] = w
     G[:, :, nv - 1] = -1.0
     del na
-    return replace(fp, P=P, q=q, G=G, h=np.zeros((nf, nm)))
+    return fp.replace(P=P, q=q, G=G, h=np.zeros((nf, nm)))
 
 
 @dataclass(frozen=True)
@@ -385,4 +370,4 @@ class Composite(Criterion):
         P, q = fp.P.copy(), fp.q.copy()
         P[:, :nm] = 2.0 * self.quadratic * w
         q[:, :nm] = self.linear * w
-        return replace(fp, P=P, q=q)
+        return fp.replace(P=P, q=q)

@@ -9,35 +9,137 @@ min/max)], for every frame f::
 A criterion (:mod:`musclesolve.staticopt.criteria`) turns a :class:`StaticOptimizationProblem` into
 one of these; a backend solves it. Maths names (P, q, A, b, G, h, lb, ub) are used on purpose, as in
 qpsolvers.
+
+A criterion gives A in factored form (:class:`EqualityRows`: moment arms, strengths, actuator
+matrix); ``FrameProblem.A`` builds the (n_frames, n_eq, n_vars) array from them on first use.
+The compiled batched solver reads the factors and never builds it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
+from musclesolve.errors import InputError
 from musclesolve.staticopt import _accel
 
-__all__ = ["FrameProblem"]
+__all__ = ["EqualityRows", "FrameProblem"]
 
 
 @dataclass(frozen=True, eq=False)
+class EqualityRows:
+    """The equality rows of a static-optimisation problem in factored form:
+    A_f = [R_f·diag(F_f), Gₐ_f·diag(g), 0] — moment arms × strengths, actuator matrix ×
+    optimal forces, then ``n_extra`` zero columns (auxiliary variables).
+
+    Shapes: ``moment_arms`` (n_frames, n_eq, n_muscles) [m]; ``strength`` (n_frames, n_muscles)
+    [N]; ``actuator_matrix`` (n_frames, n_eq, n_actuators) [1]; ``actuator_force``
+    (n_actuators,) [N or N·m]; all float64 and C-contiguous.
+    """
+
+    moment_arms: np.ndarray
+    strength: np.ndarray
+    actuator_matrix: np.ndarray
+    actuator_force: np.ndarray
+    n_extra: int = 0
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        nf, ne, nm = self.moment_arms.shape
+        return nf, ne, nm + self.actuator_force.size + self.n_extra
+
+    def dense(self) -> np.ndarray:
+        """A (n_frames, n_eq, n_vars)."""
+        nm = self.moment_arms.shape[2]
+        na = self.actuator_force.size
+        A = np.empty(self.shape)  # filled in place: no (n_frames, …) temporaries
+        build = _accel.kernel("build_rows")
+        if build is not None:  # one pass instead of three
+            build(
+                self.moment_arms,
+                self.strength,
+                self.actuator_matrix,
+                self.actuator_force,
+                A,
+                np.empty(A.shape[1:]),
+            )
+            return A
+        np.multiply(self.moment_arms, self.strength[:, None, :], out=A[:, :, :nm])
+        np.multiply(
+            self.actuator_matrix, self.actuator_force[None, None, :], out=A[:, :, nm : nm + na]
+        )
+        A[:, :, nm + na :] = 0.0
+        return A
+
+    def abs_max(self) -> np.ndarray:
+        """max over the frames of |A| (n_eq, n_vars), without building A."""
+        nm = self.moment_arms.shape[2]
+        na = self.actuator_force.size
+        out = np.zeros(self.shape[1:])
+        kernel = _accel.kernel("rows_abs_max")
+        if kernel is not None:
+            kernel(self.moment_arms, self.strength, self.actuator_matrix, self.actuator_force, out)
+            return out
+        if self.shape[0]:
+            out[:, :nm] = np.abs(self.moment_arms * self.strength[:, None, :]).max(axis=0)
+            out[:, nm : nm + na] = np.abs(self.actuator_matrix).max(axis=0) * np.abs(
+                self.actuator_force
+            )
+        return out
+
+    def subset(self, mask: np.ndarray) -> EqualityRows:
+        """The frames selected by a boolean mask or index array."""
+        return EqualityRows(
+            np.ascontiguousarray(self.moment_arms[mask]),
+            np.ascontiguousarray(self.strength[mask]),
+            np.ascontiguousarray(self.actuator_matrix[mask]),
+            self.actuator_force,
+            self.n_extra,
+        )
+
+
+class _EqualityMatrix:
+    """``FrameProblem.A``: the array given, or — for a problem given by its factored ``rows``
+    — built from them on first use and kept (a data descriptor, so that the frozen dataclass
+    stores it and leaves A out of ``__init__``'s required arguments)."""
+
+    def __get__(self, obj: Any, owner: Any = None) -> Any:
+        if obj is None:
+            return None  # the default: A may be left out when ``rows`` is given
+        A = obj.__dict__.get("_A")
+        if A is None:
+            rows = obj.__dict__.get("rows")
+            if rows is None:
+                raise InputError("FrameProblem: neither A nor its factored rows were given")
+            A = rows.dense()
+            obj.__dict__["_A"] = A
+        return A
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        obj.__dict__["_A"] = value
+
+
+@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
 class FrameProblem:
     """A batch of per-frame convex problems (see the module docstring).
 
-    Shapes: ``P, q, lb, ub, C`` (n_frames, n_vars); ``A`` (n_frames, n_eq, n_vars); ``b``
-    (n_frames, n_eq); ``G`` (n_frames, n_ineq, n_vars) and ``h`` (n_frames, n_ineq) or None;
-    ``p`` the exponent of the ``C`` terms (None: no such term); ``const`` (n_frames,) a constant
-    added to the objective; ``A_abs_max`` (n_eq, n_vars) max over the frames of |A| if known.
+    Shapes: ``P, q, lb, ub, C`` (n_frames, n_vars); ``A`` (n_frames, n_eq, n_vars), or
+    ``rows`` its factored form (:class:`EqualityRows`; ``A`` is then built on first use);
+    ``b`` (n_frames, n_eq); ``G`` (n_frames, n_ineq, n_vars) and ``h`` (n_frames, n_ineq) or
+    None; ``p`` the exponent of the ``C`` terms (None: no such term); ``const`` (n_frames,) a
+    constant added to the objective; ``A_abs_max`` (n_eq, n_vars) max over the frames of |A|
+    if known. Use :meth:`replace` (not ``dataclasses.replace``, which would build A).
     """
 
     P: np.ndarray
     q: np.ndarray
-    A: np.ndarray
+    A: np.ndarray = _EqualityMatrix()  # type: ignore[assignment]
     b: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
+    rows: EqualityRows | None = None
     G: np.ndarray | None = None
     h: np.ndarray | None = None
     p: float | None = None
@@ -49,17 +151,43 @@ class FrameProblem:
     #: (the batched solver's sparsity pattern); None otherwise
     A_abs_max: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        if self.__dict__.get("_A") is None and self.rows is None:
+            raise InputError("FrameProblem: give A or its factored rows")
+
+    def __repr__(self) -> str:
+        nf, ne, nv = self.n_frames, self.n_eq, self.n_vars
+        return f"FrameProblem({self.kind}, {nf} frames, {ne} equality rows, {nv} variables)"
+
+    @property
+    def has_dense_A(self) -> bool:
+        """Whether A is built (given, or built from ``rows`` since)."""
+        return self.__dict__.get("_A") is not None
+
+    def replace(self, **changes: Any) -> FrameProblem:
+        """A copy with some fields changed (``dataclasses.replace`` without building A). A new
+        A drops ``rows`` and ``A_abs_max`` unless they are given too."""
+        kw: dict[str, Any] = {
+            f.name: self.__dict__.get(f.name) for f in fields(self) if f.name != "A"
+        }
+        kw["A"] = self.__dict__.get("_A")
+        if "A" in changes:
+            kw["rows"] = None
+            kw["A_abs_max"] = None
+        kw.update(changes)
+        return FrameProblem(**kw)
+
     @property
     def n_frames(self) -> int:
-        return int(self.A.shape[0])
+        return int(self.b.shape[0])
 
     @property
     def n_eq(self) -> int:
-        return int(self.A.shape[1])
+        return int(self.b.shape[1])
 
     @property
     def n_vars(self) -> int:
-        return int(self.A.shape[2])
+        return int(self.P.shape[1])
 
     @property
     def n_ineq(self) -> int:
@@ -85,11 +213,11 @@ class FrameProblem:
         def s(a: np.ndarray | None) -> np.ndarray | None:
             return None if a is None else a[mask]
 
-        return replace(
-            self,
+        return self.replace(
             P=self.P[mask],
             q=self.q[mask],
-            A=self.A[mask],
+            A=self.A[mask] if self.has_dense_A else None,
+            rows=None if self.rows is None else self.rows.subset(mask),
             b=self.b[mask],
             lb=self.lb[mask],
             ub=self.ub[mask],
@@ -132,8 +260,7 @@ class FrameProblem:
         G = None
         if self.G is not None:
             G = np.concatenate([self.G, np.zeros((nf, self.G.shape[1], ne))], axis=2)
-        return replace(
-            self,
+        return self.replace(
             P=pad(self.P, 2.0 * weight),
             q=pad(self.q, 0.0),
             A=np.concatenate([self.A, eye], axis=2),

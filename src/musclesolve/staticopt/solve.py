@@ -197,13 +197,20 @@ def solve(
     x = z[:, nm : nm + na]
     forces = a * problem.strength + problem.passive_force
     act_forces = x * problem.actuator_optimal_force
-    res_mom, resid = _moment_residuals(problem, forces, act_forces)
+    # the backend's own A z − b and KKT residual hold where z is the backend's, unchanged
+    own = not crit.two_stage and not bad.any() and np.array_equal(z, res.z)
+    if own and res.eq_residual is not None:
+        # A z − b = R·(F^max a) + G·(F^opt x) − (τ − R·F^passive) = R·F + G·x·F^opt − τ
+        res_mom = np.matmul(problem.actuator_matrix, act_forces[:, :, None])[:, :, 0]
+        resid = res.eq_residual
+    else:
+        res_mom, resid = _moment_residuals(problem, forces, act_forces)
     if crit.two_stage:
         objective = crit.evaluate(problem, a, x)
     else:  # = crit.evaluate(problem, a, x), without building fp a second time
         aux = _aux_values(crit, problem, a, x)
         objective = fp.objective(z if aux.shape[1] == 0 else np.concatenate([a, x, aux], axis=1))
-    if res.kkt is not None and not crit.two_stage and not bad.any() and np.array_equal(z, res.z):
+    if own and res.kkt is not None:
         kkt = res.kkt  # the backend's own, at the same z and λ
     else:
         kkt = final_fp.kkt_residual(z, lam if not bad.any() else None)

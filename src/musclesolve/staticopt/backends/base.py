@@ -29,6 +29,8 @@ class BackendResult:
     settings : the solver settings actually used
     kkt : (n_frames,) the KKT residual at (z, lam) by the formula of
         :meth:`FrameProblem.kkt_residual`, where the backend computes it itself (else None)
+    eq_residual : (n_frames, n_eq) A z − b at z, where the backend computes it itself (else
+        None)
     """
 
     z: np.ndarray
@@ -39,6 +41,7 @@ class BackendResult:
     settings: Mapping[str, Any] = field(default_factory=dict)
     extras: dict[str, Any] = field(default_factory=dict)
     kkt: np.ndarray | None = None
+    eq_residual: np.ndarray | None = None
 
 
 class Backend(Protocol):

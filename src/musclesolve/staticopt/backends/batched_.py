@@ -81,7 +81,7 @@ from scipy.sparse.csgraph import connected_components
 from musclesolve.errors import SolverError
 from musclesolve.staticopt import _accel
 from musclesolve.staticopt.backends.base import FAILED, OPTIMAL, BackendResult
-from musclesolve.staticopt.frameproblem import FrameProblem
+from musclesolve.staticopt.frameproblem import EqualityRows, FrameProblem
 
 __all__ = ["DEFAULT_SETTINGS", "BatchedBackend", "batched_solve_problem", "solve_separable_qp"]
 
@@ -274,7 +274,7 @@ def _structure(nz: np.ndarray, hz: np.ndarray | None = None) -> _Structure:
 
 
 def _hessian_pattern(
-    A: np.ndarray, P: np.ndarray, drop_tol: float, mag: np.ndarray | None = None
+    A: np.ndarray | None, P: np.ndarray, drop_tol: float, mag: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The nonzero pattern of A (union over the frames) and the part of it used in the dual
     Hessian.
@@ -287,10 +287,12 @@ def _hessian_pattern(
     and the dual function keep every entry, so the iteration still converges to the exact
     solution of the given problem: the Newton system is only perturbed at the relative level
     ``drop_tol`` (an inexact Newton step, still an ascent direction, followed by the exact line
-    search). ``mag``: max over the frames of |A| when already known.
+    search). ``mag``: max over the frames of |A| when already known (then A may be None).
     """
     if mag is not None:
         pass
+    elif A is None:
+        raise ValueError("_hessian_pattern needs A or mag")
     elif _numba_available():  # one pass over A instead of two
         abs_max = _accel.kernel("abs_max_over_frames")
         assert abs_max is not None
@@ -733,7 +735,7 @@ def solve_separable_qp(
 def _solve_core(
     P: np.ndarray,
     q: np.ndarray,
-    A: np.ndarray,
+    A: np.ndarray | None,
     b: np.ndarray,
     lb: np.ndarray,
     ub: np.ndarray,
@@ -748,11 +750,14 @@ def _solve_core(
     threads: int | str = DEFAULT_SETTINGS["threads"],
     info: dict[str, Any] | None = None,
     a_abs_max: np.ndarray | None = None,
+    rows: EqualityRows | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`solve_separable_qp`, also returning the short steps (t* < 1) per frame (and in
-    ``info``, when given, the number of threads the compiled engine used and its KKT
-    residuals); ``a_abs_max``: max over the frames of |A| when known."""
-    nf, ne, nv = A.shape
+    ``info``, when given, the number of threads the compiled engine used, its KKT residuals
+    and A z − b); ``a_abs_max``: max over the frames of |A| when known; ``rows``: A in
+    factored form (then ``A`` may be None; the compiled engine does not build it)."""
+    nf, ne = b.shape
+    nv = P.shape[1]
     if not np.all(P > 0):
         raise SolverError("batched solver: every variable needs a positive quadratic cost (P > 0)")
     if _engine(engine) == "compiled":
@@ -772,7 +777,11 @@ def _solve_core(
             threads=threads,
             info=info,
             a_abs_max=a_abs_max,
+            rows=rows,
         )
+    if A is None:
+        assert rows is not None
+        A = rows.dense()
     z_out = np.empty((nf, nv))  # frames first (the result's layout)
     lam_out = np.empty((nf, ne))
     conv = np.zeros(nf, dtype=bool)
@@ -977,7 +986,7 @@ def _threads(threads: int | str, n_frames: int, work: int | None = None) -> int:
 def _solve_compiled(
     P: np.ndarray,
     q: np.ndarray,
-    A: np.ndarray,
+    A: np.ndarray | None,
     b: np.ndarray,
     lb: np.ndarray,
     ub: np.ndarray,
@@ -991,13 +1000,32 @@ def _solve_compiled(
     threads: int | str,
     info: dict[str, Any] | None = None,
     a_abs_max: np.ndarray | None = None,
+    rows: EqualityRows | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_solve_core` by the compiled kernel (same method, frame by frame; with several
-    threads, each takes a contiguous block of frames — the kernel releases the GIL)."""
+    """:func:`_solve_core` by the compiled kernel (``LANES`` frames side by side; with several
+    threads, each takes a contiguous block of frames — the kernel releases the GIL). A is
+    read from its factored ``rows`` when given (then ``A`` may be None), and ``info`` also
+    gets ``eq_residual``, A z − b per frame."""
     solve_frames = _accel.kernel("solve_frames")
     assert solve_frames is not None
-    nf, ne, nv = A.shape
-    nz, hz = _hessian_pattern(A, P, hessian_drop_tol, a_abs_max)
+    nf, ne = b.shape
+    nv = P.shape[1]
+    f64 = np.float64
+    mag: np.ndarray | None
+    if rows is not None:
+        mag = rows.abs_max() if a_abs_max is None else a_abs_max
+        factors = (
+            rows.moment_arms,
+            rows.strength,
+            rows.actuator_matrix,
+            rows.actuator_force,
+        )
+    else:
+        assert A is not None
+        A = np.ascontiguousarray(A, dtype=f64)
+        mag = a_abs_max
+        factors = (A, np.ones((nf, nv)), np.zeros((nf, ne, 0)), np.zeros(0))
+    nz, hz = _hessian_pattern(A, P, hessian_drop_tol, mag)
     structure = _kernel_structure(nz, hz)
     z = np.empty((nf, nv))
     lam = np.empty((nf, ne))
@@ -1005,15 +1033,17 @@ def _solve_compiled(
     iters = np.zeros(nf, dtype=np.int64)
     short = np.zeros(nf, dtype=np.int64)
     kkt = np.empty(nf)
-    f64 = np.float64
+    eq_res = np.empty((nf, ne))
     use_lam0 = lam0 is not None
-    ins = [np.ascontiguousarray(x, dtype=f64) for x in (P, q, A, b, lb, ub)]
+    ins = [np.ascontiguousarray(x, dtype=f64) for x in (P, q)]
+    ins += list(factors)
+    ins += [np.ascontiguousarray(x, dtype=f64) for x in (b, lb, ub)]
     lam_in = np.ascontiguousarray(lam0, dtype=f64) if use_lam0 else np.zeros((nf, ne))
-    outs = (z, lam, conv, iters, short, kkt)
+    outs = (z, lam, conv, iters, short, kkt, eq_res)
 
     def run(f0: int, f1: int) -> None:
         solve_frames(
-            *(x[f0:f1] for x in ins),
+            *(x[f0:f1] if x.ndim > 1 else x for x in ins),
             lam_in[f0:f1],
             use_lam0,
             bool(warm_start),
@@ -1030,6 +1060,7 @@ def _solve_compiled(
     if info is not None:
         info["threads"] = n_thr
         info["kkt"] = kkt
+        info["eq_residual"] = eq_res
     _accel.run_blocks(run, nf, n_thr)
     return z, lam, conv, iters, short
 
@@ -1064,9 +1095,20 @@ def batched_solve_problem(
         )
     info: dict[str, Any] = {}
     z, lam, conv, iters, short = _solve_core(
-        fp.P, fp.q, fp.A, fp.b, fp.lb, fp.ub, lam0=lam0, info=info, a_abs_max=fp.A_abs_max, **opts
+        fp.P,
+        fp.q,
+        fp.A if fp.has_dense_A else None,
+        fp.b,
+        fp.lb,
+        fp.ub,
+        lam0=lam0,
+        info=info,
+        a_abs_max=fp.A_abs_max,
+        rows=fp.rows,
+        **opts,
     )
     kkt = info.pop("kkt", None)
+    eq_residual = info.pop("eq_residual", None)
     opts.update(info)  # the threads that ran
     status = np.where(conv, OPTIMAL, FAILED)
     reasons = [""] * fp.n_frames
@@ -1084,4 +1126,5 @@ def batched_solve_problem(
         settings=opts,
         extras={"short_steps": short},
         kkt=kkt,
+        eq_residual=eq_residual,
     )
