@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from musclesolve.errors import SolverError
+from musclesolve.errors import FrameWarning, SolverError
 from musclesolve.staticopt import StaticOptimizationProblem, SumSquares, _accel, solve
 from musclesolve.staticopt.backends import OPTIMAL, available_backends
 from musclesolve.staticopt.backends import batched_ as bm
@@ -386,6 +386,52 @@ def test_compiled_engine_reports_the_kkt_residual_of_its_answer(reserves):
         rtol=0,
         atol=1e-11,
     )
+
+
+@pytest.mark.skipif("compiled" not in ENGINES, reason="Numba is not installed")
+def test_compiled_engine_moment_residuals_are_the_recomputed_ones():
+    # the kernel returns A z − b at its answer and solve() reports it as the moment residuals
+    # R·F + G·x·F^opt − τ (equal by construction: b = τ − R·F^passive); recomputed from the
+    # Solution's forces they agree to rounding (1e-9 N·m against moments of ~100 N·m), here
+    # with passive forces, reserves and frames that cannot all be met (then solve() recomputes)
+    rng = np.random.default_rng(5)
+    nf, nd, nm = 40, 3, 8
+    R = rng.uniform(-0.05, 0.05, (nf, nd, nm))
+    F = rng.uniform(500.0, 3000.0, nm)
+    tau = np.einsum("fdm,fm->fd", R, rng.uniform(0, 0.5, (nf, nm)) * F)
+    passive = rng.uniform(0.0, 50.0, (nf, nm))
+    reserves = [5.0, None, 2.0]
+    p = StaticOptimizationProblem.create(R, tau, F, passive_force=passive, reserves=reserves)
+    sol = solve(p, settings={"engine": "compiled"})
+    assert sol.all_optimal
+    again = (
+        np.einsum("fdm,fm->fd", R, sol.forces)
+        + np.einsum("fdk,fk->fd", p.actuator_matrix, sol.actuator_forces)
+        - tau
+    )
+    np.testing.assert_allclose(sol.moment_residuals, again, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        sol.reserve_moments,
+        np.einsum("fdk,fk->fd", p.actuator_matrix, sol.actuator_forces),
+        rtol=0,
+        atol=1e-12,
+    )
+    # after one Newton step (not converged: residuals of N·m) the kernel's A z − b is still
+    # that of its z, row by row (its rows are in a fill-reducing order inside)
+    fp = SumSquares().build(p)
+    one = bm.batched_solve_problem(fp, {"engine": "compiled", "max_iter": 1})
+    assert one.eq_residual is not None and np.abs(one.eq_residual).max() > 1.0
+    np.testing.assert_allclose(
+        one.eq_residual, np.einsum("fev,fv->fe", fp.A, one.z) - fp.b, rtol=0, atol=1e-9
+    )
+    # frames out of reach (no reserves, moments 50× what the muscles give): solve() re-solves
+    # them and recomputes the residuals, which are then the violation, not rounding
+    big = StaticOptimizationProblem.create(R[:4], 50.0 * tau[:4], F)
+    with pytest.warns(FrameWarning):
+        bad = solve(big, settings={"engine": "compiled"})
+    again = np.einsum("fdm,fm->fd", R[:4], bad.forces) - 50.0 * tau[:4]
+    np.testing.assert_allclose(bad.moment_residuals, again, rtol=0, atol=1e-9)
+    assert np.abs(bad.moment_residuals).max() > 1.0
 
 
 @pytest.mark.skipif("compiled" not in ENGINES, reason="Numba is not installed")

@@ -85,8 +85,10 @@ def test_real_problems_converge_in_few_newton_steps(real, engine):
     assert res.iterations is not None and res.iterations.max() <= 10, case
     if engine == "compiled":
         # the warm start (previous frame's multiplier) on a trial, smooth in time: measured
-        # mean Newton steps 3.66 → 2.37 (g10) and 5.64 → 3.53 (g2392); asserted: at least a
-        # fifth fewer, and the same optimum (1e-10: both converged on a strictly convex QP)
+        # mean Newton steps 3.66 → 2.48 (g10) and 5.64 → 4.20 (g2392: 2 threads × 16 lanes,
+        # runs of 3 frames, each run's first frame cold; 3.88 on one thread); asserted: at
+        # least a fifth fewer, and the same optimum (1e-10: both converged on a strictly
+        # convex QP)
         warm = bm.batched_solve_problem(fp, {"engine": engine})
         assert np.all(warm.status == OPTIMAL), case
         assert warm.iterations is not None

@@ -30,10 +30,12 @@ Stationarity and complementarity hold by construction at every iterate; the stop
 Two engines run this method (setting ``engine``):
 
 - ``"compiled"`` (the default when Numba is installed): :mod:`musclesolve.staticopt._kernels`,
-  frame by frame in machine code with a sparse Cholesky factor in a fill-reducing order,
-  optionally warm-started from the previous frame's multiplier (a trial is smooth in time: a
-  third fewer Newton steps on the reference gait trials) and split over threads by blocks of
-  frames. Numba compiles it on first use (about 20 s on a 2-core machine) and caches it on disk.
+  in machine code with a sparse Cholesky factor in a fill-reducing order, 16–32 frames side by
+  side (runs of consecutive frames, one per lane of its vector arithmetic), optionally
+  warm-started from the lane's previous frame's multiplier (a trial is smooth in time: a
+  fifth to a third fewer Newton steps on the reference gait trials) and split over threads by
+  blocks of frames. It reads A from its factored form (``FrameProblem.rows``) without building
+  it. Numba compiles it on first use (about 20 s on a 2-core machine) and caches it on disk.
 - ``"numpy"``: all frames at once in numpy, described below; the fallback without Numba.
 
 Both take the same steps from the same start (tested), so they agree to rounding.
@@ -92,11 +94,12 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     # entries of A below this fraction of their row's largest (|A_jv|/√P_v, over the frames)
     # are left out of the dual Hessian only (rounding-level moment arms; see _hessian_pattern)
     "hessian_drop_tol": 1e-10,
-    # "compiled": the Numba kernel (frame by frame in machine code, staticopt/_kernels.py);
+    # "compiled": the Numba kernel (frames side by side in machine code, staticopt/_kernels.py);
     # "numpy": all frames at once in numpy; "auto": compiled when Numba is installed
     "engine": "auto",
-    # compiled engine only: start each frame from the previous frame's multiplier when that is
-    # already close (see staticopt._kernels.WARM_ACCEPT); the numpy engine always starts cold
+    # compiled engine only: start each frame from the previous frame's multiplier (in its run
+    # of frames: each run's first frame starts cold) when that is already close (see
+    # staticopt._kernels.WARM_ACCEPT); the numpy engine always starts cold
     "warm_start": True,
     # compiled engine only: threads over blocks of frames ("auto": the cores this process may
     # use, as many as the problem's size pays for; see _WORK_PER_THREAD)
