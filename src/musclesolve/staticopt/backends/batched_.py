@@ -1100,7 +1100,8 @@ def batched_solve_problem(
     z, lam, conv, iters, short = _solve_core(
         fp.P,
         fp.q,
-        fp.A if fp.has_dense_A else None,
+        # the compiled engine reads A's factors; the numpy engine builds A (kept in fp)
+        fp.A if fp.has_dense_A or opts["engine"] == "numpy" else None,
         fp.b,
         fp.lb,
         fp.ub,
