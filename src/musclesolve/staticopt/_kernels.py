@@ -6,7 +6,7 @@ the KKT residual, the moment residuals). Reached through
 
 Per frame the work is tiny (a 6 × 18 or 23 × 92 problem, 2–5 Newton steps), so in numpy it is
 the fixed cost of each array operation that dominates, and in a frame-by-frame loop it is the
-index arithmetic of the sparse operations. Here ``LANES`` frames are solved side by side: each
+index arithmetic of the sparse operations. Here 16–32 frames are solved side by side: each
 sparse operation — the (n_eq × n_eq) dual Hessian on its pattern, its Cholesky factor in a
 fill-reducing order, Aᵀλ and A z over the pattern of A — walks its index arrays once for all
 lanes, the innermost loop (over the lanes, contiguous in memory) in vector instructions. Each
@@ -410,7 +410,7 @@ def solve_frames(
     ``frameproblem.EqualityRows``; a dense A is R = A, F = 1 and no Ga columns): the kernel
     reads the entries of its pattern and never builds it.
 
-    The frames are split into LANES contiguous runs, solved side by side: lane l takes the
+    The frames are split into 16–``lanes`` contiguous runs, solved side by side: lane l takes the
     frames of run l in order, and every arithmetic step is done for all lanes at once (the
     innermost loop, over lanes, is what the compiler turns into vector instructions). Each
     lane has its own iterate, step length and stopping test; a lane that has converged stays
