@@ -47,3 +47,26 @@ from hypothesis import settings as _hypothesis_settings  # noqa: E402
 _hypothesis_settings.register_profile("deterministic", derandomize=True, database=None)
 _hypothesis_settings.register_profile("explore", derandomize=False)
 _hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_solver_kernels() -> None:
+    """Compile the static-optimisation kernels once, in this process, before any test: on a
+    fresh install Numba compiles them on first use (tens of seconds on 2 cores) and caches
+    them on disk; without this, the first tests to solve — several Dask or multiprocessing
+    workers at once — would each compile them within their own time limits."""
+    import numpy as np
+
+    from musclesolve.staticopt import StaticOptimizationProblem, SumSquares, _accel, solve
+
+    if not _accel.compiled_available():
+        return
+    p = StaticOptimizationProblem.create(
+        np.full((3, 1, 2), 0.05), np.array([[10.0], [20.0], [30.0]]), np.array([1000.0, 500.0])
+    )
+    solve(p, settings={"engine": "compiled"})
+    fp = SumSquares().build(p)
+    fp.kkt_residual(np.zeros((3, 2)), np.zeros((3, 1)))  # builds A too (build_rows)
+    fp.rows.abs_max() if fp.rows is not None else None
+    for name in ("moment_residuals", "abs_max_over_frames"):
+        _accel.kernel(name)
