@@ -64,9 +64,6 @@ def _compiled_solver_kernels() -> None:
     p = StaticOptimizationProblem.create(
         np.full((3, 1, 2), 0.05), np.array([[10.0], [20.0], [30.0]]), np.array([1000.0, 500.0])
     )
-    solve(p, settings={"engine": "compiled"})
+    solve(p, settings={"engine": "compiled"})  # solve_frames, rows_abs_max
     fp = SumSquares().build(p)
-    fp.kkt_residual(np.zeros((3, 2)), np.zeros((3, 1)))  # builds A too (build_rows)
-    fp.rows.abs_max() if fp.rows is not None else None
-    for name in ("moment_residuals", "abs_max_over_frames"):
-        _accel.kernel(name)
+    fp.kkt_residual(np.zeros((3, 2)), np.zeros((3, 1)))  # build_rows (A), kkt_residuals

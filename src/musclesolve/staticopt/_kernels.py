@@ -804,29 +804,19 @@ def rows_abs_max(
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def build_rows(
-    R: np.ndarray, F: np.ndarray, G: np.ndarray, g: np.ndarray, A: np.ndarray, mag: np.ndarray
-) -> None:
+def build_rows(R: np.ndarray, F: np.ndarray, G: np.ndarray, g: np.ndarray, A: np.ndarray) -> None:
     """A[f] = [R[f]·diag(F[f]), G[f]·diag(g), 0] in one pass (the equality rows of a
     static-optimisation problem: moment arms × strengths, actuator matrix × optimal forces,
-    zero columns for auxiliary variables), and mag = max over the frames of |A| (the inputs
-    are finite: the problem checks them)."""
+    zero columns for auxiliary variables)."""
     nf, nd, nm = R.shape
     na = G.shape[2]
     nv = A.shape[2]
-    for d in range(nd):
-        for v in range(nv):
-            mag[d, v] = 0.0
     for f in range(nf):
         for d in range(nd):
             for m in range(nm):
-                a = R[f, d, m] * F[f, m]
-                A[f, d, m] = a
-                mag[d, m] = max(mag[d, m], abs(a))
+                A[f, d, m] = R[f, d, m] * F[f, m]
             for k in range(na):
-                a = G[f, d, k] * g[k]
-                A[f, d, nm + k] = a
-                mag[d, nm + k] = max(mag[d, nm + k], abs(a))
+                A[f, d, nm + k] = G[f, d, k] * g[k]
             for v in range(nm + na, nv):
                 A[f, d, v] = 0.0
 

@@ -57,14 +57,7 @@ class EqualityRows:
         A = np.empty(self.shape)  # filled in place: no (n_frames, …) temporaries
         build = _accel.kernel("build_rows")
         if build is not None:  # one pass instead of three
-            build(
-                self.moment_arms,
-                self.strength,
-                self.actuator_matrix,
-                self.actuator_force,
-                A,
-                np.empty(A.shape[1:]),
-            )
+            build(self.moment_arms, self.strength, self.actuator_matrix, self.actuator_force, A)
             return A
         np.multiply(self.moment_arms, self.strength[:, None, :], out=A[:, :, :nm])
         np.multiply(
