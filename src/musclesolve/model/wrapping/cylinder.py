@@ -606,9 +606,11 @@ def _spiral_adjust_compiled(
         return np.array(x, dtype=np.float64), np.zeros((n, 3, k))
 
     (pv, pd), (sv, sd), (r1v, r1d), (r2v, r2d) = (split(x) for x in xs)
-    length, dlength = _shipped(spiral_adjust_lanes)(
-        pv, pd, sv, sd, r1v, r1d, r2v, r2d, float(radius), np.asarray(long_wrap, dtype=np.bool_)
-    )
+    # writable C-contiguous copies: the kernel's one compiled signature (read-only arrays,
+    # e.g. broadcast views, are another Numba type and would compile another specialization)
+    rad = np.array(np.broadcast_to(np.asarray(radius, dtype=np.float64), (n,)))
+    lw = np.array(long_wrap, dtype=np.bool_)
+    length, dlength = _shipped(spiral_adjust_lanes)(pv, pd, sv, sd, r1v, r1d, r2v, r2d, rad, lw)
     if k == 0 and not any(isinstance(x, Jet) for x in xs):
         return r1v, r2v, length
     return Jet(r1v, r1d), Jet(r2v, r2d), Jet(length, dlength)
