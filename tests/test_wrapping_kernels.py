@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from musclesolve.errors import InputError
 from musclesolve.model import wrapping as W
 from musclesolve.model.wrapping import _cylinder_lanes_kernel as K
 from musclesolve.model.wrapping import _jet, cylinder, ellipsoid
@@ -81,6 +82,42 @@ def test_kernel_values_without_derivatives_match_with(monkeypatch):
     without = W.cylinder_wrap(cyl, p.v, s.v, single_wrap=False)
     np.testing.assert_array_equal(with_d.status, without.status)
     np.testing.assert_array_equal(with_d.length, without.length)
+
+
+@pytest.mark.parametrize("single_wrap", [True, False], ids=["single", "multi"])
+@pytest.mark.parametrize("compiled", [True, False], ids=["kernels", "numpy"])
+def test_cylinder_wrap_runs_equal_one_call_per_cylinder(compiled, single_wrap, monkeypatch):
+    """cylinder_wrap_runs (lanes of several cylinders in one call: radii, lengths and
+    quadrants differ, one cylinder twice) gives each run's lanes bit for bit what cylinder_wrap
+    gives for that cylinder alone (every step is per lane), values and derivatives, with the
+    compiled kernels and with the numpy code; with the axial tangency iteration too."""
+    monkeypatch.setattr(cylinder, "_LANES_COMPILED", compiled)
+    monkeypatch.setattr(cylinder, "_COMPILED", compiled)
+    monkeypatch.setattr(cylinder, "_LANES_IN_CASADI", compiled)
+    c1 = W.WrapCylinder(name="c1", body="b", radius=0.02, length=0.2, quadrant="+x")
+    c2 = W.WrapCylinder(name="c2", body="b", radius=0.015, length=0.1)
+    c3 = W.WrapCylinder(name="c3", body="b", radius=0.025, length=0.3, quadrant="-y")
+    cyls, sizes = [c1, c2, c3, c1], [40, 30, 25, 10]
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
+    p, s = _segments(np.random.default_rng(17), int(bounds[-1]), 3)
+    for pp, ss in ((p, s), (p.v, s.v)):  # jets, values
+        runs = W.cylinder_wrap_runs(cyls, bounds, pp, ss, single_wrap=single_wrap)
+        moved = 0
+        for g, cyl in enumerate(cyls):
+            m = slice(int(bounds[g]), int(bounds[g + 1]))
+            one = W.cylinder_wrap(cyl, pp[m], ss[m], single_wrap=single_wrap)
+            assert np.any(one.active)  # guard: every run wraps
+            for f in ("status", "r1", "r2", "surface_length", "length", "length_gradient"):
+                a, b = getattr(runs, f), getattr(one, f)
+                assert (a is None) == (b is None), f
+                if a is not None:
+                    np.testing.assert_array_equal(a[m], b, err_msg=f"{f} of run {g}")
+            if not single_wrap:
+                closed = W.cylinder_wrap(cyl, pp[m], ss[m], single_wrap=True)
+                moved += int(np.sum(np.abs(closed.r1 - one.r1).max(axis=1) > 0))
+        assert single_wrap or moved > 5  # guard: the axial iteration moves tangent points
+    with pytest.raises(InputError, match="bounds"):
+        W.cylinder_wrap_runs(cyls, [0, 40, 70, 95], p, s)
 
 
 @pytest.mark.parametrize("quadrant", ["all", "+y"])

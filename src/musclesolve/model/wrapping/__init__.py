@@ -82,6 +82,7 @@ from musclesolve.model.wrapping.cylinder import (
     cylinder_segment_casadi,
     cylinder_wrap,
     cylinder_wrap_casadi,
+    cylinder_wrap_runs,
 )
 from musclesolve.model.wrapping.ellipsoid import ellipsoid_wrap
 from musclesolve.model.wrapping.objects import (
@@ -135,6 +136,7 @@ __all__ = [
     "cylinder_segment_casadi",
     "cylinder_wrap",
     "cylinder_wrap_casadi",
+    "cylinder_wrap_runs",
     "ellipsoid_wrap",
     "make_wrap_object",
     "parse_quadrant",

@@ -10,15 +10,18 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from musclesolve.errors import InputError
 from musclesolve.model.wrapping._jet import (
     Jet,
     atan2,
+    concat,
     copy_of,
     cos,
     cross,
@@ -254,23 +257,63 @@ def cylinder_wrap(cyl: WrapCylinder, p: Any, s: Any, *, single_wrap: bool = True
     SegmentWrap
     """
     pa, sa = points_or_jet(p, "cylinder_wrap p"), points_or_jet(s, "cylinder_wrap s")
-    k = max((x.d.shape[-1] for x in (pa, sa) if isinstance(x, Jet)), default=0)
-    if _LANES_COMPILED or (_LANES_IN_CASADI and (k == 0 or k > _LANES_MIN_DIRECTIONS)):
-        status, r1a, r2a, long_wrap, surf = _cylinder_lanes(cyl, pa, sa)
+    return _wrap_runs((cyl,), (0, pa.shape[0]), pa, sa, single_wrap)
+
+
+def cylinder_wrap_runs(
+    cyls: Sequence[WrapCylinder],
+    bounds: Sequence[int],
+    p: Any,
+    s: Any,
+    *,
+    single_wrap: bool = True,
+) -> SegmentWrap:
+    """:func:`cylinder_wrap` of lanes over several cylinders in one call.
+
+    Parameters
+    ----------
+    cyls : sequence of WrapCylinder
+    bounds : sequence of int, len(cyls) + 1
+        Lanes ``bounds[g]`` to ``bounds[g + 1]`` (consecutive runs) wrap over ``cyls[g]``.
+    p, s : array_like, (n_lanes, 3)
+        Segment end points, each lane's in its own cylinder's frame [m].
+    single_wrap : bool
+        As :func:`cylinder_wrap`.
+
+    Returns
+    -------
+    SegmentWrap
+        That of one :func:`cylinder_wrap` per run, concatenated (every step is per lane): the
+        compiled closed form runs once per cylinder, the axial tangency iteration once for all
+        lanes (each with its cylinder's radius), everything around them once.
+    """
+    b = [int(x) for x in bounds]
+    pa, sa = points_or_jet(p, "cylinder_wrap_runs p"), points_or_jet(s, "cylinder_wrap_runs s")
+    if len(b) != len(cyls) + 1 or b[0] != 0 or b[-1] != pa.shape[0] or np.any(np.diff(b) < 0):
+        raise InputError(
+            f"cylinder_wrap_runs: bounds {b} do not split {pa.shape[0]} lanes into "
+            f"{len(cyls)} consecutive runs"
+        )
+    return _wrap_runs(tuple(cyls), tuple(b), pa, sa, single_wrap)
+
+
+def _wrap_runs(
+    cyls: tuple[WrapCylinder, ...],
+    bounds: tuple[int, ...],
+    pa: Any,
+    sa: Any,
+    single_wrap: bool,
+) -> SegmentWrap:
+    """:func:`cylinder_wrap_runs` on checked points."""
+    runs = [(c, slice(bounds[g], bounds[g + 1])) for g, c in enumerate(cyls)]
+    if _LANES_COMPILED:
+        status, r1a, r2a, long_wrap, surf = _cylinder_lanes_compiled(runs, pa, sa)
     else:
-        o = ops_for(pa, sa)
-        pt = (pa[:, 0], pa[:, 1], pa[:, 2])
-        st = (sa[:, 0], sa[:, 1], sa[:, 2])
-        with np.errstate(all="ignore"):
-            status, r1, r2, long_wrap, surf = _cylinder_core(
-                o, pt, st, cyl.radius, cyl.length, cyl.wrap_axis, cyl.wrap_sign
-            )
-        r1a = stack(r1, axis=-1)
-        r2a = stack(r2, axis=-1)
-        if not isinstance(surf, Jet):
-            surf = np.asarray(surf, dtype=np.float64)
-            r1a = r1a.astype(np.float64)
-            r2a = r2a.astype(np.float64)
+        parts = [_closed_form(cyl, pa[m], sa[m]) for cyl, m in runs]
+        if len(parts) == 1:
+            status, r1a, r2a, long_wrap, surf = parts[0]
+        else:
+            status, r1a, r2a, long_wrap, surf = (concat([p[c] for p in parts]) for c in range(5))
     status = np.asarray(status, dtype=np.int64)
     if not single_wrap:
         long_wrap = np.broadcast_to(np.asarray(long_wrap, dtype=bool), status.shape)
@@ -279,10 +322,37 @@ def cylinder_wrap(cyl: WrapCylinder, p: Any, s: Any, *, single_wrap: bool = True
         ks = np.flatnonzero(status >= WRAPPED)
         if ks.size:
             # every wrapped frame iterates as _spiral_adjust would alone, all at once
+            if len(runs) == 1:
+                radius: Any = runs[0][0].radius
+            else:
+                radius = np.repeat([float(c.radius) for c in cyls], np.diff(bounds))[ks]
             r1a[ks], r2a[ks], surf[ks] = _spiral_adjust_batch(
-                pa[ks], sa[ks], r1a[ks], r2a[ks], cyl.radius, long_wrap[ks]
+                pa[ks], sa[ks], r1a[ks], r2a[ks], radius, long_wrap[ks]
             )
     return finish(status, r1a, r2a, surf, pa, sa)
+
+
+def _closed_form(cyl: WrapCylinder, pa: Any, sa: Any) -> tuple[Any, Any, Any, Any, Any]:
+    """``_cylinder_core`` over the lanes of one cylinder, in CasADi or in numpy (jets):
+    status, r1, r2 (n, 3), long_wrap (n,), surface."""
+    k = max((x.d.shape[-1] for x in (pa, sa) if isinstance(x, Jet)), default=0)
+    if _LANES_IN_CASADI and (k == 0 or k > _LANES_MIN_DIRECTIONS):
+        return _cylinder_lanes(cyl, pa, sa)
+    o = ops_for(pa, sa)
+    pt = (pa[:, 0], pa[:, 1], pa[:, 2])
+    st = (sa[:, 0], sa[:, 1], sa[:, 2])
+    with np.errstate(all="ignore"):
+        status, r1, r2, long_wrap, surf = _cylinder_core(
+            o, pt, st, cyl.radius, cyl.length, cyl.wrap_axis, cyl.wrap_sign
+        )
+    r1a = stack(r1, axis=-1)
+    r2a = stack(r2, axis=-1)
+    if not isinstance(surf, Jet):
+        surf = np.asarray(surf, dtype=np.float64)
+        r1a = r1a.astype(np.float64)
+        r2a = r2a.astype(np.float64)
+    long_wrap = np.broadcast_to(np.asarray(long_wrap, dtype=bool), (pa.shape[0],))
+    return np.asarray(status, dtype=np.int64), r1a, r2a, long_wrap, surf
 
 
 #: Evaluate the closed-form part of :func:`cylinder_wrap` (``_cylinder_core``) with CasADi over
@@ -350,6 +420,32 @@ def _cylinder_lane_functions(axis: int, sign: int) -> tuple[Any, Any]:
     return values, jac
 
 
+def _cylinder_lanes_compiled(
+    runs: Sequence[tuple[WrapCylinder, slice]], pa: Any, sa: Any
+) -> tuple[Any, Any, Any, Any, Any]:
+    """``_cylinder_core`` over all lanes in the compiled kernels, one call per run of lanes
+    (``runs``: each cylinder with its lanes, consecutive): status, r1, r2 (n, 3), long_wrap,
+    surface, as jets (the chain rule through ∂(r1, r2, surface)/∂(p, s)) when the points are
+    jets."""
+    n = pa.shape[0]
+    jets = isinstance(pa, Jet) or isinstance(sa, Jet)
+    out = np.empty((n, 51))
+    pv = np.ascontiguousarray(pa.v if isinstance(pa, Jet) else pa, dtype=np.float64)
+    sv = np.ascontiguousarray(sa.v if isinstance(sa, Jet) else sa, dtype=np.float64)
+    for cyl, m in runs:
+        if m.stop > m.start:
+            _lanes_kernel(cyl)(
+                pv[m], sv[m], float(cyl.radius), float(cyl.length), float(cyl.wrap_sign), out[m]
+            )
+    status = np.rint(out[:, 0]).astype(np.int64)
+    lw = out[:, 1] > 0.5
+    y = out[:, 2:9]
+    if not jets:
+        return status, y[:, 0:3].copy(), y[:, 3:6].copy(), lw, y[:, 6].copy()
+    dy = out[:, 9:].reshape(n, 6, 7).transpose(0, 2, 1)  # column-major 7 x 6
+    return _chain(status, lw, y, dy, pa, sa)
+
+
 def _cylinder_lanes(cyl: WrapCylinder, pa: Any, sa: Any) -> tuple[Any, Any, Any, Any, Any]:
     """``_cylinder_core`` over all lanes in CasADi: status, r1, r2 (n, 3), long_wrap, surface,
     as jets (the chain rule through ∂(r1, r2, surface)/∂(p, s)) when the points are jets."""
@@ -357,18 +453,6 @@ def _cylinder_lanes(cyl: WrapCylinder, pa: Any, sa: Any) -> tuple[Any, Any, Any,
 
     n = pa.shape[0]
     jets = isinstance(pa, Jet) or isinstance(sa, Jet)
-    if _LANES_COMPILED:
-        out = np.empty((n, 51))
-        pv = np.ascontiguousarray(pa.v if isinstance(pa, Jet) else pa, dtype=np.float64)
-        sv = np.ascontiguousarray(sa.v if isinstance(sa, Jet) else sa, dtype=np.float64)
-        _lanes_kernel(cyl)(pv, sv, float(cyl.radius), float(cyl.length), float(cyl.wrap_sign), out)
-        status = np.rint(out[:, 0]).astype(np.int64)
-        lw = out[:, 1] > 0.5
-        y = out[:, 2:9]
-        if not jets:
-            return status, y[:, 0:3].copy(), y[:, 3:6].copy(), lw, y[:, 6].copy()
-        dy = out[:, 9:].reshape(n, 6, 7).transpose(0, 2, 1)  # column-major 7 x 6
-        return _chain(status, lw, y, dy, pa, sa)
     values, jac = _cylinder_lane_functions(cyl.wrap_axis, cyl.wrap_sign)
     # lanes padded to a power of two (copies of the first lane), so that a few mapped
     # functions serve every count of lanes (the passes of multi-object paths vary it)
@@ -591,7 +675,7 @@ _COMPILED = True
 
 
 def _spiral_adjust_compiled(
-    p: Any, s: Any, r1: Any, r2: Any, radius: float, long_wrap: NDArray[np.bool_]
+    p: Any, s: Any, r1: Any, r2: Any, radius: Any, long_wrap: NDArray[np.bool_]
 ) -> tuple[Any, Any, Any]:
     """:func:`_spiral_adjust_batch` in the compiled kernel (values and derivatives)."""
     from musclesolve.model.wrapping._cylinder_kernel import spiral_adjust_lanes
@@ -617,10 +701,11 @@ def _spiral_adjust_compiled(
 
 
 def _spiral_adjust_batch(
-    p: Any, s: Any, r1: Any, r2: Any, radius: float, long_wrap: NDArray[np.bool_]
+    p: Any, s: Any, r1: Any, r2: Any, radius: Any, long_wrap: NDArray[np.bool_]
 ) -> tuple[Any, Any, Any]:
     """:func:`_spiral_adjust` for rows of lanes ((n, 3) points, values or jets), each lane
-    iterating exactly as it would alone (its own iteration count and stopping test)."""
+    iterating exactly as it would alone (its own iteration count and stopping test);
+    ``radius`` [m] one for all lanes or one per lane (n,)."""
     if _COMPILED:
         return _spiral_adjust_compiled(p, s, r1, r2, radius, long_wrap)
     n = len(long_wrap)
@@ -651,7 +736,8 @@ def _spiral_adjust_batch(
                 r1i[:, 0] * r2i[:, 0] + r1i[:, 1] * r2i[:, 1],
             )
             theta = where(long_wrap[idx], 2.0 * math.pi - theta, theta)
-            li = sqrt((radius * theta) ** 2 + axial_dist**2)
+            rad = radius if np.ndim(radius) == 0 else np.asarray(radius)[idx]
+            li = sqrt((rad * theta) ** 2 + axial_dist**2)
             length[idx] = li
             n_seg = np.maximum((value(li) / 0.002).astype(np.int64), 1)
             go = ~((n_seg < 2) | (iterations >= 100))

@@ -24,7 +24,11 @@ from musclesolve.model.wrapping._jet import (
     value,
     where,
 )
-from musclesolve.model.wrapping.cylinder import cylinder_wrap, cylinder_wrap_casadi
+from musclesolve.model.wrapping.cylinder import (
+    cylinder_wrap,
+    cylinder_wrap_casadi,
+    cylinder_wrap_runs,
+)
 from musclesolve.model.wrapping.ellipsoid import ellipsoid_wrap
 from musclesolve.model.wrapping.objects import (
     INSIDE_RADIUS,
@@ -414,19 +418,26 @@ def _rows_equal(a: Any, b: Any) -> NDArray[np.bool_]:
 
 
 class _SegmentMemo:
-    """The segments one wrap object of a multi-object path has wrapped, per frame.
+    """The segments one wrap of multi-object paths has wrapped, per lane (frame).
 
     OpenSim wraps every candidate segment of the object's range in every pass; between passes
     most segments keep both end points (the original points, and tangent points of other
     objects that came out the same), and wrapping the same segment again gives the same
-    result. Results are kept per (frame, first point's slot, second point's slot) with the
+    result. Results are kept per (lane, first point's slot, second point's slot) with the
     slots' versions (``version``, bumped when a point moves); a segment whose end points have
     not moved since is taken from here instead of being wrapped again (measured: half the
     segments of arm26's three-object path, a sixth of RajagopalLaiUhlrich2023's gastrocnemii).
+
+    ``pws[g]`` is path g's PathWrap of this wrap and ``lane_group`` the path of each lane
+    (:func:`_multi_wrap`'s groups): the segments of all paths are wrapped together, over
+    cylinders in one :func:`~musclesolve.model.wrapping.cylinder.cylinder_wrap_runs` call.
     """
 
-    def __init__(self, pw: _Wrap, n_frames: int, n_slots: int) -> None:
-        self.pw = pw
+    def __init__(
+        self, pws: Sequence[_Wrap], lane_group: NDArray[np.int64], n_frames: int, n_slots: int
+    ) -> None:
+        self.pws = list(pws)
+        self.lane_group = lane_group
         self.index = np.full((n_frames, n_slots, n_slots), -1, dtype=np.int64)
         self.ver_a = np.zeros((n_frames, n_slots, n_slots), dtype=np.int64)
         self.ver_b = np.zeros((n_frames, n_slots, n_slots), dtype=np.int64)
@@ -445,25 +456,14 @@ class _SegmentMemo:
         pos: Any,
     ) -> tuple[Any, ...]:
         """Status, reported status, tangent points and surface length (object frame) of the
-        segments from slot sa to slot sb of frames k, whose end points in ground are pa, pb
+        segments from slot sa to slot sb of lanes k, whose end points in ground are pa, pb
         and whose wrap body has the pose rot, pos."""
         idx = self.index[k, sa, sb]
         va, vb = version[k, sa], version[k, sb]
         hit = (idx >= 0) & (self.ver_a[k, sa, sb] == va) & (self.ver_b[k, sa, sb] == vb)
         new = np.flatnonzero(~hit)
         if len(new):
-            obj = self.pw.wrap_object
-            rk, pk = rot[new], pos[new]
-            res = wrap_segment(
-                obj,
-                _to_local(obj, rk, pk, pa[new]),
-                _to_local(obj, rk, pk, pb[new]),
-                method=self.pw.method,
-                single_wrap=False,
-            )
-            _, r1l, r2l, surfl = segment_jets(res)
-            reported = res.status if res.reported_status is None else res.reported_status
-            got = [np.asarray(res.status), np.asarray(reported), r1l, r2l, surfl]
+            got = self._wrap_new(k[new], pa[new], pb[new], rot[new], pos[new])
             if self.store is None:
                 self.store = got
             else:
@@ -481,10 +481,58 @@ class _SegmentMemo:
         assert self.store is not None
         return tuple(x[idx] for x in self.store)
 
+    def _wrap_new(self, k: NDArray[np.intp], pa: Any, pb: Any, rot: Any, pos: Any) -> list[Any]:
+        """The segments of lanes k wrapped over each lane's object: [status, reported status,
+        r1, r2, surface] (object frames)."""
+        gk = self.lane_group[k]
+        present = np.unique(gk)
+        if len(present) == 1:
+            return self._wrap_one(self.pws[int(present[0])], pa, pb, rot, pos)
+        picks = [np.flatnonzero(gk == g) for g in present]
+        back = np.empty(len(k), dtype=np.intp)
+        back[np.concatenate(picks)] = np.arange(len(k))
+        pws = [self.pws[int(g)] for g in present]
+        objs = [pw.wrap_object for pw in pws]
+        if all(isinstance(o, WrapCylinder) for o in objs):
+            cyls = [o for o in objs if isinstance(o, WrapCylinder)]
+            pl, sl = (
+                concat(
+                    [_to_local(o, rot[m], pos[m], x[m]) for o, m in zip(cyls, picks, strict=True)]
+                )
+                for x in (pa, pb)
+            )
+            bounds = [0, *np.cumsum([len(m) for m in picks]).tolist()]
+            got = _results(cylinder_wrap_runs(cyls, bounds, pl, sl, single_wrap=False))
+        else:
+            parts = [
+                self._wrap_one(pw, pa[m], pb[m], rot[m], pos[m])
+                for pw, m in zip(pws, picks, strict=True)
+            ]
+            got = [concat([p[c] for p in parts]) for c in range(5)]
+        return [x[back] for x in got]
+
+    @staticmethod
+    def _wrap_one(pw: _Wrap, pa: Any, pb: Any, rot: Any, pos: Any) -> list[Any]:
+        obj = pw.wrap_object
+        res = wrap_segment(
+            obj,
+            _to_local(obj, rot, pos, pa),
+            _to_local(obj, rot, pos, pb),
+            method=pw.method,
+            single_wrap=False,
+        )
+        return _results(res)
+
+
+def _results(res: SegmentWrap) -> list[Any]:
+    """[status, reported status, r1, r2, surface] of a segment wrap (jets when it has them)."""
+    _, r1l, r2l, surfl = segment_jets(res)
+    reported = res.status if res.reported_status is None else res.reported_status
+    return [np.asarray(res.status), np.asarray(reported), r1l, r2l, surfl]
+
 
 def _wrap_groups(
-    memos: Sequence[_SegmentMemo],
-    lane_group: NDArray[np.int64],
+    memo: _SegmentMemo,
     ck: NDArray[np.intp],
     sa: NDArray[np.int64],
     sb: NDArray[np.int64],
@@ -495,30 +543,23 @@ def _wrap_groups(
     pk: Any,
 ) -> tuple[Any, ...]:
     """The segments (lane ck, slots sa → sb) wrapped over the object of each lane's path
-    (``memos[g]``: path g's memo of this wrap): status, reported status, tangent points and
-    surface length, the tangent points in ground."""
-
-    def one(memo: _SegmentMemo, m: Any) -> tuple[Any, ...]:
-        obj = memo.pw.wrap_object
-        st, reported, r1l, r2l, surfl = memo.wrap(
-            ck[m], sa[m], sb[m], version, pa[m], pb[m], rk[m], pk[m]
-        )
-        r1g, r2g = _to_ground(obj, rk[m], pk[m], r1l), _to_ground(obj, rk[m], pk[m], r2l)
-        return st, reported, surfl, r1g, r2g
-
-    if len(memos) == 1:
-        return one(memos[0], slice(None))
-    gk = lane_group[ck]
-    parts, picks = [], []
-    for g in np.unique(gk):
-        m = np.flatnonzero(gk == g)
-        picks.append(m)
-        parts.append(one(memos[g], m))
-    if len(parts) == 1:
-        return parts[0]
+    (``memo``: this wrap's, for every path): status, reported status, surface length, the
+    tangent points in ground."""
+    st, reported, r1l, r2l, surfl = memo.wrap(ck, sa, sb, version, pa, pb, rk, pk)
+    gk = memo.lane_group[ck]
+    present = np.unique(gk)
+    if len(present) == 1:
+        obj = memo.pws[int(present[0])].wrap_object
+        return st, reported, surfl, _to_ground(obj, rk, pk, r1l), _to_ground(obj, rk, pk, r2l)
+    picks = [np.flatnonzero(gk == g) for g in present]
     back = np.empty(len(ck), dtype=np.intp)
     back[np.concatenate(picks)] = np.arange(len(ck))
-    return tuple(concat([p[c] for p in parts])[back] for c in range(len(parts[0])))
+    objs = [memo.pws[int(g)].wrap_object for g in present]
+    r1g, r2g = (
+        concat([_to_ground(o, rk[m], pk[m], x[m]) for o, m in zip(objs, picks, strict=True)])[back]
+        for x in (r1l, r2l)
+    )
+    return st, reported, surfl, r1g, r2g
 
 
 def _multi_wrap(
@@ -585,7 +626,10 @@ def _multi_wrap(
     running = np.ones(n_frames, dtype=bool)
     rows = np.arange(n_frames)[:, None]
     version = np.zeros((n_frames, n_slots), dtype=np.int64)  # bumped when a slot moves
-    memos = [[_SegmentMemo(pws[wi], n_frames, n_slots) for _, pws in groups] for wi in range(n_w)]
+    memos = [
+        _SegmentMemo([pws[wi] for _, pws in groups], lane_group, n_frames, n_slots)
+        for wi in range(n_w)
+    ]
 
     def ground_values(fk: NDArray[np.intp], slot: NDArray[np.int64]) -> FloatArray:
         """Values of the ground locations OpenSim reports for (frame, slot) pairs, filling
@@ -661,7 +705,7 @@ def _multi_wrap(
                 pa, pb = pos[ck, sa], pos[ck, sb]
                 rk, pk = rots[wi][ck], poss[wi][ck]
                 st, reported, surfl, r1g, r2g = _wrap_groups(
-                    memos[wi], lane_group, ck, sa, sb, version, pa, pb, rk, pk
+                    memos[wi], ck, sa, sb, version, pa, pb, rk, pk
                 )
                 # per frame, in segment order: the first mandatory wins, else the least change
                 # among the wrapped segments before it; results: the last segment looked at
