@@ -23,6 +23,18 @@ Writes, each OpenSim tool in a fresh Python process:
 - ``setup_so.xml`` (+ ``reserve_actuators.xml``: residuals on the pelvis, 100 N / N·m, reserves
   of 1 N·m on hips, knees, ankles) → ``so_StaticOptimization_activation.sto``, ``_force.sto``:
   AnalyzeTool + StaticOptimization (Σ a², use_muscle_physiology true) at coordinates.mot;
+- the unchanged 2D_gait.osim (forces in its ``<components>``: contacts, lumbarAct and the
+  muscles act in every tool, the muscles at their default state, none solved for) with
+  ``reserve_actuators_components.xml`` (residuals on the pelvis, 100 N / N·m, reserves of
+  200 N·m on lumbar, hips, knees and ankles: one actuator per coordinate, so the SO solution is
+  unique): ``setup_so_components.xml`` → ``so_components_StaticOptimization_force.sto``,
+  ``_activation.sto``; ``so_components_force_actuators.sto``, that force file's time and
+  reserve columns only; ``setup_jr_components.xml`` →
+  ``joint_reaction_components_jr_ReactionLoads.sto``: JointReaction (as setup_jr.xml) with the
+  reserves and ``so_components_force_actuators.sto`` as its forces_file (OpenSim 4.6's
+  JointReaction reads the first N_actuators columns of a forces file by position: on the SO
+  file itself, whose 67 record columns of the components' forces come first, it would apply
+  those to the reserves);
 - ``model_hc.osim`` (:func:`write_hc_model`), ``setup_id_hc.xml`` → ``inverse_dynamics_hc.sto``,
   ``hunt_crossley_forces.csv``: the same with two HuntCrossleyForces instead of the contacts;
 - ``contact_forces.csv``: at q = the reference coordinates and u = ``numpy.gradient(q, t)``
@@ -158,6 +170,72 @@ def write_reserves() -> None:
         + body
         + "\t\t</objects>\n\t</ForceSet>\n</OpenSimDocument>\n"
     )
+
+
+#: The components case's reserves: one actuator per coordinate [N, N·m].
+RESERVES_COMPONENTS = {
+    **RESERVES,
+    "lumbar": 200.0,
+    **{f"{j}_{s}": 200.0 for j in RESERVE_JOINTS for s in "lr"},
+}
+
+
+def write_components_reserves() -> None:
+    body = "".join(
+        f"""\t\t\t<CoordinateActuator name="reserve_{c}">
+\t\t\t\t<coordinate>{c}</coordinate>
+\t\t\t\t<optimal_force>{v}</optimal_force>
+\t\t\t</CoordinateActuator>
+"""
+        for c, v in RESERVES_COMPONENTS.items()
+    )
+    (OUT / "reserve_actuators_components.xml").write_text(
+        '<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40600">\n'
+        '\t<ForceSet name="reserves">\n\t\t<objects>\n'
+        + body
+        + "\t\t</objects>\n\t</ForceSet>\n</OpenSimDocument>\n"
+    )
+
+
+def keep_columns(src: Path, dst: Path, keep: list[str]) -> None:
+    """Copy the storage file ``src`` to ``dst`` with its time and ``keep`` columns only (the
+    numbers copied as text)."""
+    lines = src.read_text().splitlines()
+    end = lines.index("endheader")
+    labels = lines[end + 1].split("\t")
+    idx = [0] + [labels.index(c) for c in keep]
+    head = [f"nColumns={len(idx)}" if x.startswith("nColumns=") else x for x in lines[:end]]
+    rows = ["\t".join(r.split("\t")[i] for i in idx) for r in lines[end + 1 :] if r.strip()]
+    dst.write_text("\n".join([*head, "endheader", *rows]) + "\n")
+
+
+def write_components_cases() -> None:
+    """SO and JointReaction on the unchanged 2D_gait.osim (forces in ``<components>``)."""
+    write_components_reserves()
+    so = (
+        SETUP_SO.replace('"so"', '"so_components"')
+        .replace("<model_file>model.osim", "<model_file>2D_gait.osim")
+        .replace("reserve_actuators.xml", "reserve_actuators_components.xml")
+    )
+    (OUT / "setup_so_components.xml").write_text(so)
+    print("setup_so_components.xml", run(RUN_TOOL, "setup_so_components.xml", "AnalyzeTool"))
+    reserves = [f"reserve_{c}" for c in RESERVES_COMPONENTS]
+    keep_columns(
+        OUT / "so_components_StaticOptimization_force.sto",
+        OUT / "so_components_force_actuators.sto",
+        reserves,
+    )
+    jr = (
+        SETUP_JR.replace('"joint_reaction"', '"joint_reaction_components"')
+        .replace("<model_file>model.osim", "<model_file>2D_gait.osim")
+        .replace(
+            "<force_set_files />",
+            "<force_set_files>reserve_actuators_components.xml</force_set_files>",
+        )
+        .replace("actuator_forces.sto", "so_components_force_actuators.sto")
+    )
+    (OUT / "setup_jr_components.xml").write_text(jr)
+    print("setup_jr_components.xml", run(RUN_TOOL, "setup_jr_components.xml", "AnalyzeTool"))
 
 
 def write_actuator_forces() -> None:
@@ -338,6 +416,7 @@ def main() -> None:
     write_reserves()
     (OUT / "setup_so.xml").write_text(SETUP_SO)
     print("setup_so.xml", run(RUN_TOOL, "setup_so.xml", "AnalyzeTool").strip().splitlines()[-1])
+    write_components_cases()
     run(RECORD % (CONTACTS, "model.osim", "contact_forces.csv"))
     write_hc_model()
     (OUT / "setup_id_hc.xml").write_text(
@@ -349,7 +428,8 @@ def main() -> None:
     )
     run(RECORD % (("hc_r", "hc_l"), "model_hc.osim", "hunt_crossley_forces.csv"))
     (OUT / "opensim.log").unlink(missing_ok=True)
-    (OUT / "so_StaticOptimization_controls.xml").unlink(missing_ok=True)
+    for name in ("so", "so_components"):
+        (OUT / f"{name}_StaticOptimization_controls.xml").unlink(missing_ok=True)
     import opensim as osim
 
     prov = {
