@@ -96,21 +96,121 @@ def test_id_with_contacts_matches_opensim(setup, sto, tmp_path):
     assert np.max(np.abs(other.data - expect.data)) > 1000.0  # the contacts matter here
 
 
-def test_forces_outside_the_force_set_are_refused():
-    """The unchanged 2D_gait.osim keeps its forces in the Model's <components>: OpenSim applies
-    them, but forces_to_exclude Muscles does not reach muscles there — its ID on that file
-    differs from the ForceSet copy's by up to 13 N·m (inverse_dynamics_components.sto) — so
-    musclesolve names them and refuses rather than guess."""
+def test_forces_in_components_are_read_in_opensims_order():
+    """The unchanged 2D_gait.osim keeps its forces in the Model's <components>: OpenSim
+    applies them in every tool, none solved for, out of forces_to_exclude's reach. They are
+    read in OpenSim's ForceReporter order (components, then ForceSet): the four contacts,
+    lumbarAct (no controller: zero force), the 18 rigid-tendon DeGrooteFregly2016Muscles at
+    their default_activation 0.01; the model has no muscles to solve for."""
+    from musclesolve.io.osim import force_order, read_osim
+    from musclesolve.model.forces import DefaultStateMuscle, IdleActuator
+
+    m = read_osim(DATA / "2D_gait.osim")
+    assert m.muscles == () and m.actuators == ()
+    names = tuple(f.name for f in m.forces)
+    assert names[:5] == (*CONTACTS, "lumbarAct") and len(names) == 23
+    assert m.component_forces == names == force_order(DATA / "2D_gait.osim")
+    assert isinstance(m.forces[4], IdleActuator)
+    muscles = m.forces[5:]
+    assert all(isinstance(f, DefaultStateMuscle) and f.activation == 0.01 for f in muscles)
+    ref = read_osim(DATA / "model.osim")  # the ForceSet copy: the same muscles
+    assert tuple(f.name for f in muscles) == ref.muscle_names
+
+
+def test_components_unsupported_there_are_refused(tmp_path):
+    """A muscle in <components> that is not a rigid-tendon DeGrooteFregly2016Muscle with
+    activation dynamics (its default state is not computed here) is refused, named; the
+    ignore option leaves it out with a warning."""
     from musclesolve.io.osim import read_osim
 
-    with pytest.raises(ModelError, match=r"<components>.*'contactHeel_r'.*'hamstrings_r'"):
-        read_osim(DATA / "2D_gait.osim")
-    a = read_storage(DATA / "inverse_dynamics_components.sto").data
-    b = read_storage(DATA / "inverse_dynamics.sto").data
-    assert np.max(np.abs(a - b)) > 10.0
-    with pytest.warns(UserWarning, match="<components>"):
-        m = read_osim(DATA / "2D_gait.osim", ignore_unsupported_forces=True)
-    assert m.forces == () and m.muscles == ()
+    text = (DATA / "2D_gait.osim").read_text()
+    first = text.index("<ignore_tendon_compliance>true</ignore_tendon_compliance>")
+    bad = (
+        text[:first]
+        + "<ignore_tendon_compliance>false</ignore_tendon_compliance>"
+        + text[first + len("<ignore_tendon_compliance>true</ignore_tendon_compliance>") :]
+    )
+    (tmp_path / "m.osim").write_text(bad)
+    with pytest.raises(ModelError, match=r"<components>.*'hamstrings_r' \(DeGroote"):
+        read_osim(tmp_path / "m.osim")
+    with pytest.warns(UserWarning, match=r"'hamstrings_r'.*left out"):
+        m = read_osim(tmp_path / "m.osim", ignore_unsupported_forces=True)
+    assert "hamstrings_r" not in {f.name for f in m.forces} and len(m.forces) == 22
+
+
+def test_id_with_forces_in_components_matches_opensim(tmp_path):
+    """OpenSim's ID on 2D_gait.osim (setup_id_components.xml, forces_to_exclude Muscles, which
+    does not reach muscles outside the ForceSet): the contacts act and the muscles at their
+    default state, T = cos α·F0·(0.01·f_L·f_V + f_PE + β·ṽ); ours matches to 1e-6 N·m (measured
+    5.1e-9, peak |ID| ≈ 1100), 13.2 N·m from the ForceSet copy's ID (hip_flexion_l).
+    forces_to_exclude naming a force in <components> warns and leaves it acting, as OpenSim's
+    DynamicsTool::disableModelForces searches the ForceSet only."""
+    from musclesolve.errors import MuscleSolveWarning
+    from musclesolve.trial.inverse_dynamics import run_id_setup
+
+    run(DATA / "setup_id_components.xml", output_dir=tmp_path / "out")
+    (written,) = (tmp_path / "out").iterdir()
+    out = read_storage(written)
+    expect = read_storage(DATA / "inverse_dynamics_components.sto")
+    assert out.labels == expect.labels
+    assert np.max(np.abs(out.data - expect.data)) <= 1e-6
+    plain = read_storage(DATA / "inverse_dynamics.sto")
+    assert np.max(np.abs(plain.data - expect.data)) > 10.0
+    text = (DATA / "setup_id_components.xml").read_text()
+    text = text.replace("<model_file>2D_gait.osim", f"<model_file>{DATA / '2D_gait.osim'}")
+    text = text.replace(
+        "<coordinates_file>coordinates.mot", f"<coordinates_file>{DATA}/coordinates.mot"
+    )
+    excl = text.replace("> Muscles<", "> Muscles contactHeel_r hamstrings_r<")
+    assert excl != text
+    (tmp_path / "excl.xml").write_text(excl)
+    with pytest.warns(MuscleSolveWarning, match=r"'contactHeel_r', 'hamstrings_r'.*still act"):
+        res = run_id_setup(tmp_path / "excl.xml", write=False)
+    assert np.max(np.abs(res.generalized_forces - expect.data)) <= 1e-6
+
+
+def test_so_and_jr_with_forces_in_components(tmp_path):
+    """AnalyzeTool on 2D_gait.osim with one reserve per coordinate (setup_so_components.xml):
+    the force file has OpenSim's 77 columns in its order — the 67 of the components (contacts'
+    records, lumbarAct, the 18 muscles' forces at their default state), then the reserves —
+    and the components' values, which depend on q and u only, within 1e-9 of each column's
+    peak (measured 4.7e-13). The reserves are not compared: OpenSim's IPOPT fails from the
+    third frame on ("Restoration failed", zeros written) on this case, ours solves every frame.
+    JointReaction with the components and OpenSim's reserve forces (setup_jr_components.xml)
+    matches OpenSim's to 1e-6 N, N·m (measured 5.3e-11, peak 1564 N), and runs on our own SO
+    force file as its forces file (the components' columns recognised, left out)."""
+    import shutil
+
+    run(DATA / "setup_so_components.xml", output_dir=tmp_path / "so")
+    ours = read_storage(tmp_path / "so" / "so_components_StaticOptimization_force.sto")
+    ref = read_storage(DATA / "so_components_StaticOptimization_force.sto")
+    assert list(ours.labels) == list(ref.labels) and len(ref.labels) == 77
+    comps = [c for c in ref.labels if not c.startswith("reserve_")]
+    assert len(comps) == 67
+    x, y = ours.columns(comps), ref.columns(comps)
+    assert np.all(np.abs(x - y).max(axis=0) <= 1e-9 * np.abs(y).max(axis=0))
+    assert np.abs(ours.column("soleus_r")).max() > 100.0  # the muscles pull
+    jr = tmp_path / "jr"
+    jr.mkdir()
+    for name in (
+        "2D_gait.osim",
+        "coordinates.mot",
+        "reserve_actuators_components.xml",
+        "setup_jr_components.xml",
+        "so_components_force_actuators.sto",
+    ):
+        shutil.copy(DATA / name, jr / name)
+    run(jr / "setup_jr_components.xml", output_dir=jr / "a")
+    name = "joint_reaction_components_jr_ReactionLoads.sto"
+    got, want = read_storage(jr / "a" / name), read_storage(DATA / name)
+    assert got.labels == want.labels
+    assert np.max(np.abs(got.data - want.data)) <= 1e-6
+    shutil.copy(
+        tmp_path / "so" / "so_components_StaticOptimization_force.sto",
+        jr / "so_components_force_actuators.sto",
+    )
+    run(jr / "setup_jr_components.xml", output_dir=jr / "b")
+    assert read_storage(jr / "b" / name).labels == want.labels
 
 
 def _without_contacts(tmp_path: Path) -> Path:
@@ -239,6 +339,82 @@ def test_so_optimum_no_worse_than_opensims(so_residuals):
     assert np.median(d) <= 1e-4
     assert d.max() <= 1e-2
     assert np.abs(sol.actuator_controls - x_os).max() <= 1e-3
+
+
+@pytest.fixture(scope="module")
+def so_output(tmp_path_factory):
+    """``musclesolve run setup_so.xml``'s output folder."""
+    out = tmp_path_factory.mktemp("so")
+    run(DATA / "setup_so.xml", output_dir=out)
+    return out
+
+
+def test_so_force_file_is_opensims(so_output, model):
+    """The SO force file is OpenSim's ForceReporter's (issue #15): its 76 columns in OpenSim's
+    order — the four contacts' 12 record columns each (first, as in the model's ForceSet),
+    lumbarAct, the 18 muscles, the reserves — and the contacts' record values, which depend on
+    q and u only, within 1e-9 of each column's peak (printed with 15 digits; measured 4.7e-13);
+    the actuator columns keep this file's SO bars: muscles within issue #15's 15 N (measured
+    9.9 N), the other actuators within 1e-3 N·m / N (measured 1.5e-4, knee_angle_l). The
+    activation file has OpenSim's columns in its order too."""
+    from musclesolve.model.forces import opensim_record_labels
+
+    ours = read_storage(so_output / "so_StaticOptimization_force.sto")
+    ref = read_storage(DATA / "so_StaticOptimization_force.sto")
+    assert list(ours.labels) == list(ref.labels) and len(ref.labels) == 76
+    assert ours.name == ref.name == "ModelForces"
+    assert np.max(np.abs(ours.time - ref.time)) == 0.0
+    records = [c for f in model.forces for c in opensim_record_labels(f)]
+    assert list(ref.labels[: len(records)]) == records
+    x, y = ours.columns(records), ref.columns(records)
+    assert np.all(np.abs(x - y).max(axis=0) <= 1e-9 * np.abs(y).max(axis=0))
+    muscles = list(model.muscle_names)
+    assert np.max(np.abs(ours.columns(muscles) - ref.columns(muscles))) <= 15.0
+    others = [c for c in ref.labels if c not in set(records) | set(muscles)]
+    assert len(others) == 10  # lumbarAct and the reserves
+    assert np.max(np.abs(ours.columns(others) - ref.columns(others))) <= 1e-3
+    # the activation file too: the ForceSet's actuators in its order (lumbarAct first)
+    act = read_storage(so_output / "so_StaticOptimization_activation.sto")
+    ref_act = read_storage(DATA / "so_StaticOptimization_activation.sto")
+    assert list(act.labels) == list(ref_act.labels) and act.labels[0] == "lumbarAct"
+
+
+def test_jr_reads_our_so_force_file(so_output, model, tmp_path):
+    """``musclesolve run`` of a JointReaction setup whose forces_file is our own SO force file:
+    its contact record columns are recognised and left out (the contacts act from the states),
+    every actuator is taken by name — the reactions equal those from a file holding only the
+    actuator columns (≤ 1e-9 N, N·m: the same numbers), and differ from the setup's synthetic
+    forces' (the file was read)."""
+    import xml.etree.ElementTree as ET
+
+    from musclesolve.io.storage import write_storage
+    from musclesolve.model.forces import opensim_record_labels
+
+    for name in ("model.osim", "coordinates.mot", "reserve_actuators.xml"):
+        (tmp_path / name).write_bytes((DATA / name).read_bytes())
+    ours = read_storage(so_output / "so_StaticOptimization_force.sto")
+    records = {c for f in model.forces for c in opensim_record_labels(f)}
+    keep = [c for c in ours.labels if c not in records]
+    write_storage(tmp_path / "actuators.sto", ours.time, keep, ours.columns(keep), name="x")
+    (tmp_path / "so_force.sto").write_bytes(
+        (so_output / "so_StaticOptimization_force.sto").read_bytes()
+    )
+    results = {}
+    for forces in ("so_force.sto", "actuators.sto"):
+        tree = ET.parse(DATA / "setup_jr.xml")
+        tool = tree.getroot().find("AnalyzeTool")
+        assert tool is not None
+        tool.find("force_set_files").text = "reserve_actuators.xml"  # type: ignore[union-attr]
+        tool.find(".//forces_file").text = forces  # type: ignore[union-attr]
+        tree.write(tmp_path / "setup_jr.xml", encoding="UTF-8", xml_declaration=True)
+        out = tmp_path / f"out_{forces[:-4]}"
+        run(tmp_path / "setup_jr.xml", output_dir=out)
+        results[forces] = read_storage(out / "joint_reaction_jr_ReactionLoads.sto")
+    a, b = results["so_force.sto"], results["actuators.sto"]
+    assert a.labels == b.labels
+    assert np.max(np.abs(a.data - b.data)) <= 1e-9
+    synthetic = read_storage(DATA / "joint_reaction_jr_ReactionLoads.sto")
+    assert np.max(np.abs(a.data - synthetic.data)) > 100.0
 
 
 # --------------------------------------------------------------------------- HuntCrossleyForce

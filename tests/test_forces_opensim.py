@@ -167,7 +167,7 @@ def so(model):
     kin = trial_kinematics(
         model, setup.coordinates, lowpass_hz=setup.lowpass_hz, time_range=setup.time_range
     )
-    prob, _ = build_model_problem(
+    prob, data = build_model_problem(
         model,
         kin,
         external_loads=setup.external_loads,
@@ -178,7 +178,7 @@ def so(model):
     sol = solve(prob, make_criterion(setup.criterion), setup.solver)
     ra = read_storage(DATA / "so_activation.sto")
     rf = read_storage(DATA / "so_force.sto")
-    return prob, sol, ra, rf
+    return prob, sol, ra, rf, (setup, kin, data)
 
 
 def _cost(a: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -190,7 +190,7 @@ def test_so_balances_the_passive_forces_as_opensim(so):
     the plain rlu-run case: 6.6e-4, the AnalyzeTool's assembly): the net moments the muscles
     must produce are OpenSim's, passive forces included. 2e-3 N·m as in tests/test_rlu_run.py.
     Without the passive forces the same check is off by tens of N·m."""
-    prob, _sol, ra, _rf = so
+    prob, _sol, ra, _rf, _ = so
     a = ra.columns(prob.muscle_names)
     x = ra.columns(prob.actuator_names)
     produced = np.einsum("fdm,fm->fd", prob.moment_arms, a * prob.strength) + np.einsum(
@@ -203,7 +203,7 @@ def test_so_balances_the_passive_forces_as_opensim(so):
 def test_so_matches_opensim(so):
     """Activations within 0.01 (measured 0.0064), every frame optimal, Σ control² ≤ OpenSim's
     × (1 + 1e-6) on ≥ 90 % of frames (measured 98.6 %)."""
-    prob, sol, ra, rf = so
+    prob, sol, ra, rf, _ = so
     assert sol.all_optimal
     assert np.max(np.abs(sol.activations - ra.columns(prob.muscle_names))) <= 0.01
     assert np.max(np.abs(sol.actuator_controls - ra.columns(prob.actuator_names))) <= 0.01
@@ -221,13 +221,53 @@ def test_so_matches_opensim(so):
     "gastrocnemius/tibialis-posterior direction of the ankle",
 )
 def test_so_muscle_forces_within_15_N(so):
-    prob, sol, ra, rf = so
+    prob, sol, ra, rf, _ = so
     d = np.abs(sol.forces - rf.columns(prob.muscle_names))
     f = int(np.unravel_index(d.argmax(), d.shape)[0])
     ours = _cost(sol.activations, sol.actuator_controls)
     theirs = _cost(ra.columns(prob.muscle_names), ra.columns(prob.actuator_names))
     assert ours[f] <= theirs[f]  # where they differ most, ours is the better optimum
     assert np.max(d) <= 15.0
+
+
+def test_so_force_file_columns_and_passive_records(so, model):
+    """The SO force file (:attr:`TrialResults.force_file`, what ``musclesolve run`` writes as
+    ``<name>_StaticOptimization_force.sto``) has OpenSim's 148 columns in its order: the
+    model's muscles and actuators, the five passive forces' 17 record columns (knee_r_limit,
+    PotentialEnergy, hip_l_spring_Force, ankle_r_expr, knee_lig_r, the bushing's 12), the
+    force-set file's actuators, the external loads. The passive columns depend on q and u
+    only: within 1e-5 of each column's peak (measured 2.3e-6, the ligament: the trial's
+    coordinate processing, not OpenSim's states — at those states they agree to 5.7e-14,
+    test_each_force_matches_opensims_record_values); the actuator columns keep the bars of
+    test_so_matches_opensim (15 N on the non-muscle actuators, the muscles' xfail)."""
+    from musclesolve.io.osim import force_order
+    from musclesolve.model.dynamics import InverseDynamics
+    from musclesolve.model.forces import opensim_record_labels
+    from musclesolve.trial.inverse_dynamics import body_loads
+    from musclesolve.trial.results import TrialResults
+    from musclesolve.trial.static_optimization import external_load_table, model_force_records
+
+    prob, sol, _ra, rf, (setup, _kin, data) = so
+    idy = InverseDynamics(model)
+    loads = body_loads(model, setup.external_loads_document(), data.time)
+    res = TrialResults(
+        name="so",
+        time=data.time,
+        solution=sol,
+        moments=data.moments,
+        external_loads=external_load_table(model, loads, data.q, idy.kin, data.time),
+        model_forces=model_force_records(model, idy, data),
+        force_order=force_order(DATA / "model.osim"),
+    )
+    ff = res.force_file
+    assert list(ff.columns) == list(rf.labels) and len(rf.labels) == 148
+    records = [c for f in model.forces for c in opensim_record_labels(f)]
+    assert len(records) == 17
+    x, y = ff[records].to_numpy(), rf.columns(records)
+    rel = np.abs(x - y).max(axis=0) / np.abs(y).max(axis=0)
+    assert rel.max() <= 1e-5, sorted(zip(rel, records, strict=True))[-3:]
+    acts = list(prob.actuator_names)
+    assert np.max(np.abs(ff[acts].to_numpy() - rf.columns(acts))) <= 15.0
 
 
 # --------------------------------------------------------------------------- joint reactions

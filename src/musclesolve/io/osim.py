@@ -54,8 +54,10 @@ from musclesolve.model.forces import (
     BushingForce,
     ContactSurface,
     CoordinateLimitForce,
+    DefaultStateMuscle,
     ExpressionBasedCoordinateForce,
     HuntCrossleyForce,
+    IdleActuator,
     Ligament,
     ModelForce,
     SmoothSphereHalfSpaceForce,
@@ -102,6 +104,7 @@ __all__ = [
     "SUPPORTED_MUSCLES",
     "SUPPORTED_PATH_POINTS",
     "ActuatorDefaults",
+    "force_order",
     "jointset_order",
     "read_force_set",
     "read_osim",
@@ -289,6 +292,7 @@ class _Reader:
         self.coords: list[Coordinate] = []
         self.ground = "ground"
         self.defaults = ActuatorDefaults.of(path)
+        self.component_force_names: tuple[str, ...] = ()
 
     def objects(self, set_tag: str, parent: ET.Element | None = None) -> list[ET.Element]:
         s = (self.m if parent is None else parent).find(set_tag)
@@ -675,27 +679,24 @@ class _Reader:
                 forces.append(self.read_model_force(f))
             else:
                 unsupported.append(f)
-        comps = self.m.find("components")
-        forces_known = SUPPORTED_MUSCLES + SUPPORTED_ACTUATORS + SUPPORTED_FORCES
-        loose = [
-            c
-            for c in ([] if comps is None else list(comps))
-            if c.tag in forces_known or c.tag.endswith(("Force", "Muscle", "Actuator"))
-        ]
-        if loose:
-            # OpenSim applies a Force wherever it is in the model, but its tools' exclusions
-            # (forces_to_exclude "Muscles", DynamicsTool::disableModelForces) search the
-            # ForceSet only: muscles there act in its ID at their default state
-            listed = ", ".join(f"{c.get('name', '')!r} ({c.tag})" for c in loose)
+        comp_forces, refused = self.read_component_forces()
+        if refused:
+            listed = ", ".join(f"{c.get('name', '')!r} ({c.tag})" for c in refused)
             msg = (
-                f"force(s) in the Model's <components> rather than its ForceSet: {listed}; "
-                "OpenSim applies them but forces_to_exclude does not reach them (muscles there "
-                "act in its ID at their default state), and musclesolve reads the ForceSet "
-                "only: move them into the ForceSet"
+                f"force(s) in the Model's <components> (outside its ForceSet) that musclesolve "
+                f"cannot apply there: {listed}. OpenSim applies them in every tool, not solved "
+                "for and out of forces_to_exclude's reach, a muscle at its default state; "
+                "supported there: "
+                + ", ".join(SUPPORTED_FORCES + SUPPORTED_ACTUATORS)
+                + " (an actuator with no controller: zero force) and DeGrooteFregly2016Muscle "
+                "with ignore_tendon_compliance true and activation dynamics (at its "
+                "default_activation). Moved into the ForceSet, muscles are solved for"
             )
             if not self.ignore_unsupported_forces:
-                raise self.doc.error(loose[0], msg)
+                raise self.doc.error(refused[0], msg)
             warnings.warn(f"{self.path}: {msg}; left out", MuscleSolveWarning, stacklevel=3)
+        forces[:0] = comp_forces
+        self.component_force_names = tuple(f.name for f in comp_forces)
         if unsupported:
             listed = ", ".join(f"{f.get('name', '')!r} ({f.tag})" for f in unsupported)
             if not self.ignore_unsupported_forces:
@@ -716,6 +717,48 @@ class _Reader:
                 stacklevel=3,
             )
         return tuple(muscles), tuple(actuators), tuple(forces)
+
+    def read_component_forces(self) -> tuple[list[ModelForce], list[ET.Element]]:
+        """The forces in the Model's ``<components>`` (OpenSim's ForceReporter lists them
+        before the ForceSet's) as the tools apply them (:mod:`musclesolve.model.forces`'
+        docstring): passive forces as in a ForceSet, actuators as :class:`IdleActuator`,
+        rigid-tendon DeGrooteFregly2016Muscles with activation dynamics as
+        :class:`DefaultStateMuscle`; and the elements it cannot apply."""
+        comps = self.m.find("components")
+        out: list[ModelForce] = []
+        refused: list[ET.Element] = []
+        for c in [] if comps is None else list(comps):
+            if not _is_force_tag(c.tag):
+                continue
+            name = c.get("name", "")
+            if not _bool(c, "appliesForce", True) or _bool(c, "isDisabled", False):
+                log.info("%s: force %r (%s) applies no force (disabled)", self.path, name, c.tag)
+            elif c.tag in SUPPORTED_FORCES and not (self.old and c.tag in _CONTACT_FORCES):
+                out.append(self.read_model_force(c))
+            elif c.tag in SUPPORTED_ACTUATORS:
+                out.append(IdleActuator(name, _read_actuator(self.doc, c, self.defaults)))
+            elif (
+                c.tag == "DeGrooteFregly2016Muscle"
+                and _bool(c, "ignore_tendon_compliance", False)
+                and not _bool(c, "ignore_activation_dynamics", False)
+            ):
+                from musclesolve.muscles.parameters import muscle_parameters_from_element
+
+                m = self.read_muscle(c)
+                m = Muscle(
+                    m.name,
+                    m.class_name,
+                    m.properties,
+                    m.path,
+                    muscle_parameters_from_element(c),
+                    m.sub_elements,
+                )
+                out.append(
+                    DefaultStateMuscle(name, m, _float(self.doc, c, "default_activation", 0.5))
+                )
+            else:
+                refused.append(c)
+        return out, refused
 
     def read_model_force(self, f: ET.Element) -> ModelForce:
         """A passive force, in SI units (OpenSim's degrees converted)."""
@@ -1061,6 +1104,7 @@ class _Reader:
             wrap_objects=tuple(self.wraps),
             actuators=actuators,
             forces=forces,
+            component_forces=self.component_force_names,
             credits=_text(self.m, "credits", "") or "",
             publications=_text(self.m, "publications", "") or "",
             extra={"osim_version": str(self.version)},
@@ -1226,6 +1270,38 @@ def jointset_order(path: str | Path) -> tuple[str, ...]:
         for b in root.findall(".//Model/BodySet/objects/Body")
         for j in b.findall("Joint/*")
     )
+
+
+def force_order(path: str | Path) -> tuple[str, ...]:
+    """The names of the model file's forces (muscles, actuators, passive forces) in the order
+    OpenSim 4.6's ForceReporter lists them — ``Model::getComponentList<Force>()``, the Model's
+    ``<components>`` before its ForceSet (measured: 2D_gait.osim's contacts, actuator and
+    muscles in ``<components>`` come before the reserves appended to its ForceSet), each in
+    file order; the force-set files' actuators OpenSim appends to the ForceSet follow.
+
+    Raises
+    ------
+    InputError
+        The file is missing or not XML.
+    """
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise InputError(f"cannot read model file {p}: {exc}") from exc
+    m = root.find("Model")
+    if m is None:
+        return ()
+    comps = m.find("components")
+    loose = [] if comps is None else [c for c in comps if _is_force_tag(c.tag)]
+    fs = m.find("ForceSet/objects")
+    return tuple(f.get("name", "") for f in [*loose, *([] if fs is None else list(fs))])
+
+
+def _is_force_tag(tag: str) -> bool:
+    """Whether an element of the Model's ``<components>`` is (by its class name) a Force."""
+    known = SUPPORTED_MUSCLES + SUPPORTED_ACTUATORS + SUPPORTED_FORCES
+    return tag in known or tag.endswith(("Force", "Muscle", "Actuator", "Ligament"))
 
 
 def read_force_set(

@@ -320,8 +320,10 @@ def write_results(
     Files (``<name>`` is ``results.name``):
 
     - ``<name>_StaticOptimization_force.sto`` and ``<name>_StaticOptimization_activation.sto``
-      (OpenSim's layout and names: muscles, then the other actuators; the force file then the
-      external loads' columns, as OpenSim's ``ModelForces``), ``<name>_InverseDynamics.sto``
+      (OpenSim's layout and names: muscles, then the other actuators; the force file is
+      OpenSim's ``ModelForces``, :attr:`TrialResults.force_file`: the model's forces in its
+      file's order, passive ones as their record columns, the other actuators, the external
+      loads' columns), ``<name>_InverseDynamics.sto``
       when inverse dynamics were computed, ``<name>_JointReaction_<joint>.sto`` for contact
       tables;
     - ``<name>_<table>.csv`` and ``.parquet`` for every table of :meth:`TrialResults.tables`;
@@ -340,18 +342,14 @@ def write_results(
     pending = figure_process.submit(results) if drawing and figure_process is not None else None
     with staged_output(output_dir) as stage:
         if "sto" in fmts:
-            forces = results.forces
-            if results.external_loads is not None:
-                import pandas as pd
-
-                ext = results.external_loads.set_axis(forces.index, axis=0)
-                forces = pd.concat([forces, ext], axis=1)
             write_storage_table(
-                stage.path(f"{name}_StaticOptimization_force.sto"), forces, "ModelForces"
+                stage.path(f"{name}_StaticOptimization_force.sto"),
+                results.force_file,
+                "ModelForces",
             )
             write_storage_table(
                 stage.path(f"{name}_StaticOptimization_activation.sto"),
-                results.activations,
+                results.activation_file,
                 "Static Optimization",
             )
             if results.inverse_dynamics is not None:

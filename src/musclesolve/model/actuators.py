@@ -199,4 +199,8 @@ def without_model_forces(model: Any, where: str = "") -> Any:
             MuscleSolveWarning,
             stacklevel=2,
         )
-    return replace(model, **{f: () for f in MODEL_FORCE_FIELDS})
+    out = replace(model, **{f: () for f in MODEL_FORCE_FIELDS})
+    kept = getattr(model, "component_forces", ())
+    if kept:  # the Model's <components>' forces are not in the ForceSet: they stay
+        out = replace(out, forces=tuple(f for f in model.forces if f.name in set(kept)))
+    return out

@@ -1,10 +1,19 @@
 """Passive model forces (non-actuators) and the formulas OpenSim 4.6 uses for them.
 
 ``ModelForce = CoordinateLimitForce | SpringGeneralizedForce | ExpressionBasedCoordinateForce |
-Ligament | BushingForce | SmoothSphereHalfSpaceForce | HuntCrossleyForce``: frozen dataclasses
-in SI units (the reader converts OpenSim's degrees), told apart with ``isinstance``. Each
-formula is a pure NumPy function over frames (time first);
+Ligament | BushingForce | SmoothSphereHalfSpaceForce | HuntCrossleyForce | DefaultStateMuscle |
+IdleActuator``: frozen dataclasses in SI units (the reader converts OpenSim's degrees), told
+apart with ``isinstance``. Each formula is a pure NumPy function over frames (time first);
 :mod:`musclesolve.model.model_forces` evaluates them on a model and trial.
+
+The last two are what muscles and actuators in a Model's ``<components>`` (outside its
+ForceSet) are to OpenSim's tools: ``Model::getActuators()`` is the ForceSet's, so static
+optimisation does not solve for them and JointReaction does not take their forces from its
+forces file, and ``forces_to_exclude`` (``DynamicsTool::disableModelForces``) does not reach
+them; they act at the state the tools realize — a muscle at its default state (its
+``default_activation``; measured on Moco's 2D_gait: OpenSim's ID with its 18 muscles there
+differs from the ForceSet copy's by their rigid-tendon force at activation 0.01, to 9e-9 N·m),
+an actuator with its default control 0 (no controller: zero force).
 
 Sources (opensim-core, OpenSim 4.6):
 
@@ -45,23 +54,27 @@ from typing import ClassVar, TypeAlias
 import numpy as np
 import numpy.typing as npt
 
+from musclesolve.model.actuators import Actuator
 from musclesolve.model.expression import Expression
 from musclesolve.model.functions import Function, SimmSpline
-from musclesolve.model.paths import GeometryPath
+from musclesolve.model.paths import GeometryPath, Muscle
 
 __all__ = [
     "MODEL_FORCE_TYPES",
     "BushingForce",
     "ContactSurface",
     "CoordinateLimitForce",
+    "DefaultStateMuscle",
     "ExpressionBasedCoordinateForce",
     "HuntCrossleyForce",
+    "IdleActuator",
     "Ligament",
     "ModelForce",
     "SmoothSphereHalfSpaceForce",
     "SpringGeneralizedForce",
     "bushing_deflection",
     "bushing_wrenches",
+    "coordinate_limit_energy",
     "coordinate_limit_force",
     "default_ligament_curve",
     "expression_force",
@@ -236,6 +249,34 @@ class HuntCrossleyForce:
         return tuple(out)
 
 
+@dataclass(frozen=True, eq=False)
+class DefaultStateMuscle:
+    """A muscle outside the ForceSet (a Model's ``<components>``): it acts in every tool at its
+    default state, here a DeGrooteFregly2016Muscle with a rigid tendon
+    (``ignore_tendon_compliance``) at its ``default_activation`` a₀ (its activation state's
+    default value): tension along its path T = cos α·F0·(a₀·f_L·f_V + f_PE + β·ṽ) [N], α, f_L,
+    f_V, f_PE and the damping β·ṽ as :func:`musclesolve.muscles.strength.rigid_tendon_state`
+    computes them (``projection="true"``: the force along the tendon)."""
+
+    name: str
+    muscle: Muscle
+    activation: float
+    opensim_class: ClassVar[str] = "DeGrooteFregly2016Muscle"
+
+
+@dataclass(frozen=True, eq=False)
+class IdleActuator:
+    """An actuator outside the ForceSet (a Model's ``<components>``): no tool controls it, its
+    control is the default 0, its force zero; kept for OpenSim's force file column."""
+
+    name: str
+    actuator: Actuator
+
+    @property
+    def opensim_class(self) -> str:
+        return type(self.actuator).__name__
+
+
 ModelForce: TypeAlias = (
     CoordinateLimitForce
     | SpringGeneralizedForce
@@ -244,6 +285,8 @@ ModelForce: TypeAlias = (
     | BushingForce
     | SmoothSphereHalfSpaceForce
     | HuntCrossleyForce
+    | DefaultStateMuscle
+    | IdleActuator
 )
 
 #: The passive force types, for ``isinstance`` checks and messages.
@@ -255,6 +298,8 @@ MODEL_FORCE_TYPES = (
     BushingForce,
     SmoothSphereHalfSpaceForce,
     HuntCrossleyForce,
+    DefaultStateMuscle,
+    IdleActuator,
 )
 
 
@@ -287,6 +332,29 @@ def coordinate_limit_force(
         -k_up * (qa - f.upper_limit) + k_lo * (f.lower_limit - qa) - f.damping * ratio * ua,
         dtype=np.float64,
     )
+
+
+def coordinate_limit_energy(f: CoordinateLimitForce, q: npt.ArrayLike) -> FloatArray:
+    """The potential energy [J] of a CoordinateLimitForce's stiffness
+    (``CoordinateLimitForce::computePotentialEnergy``, its ``PotentialEnergy`` record value):
+    with the penetration δ beyond the limit hit (q − q_u above the upper one, q_l − q below
+    the lower one), its stiffness K and the transition Δ,
+
+        E = K·x³·(2 − 2.5·x + (6/7)·x²)·δ²  with x = δ/Δ, for δ < Δ (∫ K·s(δ/Δ)·δ dδ),
+        E = K·(−(2/14)·Δ² + ½·δ²)            for δ ≥ Δ,
+
+    and 0 between the limits.
+    """
+    qa = np.asarray(q, dtype=np.float64)
+    up = qa > f.upper_limit
+    lo = ~up & (qa < f.lower_limit)
+    K = np.where(up, f.upper_stiffness, np.where(lo, f.lower_stiffness, 0.0))
+    delta = np.where(up, qa - f.upper_limit, np.where(lo, f.lower_limit - qa, 0.0))
+    tr = f.transition
+    x = delta / tr if tr > 0 else np.ones_like(delta)
+    inside = K * x**3 * (2.0 - 2.5 * x + (6.0 / 7.0) * x * x) * delta * delta
+    beyond = K * ((-2.0 / 14.0) * tr * tr + 0.5 * delta * delta)
+    return np.asarray(np.where(delta >= tr, beyond, inside), dtype=np.float64)
 
 
 def spring_generalized_force(
@@ -603,9 +671,10 @@ def hunt_crossley_stop(
 def opensim_record_labels(f: ModelForce) -> tuple[str, ...]:
     """The columns OpenSim 4.6 writes for a force in a force report (``getRecordLabels``; e.g.
     the forces file of its static optimisation): CoordinateLimitForce ``<name>`` and
-    ``PotentialEnergy``, SpringGeneralizedForce ``<name>_Force``, ExpressionBasedCoordinateForce
-    and Ligament ``<name>``, BushingForce ``<name>.<frame>.force.X`` … ``.torque.Z`` for each
-    of its two frames (``TwoFrameLinker::getRecordLabels``), SmoothSphereHalfSpaceForce
+    ``PotentialEnergy``, SpringGeneralizedForce ``<name>_Force``, ExpressionBasedCoordinateForce,
+    Ligament, a muscle and an actuator ``<name>`` (its force), BushingForce
+    ``<name>.<frame>.force.X`` … ``.torque.Z`` for each of its two frames
+    (``TwoFrameLinker::getRecordLabels``), SmoothSphereHalfSpaceForce
     ``<name>.Sphere.force.X`` … ``<name>.HalfSpace.torque.Z``, HuntCrossleyForce
     ``<name>.<frame>.force.X`` … ``.torque.Z`` for the frame of each of its geometries."""
     if isinstance(f, CoordinateLimitForce):

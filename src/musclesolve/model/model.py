@@ -41,6 +41,10 @@ class Model:
     #: Passive (non-actuator) forces: ligaments, coordinate limit forces, springs, bushings,
     #: sphere-half-space contacts.
     forces: tuple[ModelForce, ...] = ()
+    #: Names of the ``forces`` that were in the OpenSim model's ``<components>`` rather than
+    #: its ForceSet: OpenSim's ``forces_to_exclude`` and ``replace_force_set`` do not reach
+    #: them (:mod:`musclesolve.model.forces`).
+    component_forces: tuple[str, ...] = ()
     credits: str = ""
     publications: str = ""
     extra: dict[str, str] = field(default_factory=dict)

@@ -10,7 +10,11 @@ the system the tools realize —
 - StaticOptimization: its target's accelerations come from ``realizeAcceleration`` with the
   actuators' forces overridden, so the passive forces are in the dynamics the muscles balance;
 - JointReaction: ``realizeAcceleration`` with the forces file's actuator forces, and the
-  reactions of those accelerations with every applied force (passive ones included).
+  reactions of those accelerations with every applied force (passive ones included);
+- forces in the Model's ``<components>`` act in all three (``forces_to_exclude`` does not reach
+  them), a muscle there at its default state, an actuator there with zero control
+  (:class:`~musclesolve.model.forces.DefaultStateMuscle`,
+  :class:`~musclesolve.model.forces.IdleActuator`).
 
 :class:`ModelForceEvaluator` gives, per frame, the generalized forces Q (n_frames, n_coords) of
 all of a model's passive forces and the body loads of those that act on bodies (ligaments: the
@@ -33,13 +37,16 @@ from musclesolve.errors import ModelError
 from musclesolve.model.forces import (
     BushingForce,
     CoordinateLimitForce,
+    DefaultStateMuscle,
     ExpressionBasedCoordinateForce,
     HuntCrossleyForce,
+    IdleActuator,
     Ligament,
     SmoothSphereHalfSpaceForce,
     SpringGeneralizedForce,
     bushing_deflection,
     bushing_wrenches,
+    coordinate_limit_energy,
     coordinate_limit_force,
     expression_force,
     hunt_crossley_contact,
@@ -78,6 +85,13 @@ class ModelForceLoads:
         contact's OpenSim record values (n_frames, 12): the force [N] and torque about the body
         origin [N·m] on the sphere's body, then on the half-space's body, in ground; a
         HuntCrossleyForce's (n_frames, 6·n_geometries): the same on each geometry's body.
+    records
+        Force name → OpenSim 4.6's record values of it (``Force::getRecordValues``, the
+        columns of a ForceReporter, e.g. its static optimisation's force file), (n_frames,
+        n_labels) in the order of :func:`~musclesolve.model.forces.opensim_record_labels`:
+        a CoordinateLimitForce's force and potential energy [N·m or N, J], a spring's,
+        expression's or ligament's value, a bushing's force [N] and torque about the body
+        origin [N·m] on frame 1's body then on frame 2's, in ground; contacts as ``values``.
     """
 
     generalized: FloatArray
@@ -86,6 +100,7 @@ class ModelForceLoads:
     force: FloatArray
     moment: FloatArray
     values: dict[str, FloatArray]
+    records: dict[str, FloatArray] = dataclasses.field(default_factory=dict)
 
 
 class ModelForceEvaluator:
@@ -127,25 +142,47 @@ class ModelForceEvaluator:
             for b in ends:
                 if b != model.ground_name and b not in self.body_names:
                     raise ModelError(f"{f.opensim_class} {f.name!r}: unknown body {b!r}")
-        self.ligaments = tuple(f for f in self.forces if isinstance(f, Ligament))
+        #: the forces along a path: ligaments and default-state muscles
+        self.ligaments: tuple[Ligament | DefaultStateMuscle, ...] = tuple(
+            f for f in self.forces if isinstance(f, (Ligament, DefaultStateMuscle))
+        )
         self._geometry: Any = None
         self._path_forces: Any = None
 
     def _ligament_functions(self) -> tuple[Any, Any]:
-        """PathGeometry and PathForces of the ligaments' paths (as muscles of a shadow model)."""
+        """PathGeometry and PathForces of the ligaments' and default-state muscles' paths (as
+        muscles of a shadow model)."""
         if self._geometry is None:
             from musclesolve.model.path_forces import PathForces
             from musclesolve.model.paths import Muscle, PathGeometry
 
             shadow = dataclasses.replace(
                 self.model,
-                muscles=tuple(Muscle(f.name, "Ligament", {}, f.path) for f in self.ligaments),
+                muscles=tuple(
+                    Muscle(f.name, "Ligament", {}, f.path) if isinstance(f, Ligament) else f.muscle
+                    for f in self.ligaments
+                ),
                 forces=(),
             )
             kin = self.dynamics.kin
             self._geometry = PathGeometry(shadow, kin, moment_arm_method="opensim")
             self._path_forces = PathForces(shadow, kin, geometry=self._geometry)
         return self._geometry, self._path_forces
+
+    @staticmethod
+    def _default_state_tensions(
+        muscles: list[DefaultStateMuscle], L: FloatArray, Ld: FloatArray
+    ) -> FloatArray:
+        """T = cos α·(a₀·F0·f_L·f_V + passive fibre force) [N] (:class:`DefaultStateMuscle`),
+        (n_frames, n_muscles), from the path lengths L [m] and speeds L̇ [m/s]."""
+        from musclesolve.muscles.strength import rigid_tendon_state
+
+        params = [f.muscle.parameters for f in muscles]
+        st = rigid_tendon_state(params, L, Ld, projection="true")
+        a0 = np.array([f.activation for f in muscles], dtype=np.float64)
+        f0 = np.array([p.max_isometric_force for p in params])
+        fiber = a0 * f0 * st.active_force_length * st.force_velocity + st.passive_fiber_force
+        return np.asarray(np.cos(st.pennation_angle) * fiber, dtype=np.float64)
 
     def evaluate(self, q: npt.ArrayLike, u: npt.ArrayLike) -> ModelForceLoads:
         """The passive forces at (q, u), (n_frames, n_coords) each in ``model.coordinate_names``
@@ -159,6 +196,7 @@ class ModelForceEvaluator:
         F = np.zeros((nf, nb, 3))
         M = np.zeros((nf, nb, 3))
         values: dict[str, FloatArray] = {}
+        records: dict[str, FloatArray] = {}
         bidx = {b: k for k, b in enumerate(self.body_names)}
         for f in self.forces:
             if isinstance(
@@ -176,15 +214,39 @@ class ModelForceEvaluator:
                     raise ModelError(f"{f.opensim_class} {f.name!r}: not finite at frame {k}")
                 mobility[:, i] += v
                 values[f.name] = v
+                records[f.name] = (
+                    np.stack([v, coordinate_limit_energy(f, qa[:, i])], axis=1)
+                    if isinstance(f, CoordinateLimitForce)
+                    else v[:, None]
+                )
+        for f in self.forces:
+            if isinstance(f, IdleActuator):  # control 0: no force
+                values[f.name] = np.zeros(nf)
+                records[f.name] = np.zeros((nf, 1))
         generalized += mobility
         if self.ligaments and nf:
             geo, pf = self._ligament_functions()
             L = geo.lengths(qa)
-            T = np.stack([ligament_tension(f, L[:, k]) for k, f in enumerate(self.ligaments)], 1)
+            dL = geo.length_gradient(qa)
+            T = np.stack(
+                [
+                    ligament_tension(f, L[:, k]) if isinstance(f, Ligament) else np.zeros(nf)
+                    for k, f in enumerate(self.ligaments)
+                ],
+                1,
+            )
+            musc = [k for k, f in enumerate(self.ligaments) if isinstance(f, DefaultStateMuscle)]
+            if musc:
+                T[:, musc] = self._default_state_tensions(
+                    [f for f in self.ligaments if isinstance(f, DefaultStateMuscle)],
+                    L[:, musc],
+                    np.einsum("fmi,fi->fm", dL[:, musc], ua),
+                )
             for k, f in enumerate(self.ligaments):
                 values[f.name] = T[:, k]
+                records[f.name] = T[:, k, None]
             # −T·∂L/∂q: the path's body forces plus any moving path points' mobility forces
-            generalized -= np.einsum("fmi,fm->fi", geo.length_gradient(qa), T)
+            generalized -= np.einsum("fmi,fm->fi", dL, T)
             w = pf.body_wrenches(qa, T)
             for j, b in enumerate(w.body_names):
                 if b in bidx:
@@ -214,6 +276,16 @@ class ModelForceEvaluator:
                 d = bushing_deflection(f, *state(f.body1), *state(f.body2))
                 internal, F2, M2 = bushing_wrenches(f, d)
                 values[f.name] = internal
+                # record: each frame's body's load (one body: both), torque about its origin
+                on = {f.body1: -1.0, f.body2: 1.0} if f.body1 != f.body2 else {f.body1: 0.0}
+                records[f.name] = np.concatenate(
+                    [
+                        x
+                        for b in (f.body1, f.body2)
+                        for x in (on[b] * F2, on[b] * (M2 - np.cross(state(b)[1], F2)))
+                    ],
+                    axis=1,
+                )
                 for b, sign in ((f.body2, 1.0), (f.body1, -1.0)):
                     if b in uidx:
                         k = uidx[b]
@@ -242,6 +314,7 @@ class ModelForceEvaluator:
                             + np.einsum("fik,fi->fk", Jw[:, k], M_h)
                         )
                 values[f.name] = np.concatenate(record, axis=1)
+                records[f.name] = values[f.name]
             for hc in hunts:
                 on_body: dict[str, tuple[FloatArray, FloatArray]] = {}  # force, moment at 0
                 found = [
@@ -292,4 +365,9 @@ class ModelForceEvaluator:
                     Fb, Mb = on_body.get(g.body, (zero, zero))
                     rec += [Fb, Mb - np.cross(state(g.body)[1], Fb)]  # torque about the origin
                 values[hc.name] = np.concatenate(rec, axis=1)
-        return ModelForceLoads(generalized, mobility, self.body_names, F, M, values)
+                records[hc.name] = values[hc.name]
+        if not nf:
+            from musclesolve.model.forces import opensim_record_labels
+
+            records = {f.name: np.zeros((0, len(opensim_record_labels(f)))) for f in self.forces}
+        return ModelForceLoads(generalized, mobility, self.body_names, F, M, values, records)

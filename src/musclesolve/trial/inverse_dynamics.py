@@ -414,11 +414,25 @@ def run_id_setup(
     from musclesolve.io.osim import read_osim
 
     model = read_osim(setup.model_file, ignore_unsupported_forces=ignore_unsupported_forces)
-    passive = [f.name for f in model.forces]
+    # the ForceSet's: DynamicsTool::disableModelForces does not reach the <components>' forces
+    passive = [f.name for f in model.forces if f.name not in set(model.component_forces)]
     # (not `ext is None`: a setup without external loads keeps its passive forces)
     excluded = passive if exclude_all else [n for n in setup.forces_to_exclude if n in passive]
     known = {*passive, *model.muscle_names, *(a.name for a in model.actuators)}
-    unknown = [n for n in setup.forces_to_exclude if n.upper() not in _KEYWORDS and n not in known]
+    reached = [n for n in setup.forces_to_exclude if n in set(model.component_forces)]
+    if reached:
+        warnings.warn(
+            f"{path}: forces_to_exclude names {', '.join(map(repr, reached))}, in the model's "
+            "<components>: OpenSim's InverseDynamicsTool excludes ForceSet members only, so "
+            "they still act",
+            MuscleSolveWarning,
+            stacklevel=2,
+        )
+    unknown = [
+        n
+        for n in setup.forces_to_exclude
+        if n.upper() not in _KEYWORDS and n not in known and n not in reached
+    ]
     if unknown and passive:
         warnings.warn(
             f"{path}: forces_to_exclude names {', '.join(map(repr, unknown))}, which are not "

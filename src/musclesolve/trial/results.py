@@ -118,6 +118,13 @@ class TrialResults:
         … ``_Tz``, see :func:`musclesolve.trial.static_optimization.external_load_table`;
         appended to ``<name>_StaticOptimization_force.sto`` as OpenSim's ForceReporter does),
         if the trial had any.
+    model_forces
+        Per passive force of the model, its columns in OpenSim's force file (its record values,
+        :func:`musclesolve.trial.static_optimization.model_force_records`).
+    force_order
+        The model file's forces in OpenSim's ForceReporter order
+        (:func:`musclesolve.io.osim.force_order`): the order of :attr:`force_file`'s columns;
+        empty: muscles, actuators, then the passive forces.
     settings
         The settings the trial ran with (for the summary and reproducibility).
     info
@@ -146,6 +153,8 @@ class TrialResults:
     contact: Mapping[str, pd.DataFrame] = dataclasses.field(default_factory=dict)
     extra_tables: Mapping[str, pd.DataFrame] = dataclasses.field(default_factory=dict)
     external_loads: pd.DataFrame | None = None
+    model_forces: Mapping[str, pd.DataFrame] = dataclasses.field(default_factory=dict)
+    force_order: tuple[str, ...] = ()
     settings: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     info: TrialInfo | None = None
     emg: pd.DataFrame | None = None
@@ -215,6 +224,33 @@ class TrialResults:
         for k, a in enumerate(s.actuator_names):
             df[a] = s.actuator_forces[:, k]
         return df
+
+    @property
+    def force_file(self) -> pd.DataFrame:
+        """The table of ``<name>_StaticOptimization_force.sto``, OpenSim's ForceReporter's
+        ``ModelForces``: every force of the model in :attr:`force_order` — muscles and
+        actuators their force [N or N·m], a passive force its record columns
+        (:attr:`model_forces`) — then the other actuators (force-set files, reserves), then the
+        external loads' columns."""
+        forces = self.forces
+        blocks: dict[str, pd.DataFrame] = {c: forces[[c]] for c in forces.columns}
+        for name, df in self.model_forces.items():  # labels may repeat (PotentialEnergy)
+            blocks[name] = df.set_axis(forces.index, axis=0)
+        listed = [n for n in self.force_order if n in blocks]
+        rest = [n for n in blocks if n not in set(listed)]
+        parts = [blocks[n] for n in (*listed, *rest)]
+        if self.external_loads is not None:
+            parts.append(self.external_loads.set_axis(forces.index, axis=0))
+        return pd.concat(parts, axis=1)
+
+    @property
+    def activation_file(self) -> pd.DataFrame:
+        """The table of ``<name>_StaticOptimization_activation.sto``: :attr:`activations` with
+        the model's muscles and actuators in :attr:`force_order` (OpenSim's: its ForceSet's
+        actuators in file order), then the other actuators."""
+        act = self.activations
+        listed = [n for n in self.force_order if n in act.columns]
+        return act[[*listed, *(c for c in act.columns if c not in set(listed))]]
 
     @property
     def activations(self) -> pd.DataFrame:

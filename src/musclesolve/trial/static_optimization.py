@@ -52,6 +52,7 @@ __all__ = [
     "emg_criterion",
     "external_load_table",
     "model_contact_points",
+    "model_force_records",
     "model_functions",
     "so_activation_bounds",
     "solve_model_trial",
@@ -631,6 +632,35 @@ def external_load_table(
     return pd.DataFrame(cols, index=pd.Index(np.asarray(time, float), name="time_s"))
 
 
+def model_force_records(model: Any, dynamics: Any, data: ModelTrialData) -> dict[str, pd.DataFrame]:
+    """The model's passive forces as OpenSim's static optimisation records them in its force
+    file (its ForceReporter: every Force's ``getRecordValues``, labels of
+    :func:`~musclesolve.model.forces.opensim_record_labels`): evaluated at the trial's q and u
+    (the couplers' dependent coordinates following theirs, as in SO's dynamics) — OpenSim's SO
+    state, whose muscles' overridden forces do not enter these values.
+
+    Returns
+    -------
+    Force name → a DataFrame (``time_s`` index, OpenSim's record labels), in
+    ``model.forces`` order; empty when the model has none.
+    """
+    if not model.forces:
+        return {}
+    import pandas as pd
+
+    from musclesolve.model.forces import opensim_record_labels
+
+    q, u = data.q, data.u
+    if model.couplers:
+        q, u, _, _ = coupled_kinematics(model, data.q, data.u, data.udot)
+    rec = dynamics.model_force_evaluator().evaluate(q, u).records
+    index = pd.Index(np.asarray(data.time, float), name="time_s")
+    return {
+        f.name: pd.DataFrame(rec[f.name], columns=list(opensim_record_labels(f)), index=index)
+        for f in model.forces
+    }
+
+
 def _trial_reactions(
     model: Any,
     actuators: Sequence[Any],
@@ -966,6 +996,21 @@ def _actuator_units(
     return out
 
 
+def _force_order(setup: Setup) -> tuple[str, ...]:
+    """The model file's forces in OpenSim's ForceReporter order
+    (:func:`~musclesolve.io.osim.force_order`); () for a model not read from an .osim file."""
+    from pathlib import Path
+
+    if setup.model is None:
+        return ()
+    p = Path(setup.model)
+    if p.suffix.lower() != ".osim" or not p.exists():
+        return ()
+    from musclesolve.io.osim import force_order
+
+    return force_order(p)
+
+
 def _setup_actuators(setup: Setup, model: Any) -> tuple[Actuator, ...]:
     """The trial's non-muscle actuators: the model's own (unless ``model_actuators`` is false)
     then the force-set file's, whose unset properties take the ``<defaults>`` of the setup and
@@ -1045,6 +1090,7 @@ def solve_model_trial(setup: Setup) -> TrialResults:
         band_notes = emg_band_notes(setup, criterion, problem, sol)
         contact = _contact_tables(setup, model, actuators, sol, data, step, idyn)
         ext = external_load_table(model, loads, data.q, idyn.kin, data.time)
+        records = model_force_records(model, idyn, data)
         extra = _extra_tables(setup, model, actuators, problem, sol, data)
         step("checks")
         from musclesolve.trial.checks import model_trial_info
@@ -1089,6 +1135,8 @@ def solve_model_trial(setup: Setup) -> TrialResults:
         inverse_dynamics=id_df,
         contact=contact,
         external_loads=ext,
+        model_forces=records,
+        force_order=_force_order(setup),
         extra_tables=extra,
         settings=setup_settings(setup),
         info=info,
