@@ -64,9 +64,10 @@ def test_model_reads_every_added_force(model):
 def test_each_force_matches_opensims_record_values(model):
     """At OpenSim's SO states, every force's value as OpenSim reports it (getRecordValues,
     passive_forces.csv): coordinate forces [N·m], ligament tension [N] and length [m], the
-    bushing's force and torque on each body (in ground, torque about the body origin). The
-    states and values are printed with 16–17 digits: 1e-9 of each column's peak is round-off
-    with a wide margin (measured ≤ 5.7e-14 of the peak)."""
+    bushing's force and torque on each body (in ground, torque about the body origin), and
+    the CoordinateLimitForce's potential energy [J]. The states and values are printed with
+    16–17 digits: 1e-9 of each column's peak is round-off with a wide margin (measured
+    ≤ 5.7e-14 of the peak)."""
     from musclesolve.model.dynamics import InverseDynamics
     from musclesolve.model.paths import Muscle, PathGeometry
 
@@ -95,6 +96,14 @@ def test_each_force_matches_opensims_record_values(model):
         for i, ax in enumerate("XYZ"):
             check(f"knee_l_bushing|knee_l_bushing.{frame}_offset.force.{ax}", F[:, i])
             check(f"knee_l_bushing|knee_l_bushing.{frame}_offset.torque.{ax}", T[:, i])
+    # the record values as the force file writes them (ModelForceLoads.records), the
+    # CoordinateLimitForce's PotentialEnergy included (measured ≤ 5.7e-14 of the peak)
+    from musclesolve.model.forces import opensim_record_labels
+
+    for f in model.forces:
+        for k, label in enumerate(opensim_record_labels(f)):
+            check(f"{f.name}|{label}", ev.records[f.name][:, k])
+    assert np.max(np.abs(ref["knee_r_limit|PotentialEnergy"])) > 1.0  # the limit is reached
     worst.sort(reverse=True)
     assert worst[0][0] <= 1e-9, worst[:3]
     # the ligament is taut in part of the trial, and every force acts

@@ -21,6 +21,7 @@ from musclesolve.model.forces import (
     SpringGeneralizedForce,
     bushing_deflection,
     bushing_wrenches,
+    coordinate_limit_energy,
     coordinate_limit_force,
     hunt_crossley_contact,
     hunt_crossley_stop,
@@ -432,6 +433,27 @@ def test_hunt_crossley_stops_at_the_first_non_compressive_contact():
     # no contact (f = +inf) never stops anything
     keep = hunt_crossley_stop(hc2, centres, np.zeros((2, 3)), np.array([[np.inf, 10.0]] * 2))
     assert keep.all()
+
+
+def test_coordinate_limit_energy_is_the_stiffness_forces_integral():
+    """PotentialEnergy (CoordinateLimitForce::computePotentialEnergy) is the integral of the
+    stiffness part of the force: dE/dq = -f(q, q̇ = 0) on both sides, through the transition
+    and beyond it (central differences, h = 1e-6: error of order h² times the third
+    derivative, about 1e-9; bar 1e-6 N·m), zero between the limits, continuous where the
+    transition ends."""
+    lo, up, tr = CLF.lower_limit, CLF.upper_limit, CLF.transition
+    q = np.concatenate(
+        [np.linspace(lo - 3 * tr, lo - 1e-3, 40), np.linspace(up + 1e-3, up + 3 * tr, 40)]
+    )
+    h = 1e-6
+    dE = (coordinate_limit_energy(CLF, q + h) - coordinate_limit_energy(CLF, q - h)) / (2 * h)
+    f = coordinate_limit_force(CLF, q, np.zeros_like(q))
+    assert np.max(np.abs(dE + f)) <= 1e-6
+    assert np.all(coordinate_limit_energy(CLF, np.linspace(lo, up, 9)) == 0.0)
+    for end in (up + tr, lo - tr):
+        a, b = coordinate_limit_energy(CLF, np.array([end - 1e-12, end + 1e-12]))
+        assert abs(a - b) <= 1e-9
+    assert coordinate_limit_energy(CLF, np.array([up + 2 * tr]))[0] > 0.0
 
 
 def test_record_labels_are_opensims():
