@@ -117,6 +117,25 @@ def test_forces_in_components_are_read_in_opensims_order():
     assert tuple(f.name for f in muscles) == ref.muscle_names
 
 
+def test_replace_force_set_keeps_the_components_forces():
+    """replace_force_set empties the ForceSet (AbstractTool::updateModelForces): the forces of
+    the Model's <components> are not in it and stay; the ForceSet copy loses all of them."""
+    import warnings
+
+    from musclesolve.errors import MuscleSolveWarning
+    from musclesolve.io.osim import read_osim
+    from musclesolve.model.actuators import without_model_forces
+
+    m = read_osim(DATA / "2D_gait.osim")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing removed: nothing to warn about
+        kept = without_model_forces(m)
+    assert kept.forces == m.forces and len(kept.forces) == 23
+    with pytest.warns(MuscleSolveWarning, match="18 muscles, 1 actuators, 4 forces"):
+        bare = without_model_forces(read_osim(DATA / "model.osim"))
+    assert bare.forces == () and bare.muscles == () and bare.actuators == ()
+
+
 def test_components_unsupported_there_are_refused(tmp_path):
     """A muscle in <components> that is not a rigid-tendon DeGrooteFregly2016Muscle with
     activation dynamics (its default state is not computed here) is refused, named; the

@@ -186,9 +186,15 @@ def without_model_forces(model: Any, where: str = "") -> Any:
     so StaticOptimization then optimises the force-set file's actuators only (reserves and
     residuals: the generalized forces of inverse dynamics), and JointReaction applies no
     muscle force. A :class:`~musclesolve.errors.MuscleSolveWarning` says so, naming how many
-    muscles and actuators were removed.
+    muscles and actuators were removed. Forces of the Model's ``<components>``
+    (``model.component_forces``) are not in the ForceSet: they stay.
     """
-    removed = {f: len(getattr(model, f)) for f in MODEL_FORCE_FIELDS if getattr(model, f)}
+    kept = set(getattr(model, "component_forces", ()))  # <components>: not in the ForceSet
+    removed = {
+        f: len([x for x in getattr(model, f) if x.name not in kept])
+        for f in MODEL_FORCE_FIELDS
+        if any(x.name not in kept for x in getattr(model, f))
+    }
     if removed:
         warnings.warn(
             (f"{where}: " if where else "")
@@ -200,7 +206,6 @@ def without_model_forces(model: Any, where: str = "") -> Any:
             stacklevel=2,
         )
     out = replace(model, **{f: () for f in MODEL_FORCE_FIELDS})
-    kept = getattr(model, "component_forces", ())
-    if kept:  # the Model's <components>' forces are not in the ForceSet: they stay
-        out = replace(out, forces=tuple(f for f in model.forces if f.name in set(kept)))
+    if kept:  # the Model's <components>' forces stay
+        out = replace(out, forces=tuple(f for f in model.forces if f.name in kept))
     return out
