@@ -450,6 +450,19 @@ def test_run_trial_in_process_marker_and_skip(tmp_path):
     assert not (tmp_path / "bres" / MARKER_NAME).exists()
 
 
+def test_run_trial_hands_its_pending_compiles_over_before_it_returns(tmp_path, monkeypatch):
+    """A Dask worker may be ended without its exit handlers: each trial starts the background
+    compile of what it ran interpreted itself, succeeded or failed."""
+    from musclesolve.model import compiled
+
+    calls: list[bool] = []
+    monkeypatch.setattr(compiled, "start_background_compiles", lambda: calls.append(True) or [])
+    s = read_setup(write_moments_trial(tmp_path, "one", seed=6, solver=SOLVER))
+    assert batch.run_trial(s, tmp_path / "res").status == "ok" and calls == [True]
+    bad = read_setup(write_moments_trial(tmp_path, "b", broken="missing_input"))
+    assert batch.run_trial(bad, tmp_path / "bres").status == "failed" and calls == [True, True]
+
+
 def test_run_trial_of_an_inverse_dynamics_setup(tmp_path):
     """Regression: an ID trial was reported failed after writing its output
     ('InverseDynamicsResult' object has no attribute 'solution')."""

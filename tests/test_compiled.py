@@ -40,6 +40,7 @@ def cache(tmp_path, monkeypatch):
     monkeypatch.setattr(compiled, "_warned", False)
     monkeypatch.setattr(compiled, "_loaded", {})
     monkeypatch.setattr(compiled, "_pending", {})
+    monkeypatch.setattr(compiled, "_handed", set())
     monkeypatch.setattr(compiled, "_announced", False)
     monkeypatch.setattr(compiled, "_atexit_registered", True)  # no compile at pytest's exit
     return tmp_path / "cache"
@@ -258,6 +259,25 @@ def test_auto_ignores_a_corrupt_or_stale_library_and_compiles_it_again(
     assert compiled.maybe_compile(_fn(), "auto") is not f and lib.exists()
 
 
+@requires_gcc
+def test_a_library_handed_to_the_background_is_not_handed_again_while_it_compiles(
+    cache, monkeypatch
+):
+    """A long-lived process (a Dask worker running many trials of one model) hands each
+    library once: the next trials run interpreted without serializing it again; once the
+    library is there, it is loaded."""
+    _background(monkeypatch)
+    f = _fn()
+    compiled.maybe_compile(f, "auto")
+    (job,) = compiled.start_background_compiles(start=False)
+    h = _fn()
+    assert compiled.maybe_compile(h, "auto") is h and not compiled._pending  # interpreted
+    assert compiled.start_background_compiles(start=False) == []  # nothing handed twice
+    _run_background_jobs([job])
+    g = compiled.maybe_compile(_fn(), "auto")
+    assert g is not f and g.name() == "probe" and next(cache.glob("probe-*.so"))
+
+
 def test_auto_without_a_compiler_is_interpreted_silently(cache, monkeypatch):
     _background(monkeypatch)
     monkeypatch.setenv("MUSCLESOLVE_CC", "no-such-compiler-xyz")
@@ -370,6 +390,7 @@ def test_background_compile_log_is_started_afresh_when_large(cache, monkeypatch)
     log = cache / "background-compile.log"
     for size, kept in ((10, True), (compiled.LOG_MAX_BYTES + 1, False)):
         log.write_bytes(b"x" * size)
+        compiled._handed.clear()  # each round a new process (one hands a library once)
         compiled.maybe_compile(_fn(), "auto")
         (job,) = compiled.start_background_compiles()
         job.unlink()

@@ -363,6 +363,18 @@ def run_trial(
         return outcome
     except Exception as exc:
         return _failed(name, out, origin, exc, t0, content_hash, caught)
+    finally:
+        _hand_over_compiles()
+
+
+def _hand_over_compiles() -> None:
+    """Start the background compile of the model functions this trial ran interpreted
+    (``compile = "auto"`` misses) now, not at the process's exit: a Dask worker process may
+    be ended without running its exit handlers, and the worker's later trials of the same model
+    then find the compiled functions sooner. A no-op when nothing is pending."""
+    from musclesolve.model.compiled import start_background_compiles
+
+    start_background_compiles()
 
 
 def _version() -> str:

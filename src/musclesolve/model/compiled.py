@@ -117,6 +117,10 @@ _loaded: dict[str, ca.Function] = {}
 #: "auto" misses of this process: library path → (its job: the function's serialization,
 #: compiler, flags), written and handed to the background compile at exit
 _pending: dict[str, tuple[ca.Function, str, tuple[str, ...]]] = {}
+#: libraries this process has handed to a background compile (not handed again while it runs:
+#: a long-lived process, such as a Dask worker running many trials of one model, would
+#: otherwise serialize the same functions for every trial)
+_handed: set[str] = set()
 _atexit_registered = False
 _model_digests: weakref.WeakKeyDictionary[Any, str | None] = weakref.WeakKeyDictionary()
 _source_digest: str | None = None
@@ -510,7 +514,8 @@ def cached_function(
             if ext is not None:
                 _loaded[key] = ext
                 return ext
-        if _background_enabled():
+            _handed.discard(key)  # its compile finished with a library that cannot be used
+        if _background_enabled() and key not in _handed:
             _schedule(f, target, cc, opt)
     return f
 
@@ -556,6 +561,7 @@ def start_background_compiles(*, start: bool = True) -> list[Path]:
             with os.fdopen(fd, "w") as fh:
                 fh.write(text)
             os.replace(tmp, job)
+            _handed.add(key)
         except (OSError, RuntimeError) as exc:
             log.debug("background compile of %s not started (%s)", target, exc)
             continue
