@@ -26,6 +26,7 @@ from tests.conftest import shared_path
 pytestmark = pytest.mark.shared
 
 DATA = Path(__file__).parent / "data" / "opensim-4.6-forces"
+TIGHT = Path(__file__).parent / "data" / "opensim-4.6-tight"
 PLAIN = ("reference", "opensim-4.6", "rlu-run")
 FORCES = ("knee_r_limit", "hip_l_spring", "ankle_r_expr", "knee_lig_r", "knee_l_bushing")
 
@@ -227,7 +228,8 @@ def test_so_matches_opensim(so):
     reason="soleus_r differs by 19.2 N at frame 10 (t = 0.93 s; next: gasmed_r 13.4 N), where "
     "our Σ control² is 2.4e-6 (relative) below OpenSim's with the same constraints (OpenSim's "
     "solution satisfies ours to 6.8e-4 N·m): IPOPT's 1e-4 stop, along the flat soleus/"
-    "gastrocnemius/tibialis-posterior direction of the ankle",
+    "gastrocnemius/tibialis-posterior direction of the ankle; against OpenSim's SO at 1e-5 "
+    "every force is within 15 N (test_so_muscle_forces_within_15_N_of_opensim_at_1e_5)",
 )
 def test_so_muscle_forces_within_15_N(so):
     prob, sol, ra, rf, _ = so
@@ -237,6 +239,22 @@ def test_so_muscle_forces_within_15_N(so):
     theirs = _cost(ra.columns(prob.muscle_names), ra.columns(prob.actuator_names))
     assert ours[f] <= theirs[f]  # where they differ most, ours is the better optimum
     assert np.max(d) <= 15.0
+
+
+def test_so_muscle_forces_within_15_N_of_opensim_at_1e_5(so):
+    """Which answer is the minimum where the two differ by 19 N: OpenSim's SO of the same
+    setup re-run at IPOPT tolerance 1e-5 (tests/data/opensim-4.6-tight/rlu-forces, converged
+    on all 72 frames; made by tools/make_tight_reference.py) moves to ours — every muscle force
+    within the issue's 15 N (measured 2.9 N, vaslat_l; soleus_r at t = 0.93 s was 19.2 N at
+    1e-4), activations within 0.01 (measured 0.0022). The two objectives then agree to
+    ~4e-7 relative, below what OpenSim's 6.8e-4 N·m constraint residual can move, so no
+    ordering of the objectives is asserted here (the 1e-4 comparison is
+    test_so_matches_opensim)."""
+    prob, sol, _ra, _rf, _ = so
+    tight = TIGHT / "rlu-forces"
+    ra, rf = read_storage(tight / "so_activation.sto"), read_storage(tight / "so_force.sto")
+    assert np.max(np.abs(sol.forces - rf.columns(prob.muscle_names))) <= 15.0
+    assert np.max(np.abs(sol.activations - ra.columns(prob.muscle_names))) <= 0.01
 
 
 def test_so_force_file_columns_and_passive_records(so, model):

@@ -71,6 +71,18 @@ CASES: dict[str, dict[str, Any]] = {
     # (JointReaction::record, ``getDataAtTime(t, nA, forces)``) and then indexes that array with
     # each actuator's column in the whole file — past its end when muscle columns come first:
     # NaN and 1e256 values in its output. Its answer there is undefined.)
+    # rlu-run's model with five passive forces added (tests/data/opensim-4.6-forces, made by
+    # tools/make_forces_reference.py) at rlu-run's converging tolerance 1e-5: to tell which SO
+    # answer is the minimum where ours and OpenSim's 1e-4 one differ by more than 15 N. No JR:
+    # that force file holds the passive forces' columns before the reserves, which OpenSim
+    # 4.6's JointReaction misreads (see g10-replace above).
+    "rlu-forces": {
+        "folder": "rlu-run",
+        "tool": {"model_file": str(ROOT / "tests" / "data" / "opensim-4.6-forces" / "model.osim")},
+        "so": {"optimizer_convergence_criterion": "1e-05", "optimizer_max_iterations": "3000"},
+        "jr": False,
+        "tols": (1e-5,),
+    },
     "g10-nomodelforces": {
         "folder": "g10",
         "so": {"use_model_force_set": "false"},
@@ -241,7 +253,9 @@ def make(case: str, tol: float, tried: list[dict[str, Any]]) -> dict[str, Any]:
         "inputs_sha256": {f: sha256(folder / f) for f in INPUTS},
         **prov,
     }
-    (out / "provenance.json").write_text(json.dumps(prov, indent=1) + "\n")
+    # paths inside the project (a model override) are written relative to the project root
+    text = json.dumps(prov, indent=1).replace(str(ROOT) + "/", "")
+    (out / "provenance.json").write_text(text + "\n")
     return prov
 
 
