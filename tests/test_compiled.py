@@ -7,6 +7,7 @@ buffer evaluation, the fallback) runs on CasADi's virtual machine.
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import os
 import shutil
@@ -326,20 +327,22 @@ def test_auto_inverse_dynamics_hit_equals_interpreted(cache, monkeypatch):
 
     _background(monkeypatch)
     path = shared_path("reference", "opensim-4.6", "arm26", "model.osim")
-    first = InverseDynamics(read_osim(path), compile="auto")
-    assert first.function is first._sx_function
-    _run_background_jobs(compiled.start_background_compiles(start=False))
-    compiled._loaded.clear()
-    hit = InverseDynamics(read_osim(path))  # default: "auto"
-    assert hit.function is not hit._sx_function and not compiled._pending
     vm = InverseDynamics(read_osim(path), compile=False)
     rng = np.random.default_rng(1)
     n = vm.n
     q, u, a = (rng.normal(size=(9, n)) for _ in range(3))
     ld = [BodyLoad("r_ulna_radius_hand", rng.normal(size=(9, 3)), rng.normal(size=(9, 3)))]
-    np.testing.assert_array_equal(
-        hit.generalized_forces(q, u, a, ld), vm.generalized_forces(q, u, a, ld)
-    )
+    first = InverseDynamics(read_osim(path), compile="auto")
+    first.generalized_forces(q, u, a, ld)  # interpreted; the compile of what it used scheduled
+    assert first.function is first._sx_function
+    _run_background_jobs(compiled.start_background_compiles(start=False))
+    compiled._loaded.clear()
+    hit = InverseDynamics(read_osim(path))  # default: "auto"
+    got = hit.generalized_forces(q, u, a, ld)
+    # every function from the cache: no symbolic graph built (not even the body transforms)
+    assert hit._sx is None and hit.kin._shared is None and not compiled._pending
+    assert hit.function.class_name() != "SXFunction"
+    np.testing.assert_array_equal(got, vm.generalized_forces(q, u, a, ld))
 
 
 @requires_gcc
@@ -391,22 +394,113 @@ def test_auto_path_geometry_hit_equals_interpreted(cache, monkeypatch):
     # faster than -O1 (20 s instead of 166 s for this test, measured at load 4)
     monkeypatch.setenv("MUSCLESOLVE_CFLAGS", "-O0")
     path = shared_path("reference", "opensim-4.6", "arm26", "model.osim")
-    first = PathGeometry(read_osim(path), compile="auto")
-    first.geometry_function  # noqa: B018 (built on first use, its compile scheduled)
-    names = sorted(k.rsplit("-", 1)[0].rsplit("/", 1)[-1] for k in compiled._pending)
-    assert "mtu_geometry" in names and "wrap_inputs" in names
-    _run_background_jobs(compiled.start_background_compiles(start=False))
-    compiled._loaded.clear()
     model = read_osim(path)
-    hit = PathGeometry(model)  # default: "auto"
-    vm = PathGeometry(model, compile=False)
-    assert hit.geometry_function.class_name() != "SXFunction" and not compiled._pending
     rng = np.random.default_rng(2)
     n = len(model.coordinates)
     q = model.default_q() + 0.3 * rng.normal(size=(13, n))
     u = rng.normal(size=(13, n))
-    for a, b in zip(hit.evaluate(q, u), vm.evaluate(q, u), strict=True):
+    first = PathGeometry(read_osim(path), compile="auto")
+    first.evaluate(q, u)  # built on first use, interpreted, their compiles scheduled
+    names = sorted(k.rsplit("-", 1)[0].rsplit("/", 1)[-1] for k in compiled._pending)
+    assert "mtu_geometry" in names and "wrap_inputs" in names
+    _run_background_jobs(compiled.start_background_compiles(start=False))
+    compiled._loaded.clear()
+    hit = PathGeometry(model)  # default: "auto"
+    vm = PathGeometry(model, compile=False)
+    got = hit.evaluate(q, u)
+    # from the cache without the symbolic graph (the paths' nor the body transforms')
+    assert hit._expr_cache is None and hit.kinematics._shared is None
+    assert hit.geometry_function.class_name() != "SXFunction" and not compiled._pending
+    for a, b in zip(got, vm.evaluate(q, u), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@requires_gcc
+def test_a_described_library_is_loaded_without_its_function(cache, monkeypatch):
+    # The background job checks the library against its function and writes its description;
+    # the next run loads it from the function's name and fingerprint alone (no function
+    # built), and its outputs are bit for bit the function's.
+    _background(monkeypatch)
+    f = _fn()
+    assert compiled.cached_library("probe", "auto", "fp") is None  # empty cache
+    assert compiled.maybe_compile(f, "auto", fingerprint="fp") is f
+    assert compiled.cached_library("probe", "auto", "fp") is None  # scheduled, not compiled
+    _run_background_jobs(compiled.start_background_compiles(start=False))
+    (lib,) = cache.glob("probe-*.so")
+    desc = lib.with_suffix(".json")
+    meta = json.loads(desc.read_text())
+    assert meta["function"] == "probe" and meta["library_bytes"] == lib.stat().st_size
+    assert not [p for p in cache.iterdir() if p.name.startswith(".")]  # no temporaries left
+    compiled._loaded.clear()
+    g = compiled.cached_library("probe", "auto", "fp")
+    assert g is not None and g.class_name() != "SXFunction"
+    x, y = _inputs(11)
+    for a, b in zip(compiled.evaluate(g, 11, x, y), compiled.evaluate(f, 11, x, y), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert compiled.maybe_compile(_fn(), "auto", fingerprint="fp") is g  # one library
+    assert compiled.cached_library("probe", True, "fp") is g
+    assert compiled.cached_library("probe", "auto", "another") is None  # another fingerprint
+    assert compiled.cached_library("probe", False, "fp") is None
+    assert compiled.cached_library("probe", "auto", None) is None
+    # a description cut short or unreadable: not used (the library is kept), and the
+    # caller's function checks the library and describes it again
+    desc.write_text('{"function": "pro')
+    compiled._loaded.clear()
+    assert compiled.cached_library("probe", "auto", "fp") is None and lib.exists()
+    assert compiled.maybe_compile(_fn(), "auto", fingerprint="fp").class_name() != "SXFunction"
+    assert json.loads(desc.read_text()) == meta
+    monkeypatch.setenv("MUSCLESOLVE_CACHE", "0")
+    compiled._loaded.clear()
+    assert compiled.cached_library("probe", "auto", "fp") is None
+
+
+@requires_gcc
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "another function", "other values"])
+def test_a_damaged_described_library_is_ignored_and_compiled_again(
+    cache, monkeypatch, caplog, damage
+):
+    # The checks of a library loaded without its function are those made against it: a
+    # library cut short, not loadable, made from another function (a stale key: other
+    # outputs at the probe point), or one whose description says other outputs.
+    _background(monkeypatch)
+    compiled.maybe_compile(_fn(), "auto", fingerprint="fp")
+    _run_background_jobs(compiled.start_background_compiles(start=False))
+    lib = next(cache.glob("probe-*.so"))
+    desc = lib.with_suffix(".json")
+    meta = json.loads(desc.read_text())
+    good = lib.read_bytes()
+    if damage == "other values":
+        meta["probe"][0][0] += 1e-6
+        bad = good
+    elif damage == "truncated":
+        bad = good[:2000]
+    elif damage == "garbage":
+        bad = b"\x7fELF not a library"
+    else:
+        x = ca.SX.sym("x", 3)
+        y = ca.SX.sym("y", 2, 2)
+        sparse = ca.SX(3, 2)
+        sparse[0, 1] = x[2]
+        sparse[2, 0] = x[0]
+        other = ca.Function("probe", [x, y], [ca.vertcat(x * 2, y[0, 1]), sparse, y * 3])
+        compiled.compile_function(other, directory=cache / "other")
+        bad = next((cache / "other").glob("probe-*.so")).read_bytes()
+    lib.with_suffix(".tmp").write_bytes(bad)
+    lib.with_suffix(".tmp").replace(lib)
+    meta["library_bytes"] = len(bad)  # (a damage of the same size: the checks are reached)
+    desc.write_text(json.dumps(meta))
+    compiled._loaded.clear()
+    with caplog.at_level(logging.INFO, logger="musclesolve"):
+        assert compiled.cached_library("probe", "auto", "fp") is None
+    assert any("ignored" in r.message and str(lib) in r.message for r in caplog.records)
+    assert not lib.exists() and not desc.exists()  # deleted, with its description
+    f = _fn()  # the caller builds the function: interpreted, compiled again
+    assert compiled.maybe_compile(f, "auto", fingerprint="fp") is f
+    assert str(lib) in compiled._pending
+    _run_background_jobs(compiled.start_background_compiles(start=False))
+    compiled._loaded.clear()
+    g = compiled.cached_library("probe", "auto", "fp")
+    assert g is not None and g.class_name() != "SXFunction"
 
 
 def test_leftovers_of_a_killed_compile_are_removed_when_stale(cache):

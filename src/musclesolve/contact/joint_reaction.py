@@ -405,13 +405,21 @@ class JointReactionAnalysis:
         self._children: dict[str, list[str]] = {}
         for j in model.joints:
             self._children.setdefault(j.parent, []).append(j.child)
-        from musclesolve.model.compiled import compile_setting, maybe_compile, model_fingerprint
+        from musclesolve.model.compiled import (
+            cached_library,
+            compile_setting,
+            maybe_compile,
+            model_fingerprint,
+        )
 
-        body_fn = self._build_body_function()
+        body_fn = None
         if compile_setting(compile) is not False:
             fp = model_fingerprint(model, "JointReaction.body_kinematics", self.body_names)
-            body_fn = maybe_compile(body_fn, compile, fingerprint=fp)
-        self._body_fn = body_fn
+            # compiled from the cache without building the symbolic graph when it has it
+            body_fn = cached_library("body_kinematics", compile, fp)
+            if body_fn is None:
+                body_fn = maybe_compile(self._build_body_function(), compile, fingerprint=fp)
+        self._body_fn = body_fn if body_fn is not None else self._build_body_function()
         self._maps: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
         self._geo_cache: dict[tuple[str, ...], Any] = {}
 

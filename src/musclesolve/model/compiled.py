@@ -20,8 +20,15 @@ same folder, then a rename) and a compile holds a lock file (``fcntl.flock``), s
 processes do not compile the same function at once and none ever reads a half-written
 library. A library that is cut short, fails to load, or whose outputs differ from the
 function's at a probe point (:func:`_agrees`) is ignored (said at INFO), deleted and compiled
-again. The function's symbolic graph is still built on a hit (the probe needs it, and the
-classes that build the functions use it for derivatives); only its compile is saved.
+again. A library found to agree with its function gets a description beside it
+(``<function name>-<key>.json``: input/output names and sparsity, the outputs at the probe
+point, the library's size), so that a caller with a fingerprint loads it on the next runs
+without building the function's symbolic graph at all (:func:`cached_library`; the library is
+checked against the description as it would be against the function). The classes that build
+the model's functions (:class:`~musclesolve.model.skeleton.Kinematics`,
+:class:`~musclesolve.model.paths.PathGeometry`,
+:class:`~musclesolve.model.dynamics.InverseDynamics`) build their symbolic graphs only on a
+miss or when a caller asks for a symbolic form.
 
 Three settings (``compile=`` where a class offers it, ``[model] compile`` in a setup, or
 ``MUSCLESOLVE_COMPILE`` in the environment, see :func:`compile_setting`):
@@ -80,6 +87,7 @@ __all__ = [
     "CompiledFunctionError",
     "cache_dir",
     "cached_function",
+    "cached_library",
     "compile_function",
     "compile_requested",
     "compile_setting",
@@ -232,12 +240,21 @@ def model_fingerprint(model: Any, *options: Any) -> str | None:
 
 
 def _key(f: ca.Function, cc: str, flags: tuple[str, ...], fingerprint: str | None = None) -> str:
+    if fingerprint is not None:
+        return _fingerprint_key(f.name(), cc, flags, fingerprint)
     h = hashlib.sha256()
-    if fingerprint is None:
-        h.update(f.serialize().encode())
-    else:
-        h.update(b"fingerprint\0" + fingerprint.encode() + b"\0" + f.name().encode())
-        h.update(b"\0" + _package_source_digest().encode() + b"\0" + np.__version__.encode())
+    h.update(f.serialize().encode())
+    h.update(b"\0" + cc.encode() + b"\0" + " ".join(flags).encode())
+    h.update(b"\0" + str(getattr(ca, "__version__", "")).encode())
+    return h.hexdigest()[:24]
+
+
+def _fingerprint_key(name: str, cc: str, flags: tuple[str, ...], fingerprint: str) -> str:
+    """The key of the function ``name`` made from ``fingerprint``: computed without the
+    function (so that a hit needs no symbolic graph, see :func:`cached_library`)."""
+    h = hashlib.sha256()
+    h.update(b"fingerprint\0" + fingerprint.encode() + b"\0" + name.encode())
+    h.update(b"\0" + _package_source_digest().encode() + b"\0" + np.__version__.encode())
     h.update(b"\0" + cc.encode() + b"\0" + " ".join(flags).encode())
     h.update(b"\0" + str(getattr(ca, "__version__", "")).encode())
     return h.hexdigest()[:24]
@@ -376,7 +393,9 @@ def _truncated(path: Path) -> str | None:
 
 def _load(f: ca.Function, target: Path) -> ca.Function | None:
     """The library ``target`` loaded as ``f``, or None (cut short, unreadable, or not ``f``:
-    said at INFO, and the file deleted so that it is compiled again)."""
+    said at INFO, and the file deleted so that it is compiled again). A library that agrees
+    with ``f`` gets its description (:func:`_describe`) written beside it, so that the next
+    runs can load it without building ``f`` (:func:`cached_library`)."""
     try:
         why = _truncated(target)
         if why is None:
@@ -385,11 +404,148 @@ def _load(f: ca.Function, target: Path) -> ca.Function | None:
     except (OSError, RuntimeError, struct.error) as exc:
         why = f"{type(exc).__name__}: {str(exc).strip()[:300]}"
     if why is None:
+        _write_description(f, target)
         return ext
-    log.info("compiled library %s ignored (%s); it will be compiled again", target, why)
-    with _suppress_oserror():
-        target.unlink()
+    _discard(target, why)
     return None
+
+
+def _discard(target: Path, why: str) -> None:
+    log.info("compiled library %s ignored (%s); it will be compiled again", target, why)
+    for p in (target, _description_path(target)):
+        with _suppress_oserror():
+            p.unlink()
+
+
+# ------------------------------------------------------------------ loading without building
+#
+# A library's description ``<cache>/<function name>-<key>.json``, written when the library was
+# found to agree with its function (:func:`_load`): the function's input and output names and
+# sparsity patterns, its outputs at the probe point (:func:`_probe_inputs`; dense inputs only)
+# and the library's size. With it a caller that can compute the key without the function (a
+# fingerprint, :func:`_fingerprint_key`) loads the library without building the function's
+# symbolic graph, and the library is checked as :func:`_load` checks it against the function:
+# cut short, unloadable, other inputs/outputs or other outputs at the probe point → ignored,
+# deleted (with its description), compiled again.
+
+
+def _description_path(target: Path) -> Path:
+    return target.with_suffix(".json")
+
+
+def _sparsity(sp: ca.Sparsity) -> list[Any]:
+    return [sp.size1(), sp.size2(), [int(i) for i in sp.colind()], [int(i) for i in sp.row()]]
+
+
+def _describe(f: ca.Function) -> dict[str, Any]:
+    """What a library of ``f`` must match: names, sparsity, outputs at the probe point."""
+    probe = None
+    if all(f.sparsity_in(i).is_dense() for i in range(f.n_in())):
+        probe = [o.ravel().tolist() for o in evaluate(f, 1, *_probe_inputs(f))]
+    return {
+        "function": f.name(),
+        "names_in": [f.name_in(i) for i in range(f.n_in())],
+        "names_out": [f.name_out(i) for i in range(f.n_out())],
+        "sparsity_in": [_sparsity(f.sparsity_in(i)) for i in range(f.n_in())],
+        "sparsity_out": [_sparsity(f.sparsity_out(i)) for i in range(f.n_out())],
+        "probe": probe,
+    }
+
+
+def _write_description(f: ca.Function, target: Path) -> None:
+    """:func:`_describe` of ``f`` and the size of ``target``, written atomically beside it
+    (errors said at DEBUG: without it the next run builds ``f`` and writes it then)."""
+    try:
+        meta = _describe(f)
+        meta["library_bytes"] = target.stat().st_size
+        text = json.dumps(meta)
+        path = _description_path(target)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}-", suffix=".tmp", dir=target.parent)
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except (OSError, RuntimeError, ValueError) as exc:
+        log.debug("description of %s not written (%s)", target, exc)
+
+
+def _matches(ext: ca.Function, meta: dict[str, Any]) -> str | None:
+    """None when the loaded library ``ext`` fits its description (as :func:`_agrees`)."""
+    if [ext.name_in(i) for i in range(ext.n_in())] != meta["names_in"] or [
+        ext.name_out(i) for i in range(ext.n_out())
+    ] != meta["names_out"]:
+        return "other inputs or outputs than its description's"
+    for kind, sps in (("input", meta["sparsity_in"]), ("output", meta["sparsity_out"])):
+        for i, sp in enumerate(sps):
+            mine = ext.sparsity_in(i) if kind == "input" else ext.sparsity_out(i)
+            if _sparsity(mine) != sp:
+                return f"{kind} {i} has another shape or sparsity"
+    if meta["probe"] is None:
+        return None
+    args = _probe_inputs(ext)
+    for i, (a, ref) in enumerate(zip(evaluate(ext, 1, *args), meta["probe"], strict=True)):
+        a, b = a.ravel(), np.asarray(ref, dtype=np.float64)
+        if a.shape != b.shape:
+            return f"output {i} has {a.size} values at the probe point, not {b.size}"
+        bad = ~(np.abs(a - b) <= PROBE_RTOL * (1.0 + np.abs(b))) & ~(np.isnan(a) & np.isnan(b))
+        if bad.any():
+            return f"output {i} differs at the probe point by {float(np.nanmax(np.abs(a - b))):.3g}"
+    return None
+
+
+def cached_library(
+    name: str,
+    compile: CompileSetting,
+    fingerprint: str | None,
+    *,
+    flags: Sequence[str] | None = None,
+    compiler: str | None = None,
+    directory: str | os.PathLike[str] | None = None,
+) -> ca.Function | None:
+    """The compiled library of the function ``name`` made from ``fingerprint``, loaded without
+    the function: None unless ``compile`` is True or "auto", the cache is on, a compiler is
+    there, the library and its description are in the cache (written when the library was
+    checked against its function) and the library fits it (as :func:`_load` checks; a library
+    that does not is said at INFO and deleted). On None the caller builds the function and
+    passes it to :func:`maybe_compile` as before, which finds, checks and describes a library
+    that has no description yet, or schedules its compile."""
+    if fingerprint is None or compile_setting(compile) is False or not _cache_enabled():
+        return None
+    cc = _compiler(compiler)
+    if cc is None:
+        return None
+    folder = Path(directory).expanduser() if directory is not None else cache_dir()
+    target = folder / f"{name}-{_fingerprint_key(name, cc, _opt_flags(flags), fingerprint)}.so"
+    key = str(target)
+    with _lock:
+        if key in _loaded:
+            return _loaded[key]
+        if key in _pending:
+            return None
+        try:
+            meta = json.loads(_description_path(target).read_text())
+            size = target.stat().st_size
+        except (OSError, ValueError):
+            return None  # no library or no description (yet): built by the caller
+        if not isinstance(meta, dict) or meta.get("function") != name:
+            return None
+        if meta.get("library_bytes") != size:
+            return None  # a library replaced since: checked against its function by the caller
+        try:
+            why = _truncated(target)
+            if why is None:
+                ext = ca.external(name, str(target))
+                why = _matches(ext, meta)
+        except (OSError, RuntimeError, struct.error, KeyError, TypeError, ValueError) as exc:
+            why = f"{type(exc).__name__}: {str(exc).strip()[:300]}"
+        if why is not None:
+            _discard(target, why)
+            return None
+        _loaded[key] = ext
+        return ext
 
 
 def _target(
@@ -619,7 +775,8 @@ def _run_jobs(jobs: Sequence[str]) -> int:
                 if mine and not target.exists():
                     f = ca.Function.deserialize(spec["function"])
                     _build(f, target, spec["cc"], tuple(spec["flags"]))
-                    ca.external(f.name(), str(target))  # loads
+                    if _load(f, target) is None:  # (checked, and described for the next runs)
+                        raise CompiledFunctionError(f"the library of {f.name()!r} is unusable")
                     done += 1
                     print(f"compiled {target}", file=sys.stderr, flush=True)
         except Exception as exc:  # one job's failure does not stop the others

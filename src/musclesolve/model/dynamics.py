@@ -360,17 +360,15 @@ class InverseDynamics:
             raise InputError(f"hdot must be 'simbody' or 'exact', got {hdot!r}")
         self.hdot = hdot
         self.model = model
-        self.kin = kinematics if kinematics is not None else Kinematics(model)
+        self.kin = kinematics if kinematics is not None else Kinematics(model, compile=compile)
         self.n = len(model.coordinates)
         self.coordinate_names: tuple[str, ...] = tuple(model.coordinate_names)
         self.ground = model.ground_name
         self.compile = compile_setting(compile)
-        self._q: Any
-        self._tr: dict[str, tuple[Any, Any]]
-        self._q, self._tr = self.kin.shared_symbolic()
         #: Bodies that can carry loads, in ``model.body_names`` order (ground excluded).
+        have = self.kin.body_names_with_transforms
         self.body_names: tuple[str, ...] = tuple(
-            b for b in model.body_names if b != self.ground and b in self._tr
+            b for b in model.body_names if b != self.ground and b in have
         )
         self._body_index = {b: k for k, b in enumerate(self.body_names)}
         self._maps: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
@@ -379,18 +377,58 @@ class InverseDynamics:
         self._mass_fn: ca.Function | None = None
         self._bias_fn: ca.Function | None = None
         self._constraints: ConstraintEquations | None = None
-        self._sx_function = self._build()  # symbolic (derivatives), also when compiled
-        self.function = self._maybe_compile(self._sx_function)
+        self._sx: ca.Function | None = None
+        self._function: ca.Function | None = None
+        # the symbolic graph (the body transforms, the functions) is built on first use, and not
+        # at all when the functions a caller uses are loaded compiled from the cache
+
+    @property
+    def _q(self) -> Any:
+        return self.kin.shared_symbolic()[0]
+
+    @property
+    def _tr(self) -> dict[str, tuple[Any, Any]]:
+        return self.kin.shared_symbolic()[1]
+
+    @property
+    def _sx_function(self) -> ca.Function:
+        """The symbolic ``inverse_dynamics`` (for derivatives), built on first use."""
+        if self._sx is None:
+            self._sx = self._build()
+        return self._sx
+
+    @property
+    def function(self) -> ca.Function:
+        """``inverse_dynamics`` (see the class attributes): compiled from the cache when it
+        has it (no symbolic graph built), else built and compiled as :attr:`compile` says."""
+        if self._function is None:
+            f = self._cached("inverse_dynamics")
+            self._function = f if f is not None else self._maybe_compile(self._sx_function)
+        return self._function
 
     # -------------------------------------------------------------------- building
+    def _fingerprint(self, name: str, *options: Any) -> str | None:
+        from musclesolve.model.compiled import model_fingerprint
+
+        return model_fingerprint(self.model, "InverseDynamics", self.hdot, name, *options)
+
+    def _cached(self, name: str, *options: Any) -> ca.Function | None:
+        """The compiled function ``name`` from the cache without building it
+        (:func:`~musclesolve.model.compiled.cached_library`), or None."""
+        if self.compile is False:
+            return None
+        from musclesolve.model.compiled import cached_library
+
+        return cached_library(name, self.compile, self._fingerprint(name, *options))
+
     def _maybe_compile(self, f: ca.Function, *options: Any) -> ca.Function:
         """``f`` compiled as :attr:`compile` says, its cache key the model's content, this
         class's options and ``options`` (what else shapes ``f``)."""
         if self.compile is False:
             return f
-        from musclesolve.model.compiled import maybe_compile, model_fingerprint
+        from musclesolve.model.compiled import maybe_compile
 
-        fp = model_fingerprint(self.model, "InverseDynamics", self.hdot, f.name(), *options)
+        fp = self._fingerprint(f.name(), *options)
         return maybe_compile(f, self.compile, fingerprint=fp)
 
     def _stack(self, bodies: Sequence[str]) -> tuple[Any, list[tuple[Any, Any]]]:
@@ -517,6 +555,10 @@ class InverseDynamics:
         """``load_jacobians(q) → (J0 (3·n_b, n), Jw (3·n_b, n), R (3, 3·n_b), p (3, n_b))`` for
         ``bodies``."""
         if bodies not in self._jac_fns:
+            hit = self._cached("load_jacobians", bodies)
+            if hit is not None:
+                self._jac_fns[bodies] = hit
+                return hit
             q = self._q
             us = ca.SX.sym("ustar", self.n)
             X, where = self._stack(bodies)
@@ -546,6 +588,8 @@ class InverseDynamics:
 
     def _transforms(self, qa: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Rotations (n_frames, n_b, 3, 3) and origins (n_frames, n_b, 3) of :attr:`body_names`."""
+        if self._fk_fn is None:
+            self._fk_fn = self._cached("body_transforms")
         if self._fk_fn is None:
             Rs = [self._tr[b][0] for b in self.body_names]
             ps = [self._tr[b][1] for b in self.body_names]
@@ -748,6 +792,8 @@ class InverseDynamics:
         if self.hdot == "exact" or nf == 0 or nb == 0:
             return np.zeros((nf, nb, 3)), np.zeros((nf, nb, 3))
         if self._bias_fn is None:
+            self._bias_fn = self._cached("simbody_bias_terms")
+        if self._bias_fn is None:
             us = ca.SX.sym("u", self.n)
             extra = self._simbody_hdot_terms(us)
             da, do = [], []
@@ -771,6 +817,8 @@ class InverseDynamics:
     def _mass_function(self) -> ca.Function:
         """``mass_and_bias(q, u) → (M, h)``: M = ∂τ/∂u̇ (exact, τ is linear in u̇) and
         h = τ(q, u, 0) without external loads."""
+        if self._mass_fn is None:
+            self._mass_fn = self._cached("mass_and_bias")
         if self._mass_fn is None:
             q = self._q
             u = ca.SX.sym("u", self.n)

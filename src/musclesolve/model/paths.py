@@ -232,7 +232,9 @@ class PathGeometry:
         moment_arm_method: str = "exact",
     ) -> None:
         self.model = model
-        self.kinematics = kinematics if kinematics is not None else Kinematics(model)
+        self.kinematics = (
+            kinematics if kinematics is not None else Kinematics(model, compile=compile)
+        )
         if muscles is None:
             self.muscles = model.muscles
         else:
@@ -279,11 +281,60 @@ class PathGeometry:
             if wrap_segment is not None
             else ("PathGeometry", self.muscle_names, ignore_wrapping, moment_arm_method)
         )
+        self._check_paths()
+        # the symbolic graph is built on first use (:meth:`_build_exprs`), and not at all when
+        # the functions a caller uses are loaded compiled from the cache
+        self._expr_cache: dict[str, Any] | None = None
+        self._closed_cache: dict[int, _SingleWrap] | None = None
+        self._functions: dict[str, ca.Function] = {}
+        self._buffers: dict[Any, Any] = {}
         self._wrap_paths = (
             _WrappedPaths(self, [self.muscles[i] for i in self._wrapped]) if self._wrapped else None
         )
 
-        n = len(model.coordinates)
+    def _check_paths(self) -> None:
+        """The model errors the symbolic build would raise, without building it."""
+        bodies = self.kinematics.body_names_with_transforms
+        for m in self.muscles:
+            pts = m.path.points
+            if len(pts) < 2:
+                raise ModelError(f"muscle {m.name!r}: a path needs ≥ 2 points, has {len(pts)}")
+            for pt in pts:
+                if pt.body not in bodies:
+                    raise ModelError(
+                        f"muscle {m.name!r}, path point {pt.name!r}: unknown body {pt.body!r}"
+                    )
+            if self._straight_wraps:
+                continue
+            for pw in m.path.wraps:
+                obj = self._wraps.get(pw.wrap_object)
+                if obj is None:
+                    if self._wrap_segment is not None:
+                        continue  # (raised where the hook's segment needs it)
+                    raise ModelError(f"muscle {m.name!r}: wrap object {pw.wrap_object!r} not found")
+                if obj.body not in bodies:
+                    raise ModelError(
+                        f"wrap object {obj.name!r} of muscle {m.name!r}: unknown body {obj.body!r}"
+                    )
+
+    @property
+    def _exprs(self) -> dict[str, Any]:
+        if self._expr_cache is None:
+            self._build_exprs()
+        assert self._expr_cache is not None
+        return self._expr_cache
+
+    @property
+    def _closed_exprs(self) -> dict[int, _SingleWrap]:
+        if self._closed_cache is None:
+            self._build_exprs()
+        assert self._closed_cache is not None
+        return self._closed_cache
+
+    def _build_exprs(self) -> None:
+        """The symbolic lengths, speeds, moment arms and length gradient of every muscle."""
+        moment_arm_method = self.moment_arm_method
+        n = len(self.model.coordinates)
         q, tr = self.kinematics.shared_symbolic()
         u = ca.SX.sym("u", n)
         skip = set(self._wrapped)  # computed numerically (wrapping), 0 in the CasADi part
@@ -316,10 +367,8 @@ class PathGeometry:
         R = -ca.mtimes(J, C).T  # (n_coords, n_muscles)
         V = ca.mtimes(J, u)
         # the functions are built on first use (each is a graph walk of its expressions)
-        self._exprs: dict[str, Any] = {"q": q, "u": u, "L": L, "V": V, "R": R, "J": J}
-        self._closed_exprs = closed
-        self._functions: dict[str, ca.Function] = {}
-        self._buffers: dict[Any, Any] = {}
+        self._expr_cache = {"q": q, "u": u, "L": L, "V": V, "R": R, "J": J}
+        self._closed_cache = closed
 
     # ------------------------------------------------------------------ functions (lazy)
     def _function(self, name: str) -> ca.Function:
@@ -327,6 +376,11 @@ class PathGeometry:
         f = self._functions.get(name)
         if f is not None:
             return f
+        if name in ("mtu_length", "mtu_geometry", "moment_arms"):
+            f = self._cached(name)
+            if f is not None:
+                self._functions[name] = f
+                return f
         e = self._exprs
         q, u = e["q"], e["u"]
         if name == "mtu_length":
@@ -363,6 +417,16 @@ class PathGeometry:
             return f
         fp = None if self._options is None else model_fingerprint(self.model, *self._options)
         return maybe_compile(f, self._compile, fingerprint=fp)
+
+    def _cached(self, name: str) -> ca.Function | None:
+        """The compiled function ``name`` from the cache without building it
+        (:func:`~musclesolve.model.compiled.cached_library`), or None."""
+        from musclesolve.model.compiled import cached_library, compile_setting, model_fingerprint
+
+        if self._options is None or compile_setting(self._compile) is False:
+            return None
+        fp = model_fingerprint(self.model, *self._options)
+        return cached_library(name, self._compile, fp)
 
     @property
     def length_function(self) -> ca.Function:
@@ -752,38 +816,26 @@ class _WrappedPaths:
     objects with the same numbers of points and wraps computed together)."""
 
     def __init__(self, geo: PathGeometry, muscles: list[Muscle]) -> None:
-
         self.geo = geo
         self.muscles = muscles
-        q, tr = geo.kinematics.shared_symbolic()
-        xs: list[Any] = []
-        acts: list[Any] = []
+        # the layout of the CasADi outputs X (each path's points, 3 rows each, then each wrap
+        # body's rotation and origin, 12 rows) and A (each point's activity), without building
+        # them: the functions may come compiled from the cache (see _function)
         self._layout: list[dict[str, Any]] = []
         body_off: dict[str, int] = {}
-        body_x: list[Any] = []
         n_pos = sum(3 * len(m.path.points) for m in muscles)
+        off = a_off = 0
         for m in muscles:
             pts = m.path.points
             if len(pts) < 2:
                 raise ModelError(f"muscle {m.name!r}: a path needs ≥ 2 points, has {len(pts)}")
-            off = sum(x.shape[0] for x in xs)
-            for pt in pts:
-                xs.append(geo._point_expr(pt, q, tr, m.name))
-            a_off = len(acts)
-            acts.extend(geo._activity(pt, q) for pt in pts)
             wraps = []
             for pw in m.path.wraps:
                 if pw.wrap_object not in geo._wraps:
                     raise ModelError(f"muscle {m.name!r}: wrap object {pw.wrap_object!r} not found")
                 obj = geo._wraps[pw.wrap_object]
-                if obj.body not in tr:
-                    raise ModelError(
-                        f"wrap object {obj.name!r} of muscle {m.name!r}: unknown body {obj.body!r}"
-                    )
                 if obj.body not in body_off:
-                    R_b, p_b = tr[obj.body]
-                    body_off[obj.body] = n_pos + 12 * len(body_x)
-                    body_x.append(ca.vertcat(*[R_b[i, j] for i in range(3) for j in range(3)], p_b))
+                    body_off[obj.body] = n_pos + 12 * len(body_off)
                 wraps.append((obj, pw, body_off[obj.body]))
             self._layout.append(
                 {
@@ -794,12 +846,52 @@ class _WrappedPaths:
                     "bodies": tuple(pt.body for pt in pts),
                 }
             )
+            off += 3 * len(pts)
+            a_off += len(pts)
+        self._wrap_bodies = tuple(body_off)  # in order of their rows
+        self.n_x = n_pos + 12 * len(body_off)
+        self.n_a = a_off
+        self._funs: dict[str, ca.Function] = {}
+
+    def _function(self, name: str) -> ca.Function:
+        """``wrap_inputs`` (q → X, A, ∂X/∂q) or ``wrap_inputs_value`` (q → X, A): compiled
+        from the cache when it has it, else built (and compiled as the geometry says)."""
+        f = self._funs.get(name)
+        if f is None:
+            f = self.geo._cached(name)
+            if f is None:
+                q, X, A = self._symbolic()
+                outs = [X, A, ca.jacobian(X, q)] if name == "wrap_inputs" else [X, A]
+                f = self.geo._maybe_compile(ca.Function(name, [q], outs))
+            self._funs[name] = f
+        return f
+
+    def _symbolic(self) -> tuple[Any, Any, Any]:
+        """q and the CasADi X(q), A(q) of :attr:`_layout`."""
+        geo = self.geo
+        q, tr = geo.kinematics.shared_symbolic()
+        xs: list[Any] = []
+        acts: list[Any] = []
+        for m in self.muscles:
+            for pt in m.path.points:
+                xs.append(geo._point_expr(pt, q, tr, m.name))
+                acts.append(geo._activity(pt, q))
+        body_x = []
+        for b in self._wrap_bodies:
+            R_b, p_b = tr[b]
+            body_x.append(ca.vertcat(*[R_b[i, j] for i in range(3) for j in range(3)], p_b))
         X = ca.vertcat(*xs, *body_x)
         A = ca.vertcat(*[ca.SX(a) if isinstance(a, int) else a for a in acts])
-        self.n_x = X.shape[0]
-        self.n_a = A.shape[0]
-        self._fun = geo._maybe_compile(ca.Function("wrap_inputs", [q], [X, A, ca.jacobian(X, q)]))
-        self._fun_value = geo._maybe_compile(ca.Function("wrap_inputs_value", [q], [X, A]))
+        assert X.shape[0] == self.n_x and A.shape[0] == self.n_a
+        return q, X, A
+
+    @property
+    def _fun(self) -> ca.Function:
+        return self._function("wrap_inputs")
+
+    @property
+    def _fun_value(self) -> ca.Function:
+        return self._function("wrap_inputs_value")
 
     def evaluate(
         self, qa: FloatArray, derivative: bool, method: str = "exact"

@@ -295,6 +295,12 @@ class Kinematics:
     ----------
     model
         A :class:`musclesolve.model.Model`.
+    compile
+        How :meth:`body_transforms` and :meth:`coupling_matrix` evaluate their functions
+        (:mod:`musclesolve.model.compiled`): "auto" compiled from the cache when it has them
+        (then no symbolic graph is built), else interpreted and compiled in the background,
+        True compile now, False never. None: ``MUSCLESOLVE_COMPILE`` (default "auto"). The
+        results are the same bit for bit.
 
     Attributes
     ----------
@@ -304,15 +310,41 @@ class Kinematics:
         origin p = p_all[:, k] in ground [m].
     """
 
-    def __init__(self, model: Model) -> None:
+    def __init__(self, model: Model, *, compile: bool | str | None = None) -> None:
         self.model = model
+        self.compile = compile
         self.n_coords = len(model.coordinates)
         self._coord_index = {c.name: i for i, c in enumerate(model.coordinates)}
-        q = ca.SX.sym("q", self.n_coords)
-        # built once (a model error surfaces here) and shared: see shared_symbolic
-        self._shared = (q, self.symbolic(q))
+        # a model error surfaces here; the symbolic transforms are built on first use (none
+        # when every function built from them is loaded compiled from the cache)
+        self._check_tree()
+        self._shared: tuple[Any, dict[str, tuple[Any, Any]]] | None = None
         self._fk: ca.Function | None = None
         self._coupling_fn: ca.Function | None = None
+        self._numeric: dict[str, ca.Function] = {}
+
+    def _check_tree(self) -> None:
+        """The errors :meth:`symbolic` would raise, without building it."""
+        seen = {self.model.ground_name}
+        for j in self.model.joints:
+            if j.parent not in seen:
+                raise ModelError(
+                    f"joint {j.name!r}: parent {j.parent!r} has no transform yet (joints must "
+                    "form a tree rooted at the ground, parents before children)"
+                )
+            for ax in j.axes:
+                if len(ax.coordinates) > 1:
+                    raise ModelError(
+                        f"joint {j.name!r}: a TransformAxis with several coordinates "
+                        f"{list(ax.coordinates)} is not supported (one coordinate per axis)"
+                    )
+            seen.add(j.child)
+
+    @property
+    def body_names_with_transforms(self) -> frozenset[str]:
+        """The bodies :meth:`symbolic` gives a transform (the ground and every joint's
+        child), without building it."""
+        return frozenset([self.model.ground_name, *(j.child for j in self.model.joints)])
 
     @property
     def fk(self) -> ca.Function:
@@ -328,17 +360,44 @@ class Kinematics:
     @property
     def _coupling(self) -> ca.Function:
         if self._coupling_fn is None:
-            q, _ = self.shared_symbolic()
+            # its own symbol: the couplers only, not the body transforms (cheap to build)
+            q = ca.SX.sym("q", self.n_coords)
             qe = self.enforce_couplers_symbolic(q)
             self._coupling_fn = ca.Function("coupling", [q], [ca.jacobian(qe, q)])
         return self._coupling_fn
 
+    def _evaluator(self, name: str) -> ca.Function:
+        """``fk`` or ``coupling`` as :attr:`compile` says: compiled from the cache without
+        building it when the cache has it, else built (and compiled, or scheduled)."""
+        f = self._numeric.get(name)
+        if f is None:
+            from musclesolve.model.compiled import (
+                cached_library,
+                compile_setting,
+                maybe_compile,
+                model_fingerprint,
+            )
+
+            if compile_setting(self.compile) is False:
+                f = self.fk if name == "fk" else self._coupling
+            else:
+                fp = model_fingerprint(self.model, "Kinematics", name)
+                f = cached_library(name, self.compile, fp)
+                if f is None:
+                    sym = self.fk if name == "fk" else self._coupling
+                    f = maybe_compile(sym, self.compile, fingerprint=fp)
+            self._numeric[name] = f
+        return f
+
     # ------------------------------------------------------------------ symbolic
     def shared_symbolic(self) -> tuple[Any, dict[str, tuple[Any, Any]]]:
         """One symbolic coordinate column ``q`` (CasADi SX, (n_coords, 1)) and the body
-        transforms :meth:`symbolic` of it, built once per :class:`Kinematics` and shared by
-        every function built from it (inverse dynamics, path geometry). Do not modify the
-        returned dict."""
+        transforms :meth:`symbolic` of it, built once per :class:`Kinematics` (on first use)
+        and shared by every function built from it (inverse dynamics, path geometry). Do not
+        modify the returned dict."""
+        if self._shared is None:
+            q = ca.SX.sym("q", self.n_coords)
+            self._shared = (q, self.symbolic(q))
         return self._shared
 
     def symbolic(self, q: Any) -> dict[str, tuple[Any, Any]]:
@@ -453,7 +512,7 @@ class Kinematics:
         """
         qa = self._check_q(q)
         nf, nb = qa.shape[0], len(self.model.bodies)
-        R_all, p_all = self.fk.map(nf)(qa.T)
+        R_all, p_all = self._evaluator("fk").map(nf)(qa.T)
         R = np.asarray(R_all).reshape(3, nf, nb, 3).transpose(1, 2, 0, 3)
         p = np.asarray(p_all).reshape(3, nf, nb).transpose(1, 2, 0)
         return np.ascontiguousarray(R), np.ascontiguousarray(p)
@@ -469,5 +528,5 @@ class Kinematics:
         # through CasADi's buffers: converting the mapped DM result with numpy.asarray costs
         # more than evaluating it (0.11 against 0.003 ms/frame on RajagopalLaiUhlrich2023)
         buffers: dict[Any, Any] = self.__dict__.setdefault("_coupling_buffers", {})
-        (C,) = evaluate(self._coupling, qa.shape[0], qa, cache=buffers)
+        (C,) = evaluate(self._evaluator("coupling"), qa.shape[0], qa, cache=buffers)
         return np.ascontiguousarray(C.reshape(qa.shape[0], self.n_coords, self.n_coords))
