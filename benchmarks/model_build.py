@@ -16,11 +16,13 @@ one run, for gait10dof18musc, gait2392 and RajagopalLaiUhlrich2023 (their
 
 Each timing covers building the InverseDynamics and PathGeometry (OpenSim's moment-arm
 method, as the setups ask) and evaluating, on the trial's first frame, every function the
-trial evaluates (generalized forces with the external loads, lengths/speeds/moment arms,
+trial evaluates (generalized forces with the external loads, the loads' generalized forces
+through the load Jacobians, lengths/speeds/moment arms,
 the bodies' poses, the coupling matrix) — a lazily built function is built at its first use,
 so the first evaluation is part of the build. Reading the model, the kinematics and the
-external loads is not timed; neither is the first call of the wrapping's Numba kernels (a
-throw-away geometry evaluates them first). Wall and CPU time of that span, the median of
+external loads is not timed; neither are the first calls of the wrapping's Numba kernels (a
+throw-away geometry of the wrapped paths evaluates them first: loading them costs 0.5–1 s of
+CPU once per process, whatever the functions). Wall and CPU time of that span, the median of
 ``--repeat`` fresh processes per case, alternating the cases.
 
 Run: ``python benchmarks/model_build.py [--before /tmp/b/src] [--repeat 5]``.
@@ -63,13 +65,15 @@ loads = body_loads(model, setup.external_loads_document(), kin.time)
 one = [BodyLoad(ld.body, *(None if x is None else x[:1] for x in (ld.force, ld.point, ld.torque)),
                 ld.force_frame, ld.point_frame, ld.name) for ld in loads]
 q, u, a = kin.q[:1], kin.u[:1], kin.udot[:1]
-if any(m.path.wraps for m in model.muscles):  # the wrapping kernels' first call, not timed
-    wrapped = tuple(m.name for m in model.muscles if m.path.wraps)[:4]
-    PathGeometry(model, muscles=wrapped, compile=False).evaluate(q, u)
+wrapped = tuple(m.name for m in model.muscles if m.path.wraps)
+if wrapped:  # the wrapping kernels' first calls (Numba's cache loaded), not timed
+    PathGeometry(model, muscles=wrapped, compile=False,
+                 moment_arm_method=setup.moment_arm_method).evaluate(q, u)
 t0, c0 = time.perf_counter(), time.process_time()
 idyn, geo = so.model_functions(model, compile=compile, ignore_wrapping=setup.ignore_wrapping,
                                moment_arm_method=setup.moment_arm_method)
 idyn.generalized_forces(q, u, a, one)
+idyn.applied_generalized_forces(q, one)
 geo.evaluate(q, u)
 idyn.kin.body_transforms(q)
 idyn.kin.coupling_matrix(q)
