@@ -19,7 +19,12 @@ import numpy as np
 _ELLIPSOID_TINY = 1e-8  # WrapEllipsoid.cpp: ssq threshold of calcTangentPoint
 
 #: the kernels, compiled into the package by its build (setup.py)
-KERNELS = ("tangent_points_lanes", "closest_point_general_lanes", "fan_jacobian_sums")
+KERNELS = (
+    "tangent_points_lanes",
+    "closest_point_general_lanes",
+    "fan_jacobian_sums",
+    "fan_lanes",
+)
 
 
 def signature(name: str) -> object:
@@ -32,6 +37,10 @@ def signature(name: str) -> object:
     if name == "fan_jacobian_sums":
         a4 = types.Array(types.float64, 4, "C")
         return types.void(a1, a2, a1, a2, a1, a1, a4)
+    if name == "fan_lanes":
+        a4 = types.Array(types.float64, 4, "C")
+        b1 = types.Array(types.boolean, 1, "C")
+        return types.void(a1, a2, a2, a1, types.float64, types.boolean, a2, b1, a4)
     return types.void(a2, a3, a2, a3, a2, a3, a1, a2, a1, a1)
 
 
@@ -308,6 +317,44 @@ def tangent_points_lanes(p1, dp1, r1, dr1, vs, dvs, vs4, dvs4, m, a):  # pragma:
 
 
 @numba.njit(cache=True, nogil=True)
+def _fan_jacobian_add(a20, a21, a22, u, v, w, t, b0, b1, b2, w0, w1, out, f):  # pragma: no cover
+    """Add sample (u, v, w)'s unit-blade Jacobian J (times ``w0`` into ``out[f, 0]``, times
+    ``w1`` into ``out[f, 1]``): J = (I − u uᵀ)(dc/dx − I)/|b| (``b``: the unit blade, ``t``
+    the closest point's final multiplier, ``w0`` = 1/|b|)."""
+    P, Q, R = t + a20, t + a21, t + a22
+    P2, Q2, R2 = P * P, Q * Q, R * R
+    a2u2, b2v2, c2w2 = a20 * u * u, a21 * v * v, a22 * w * w
+    PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
+    fp = 2.0 * (
+        PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q)
+    )
+    h0 = 2.0 * a20 * u * Q2 * R2 / fp
+    h1 = 2.0 * a21 * v * P2 * R2 / fp
+    h2 = 2.0 * a22 * w * P2 * Q2 / fp
+    g0, g1, g2 = a20 * u / (P * P), a21 * v / (Q * Q), a22 * w / (R * R)
+    dg0, dg1, dg2 = a20 / P - 1.0, a21 / Q - 1.0, a22 / R - 1.0
+    # B = dc/dx − I = diag(dg) − g hᵀ
+    B00, B01, B02 = -g0 * h0 + dg0, -g0 * h1, -g0 * h2
+    B10, B11, B12 = -g1 * h0, -g1 * h1 + dg1, -g1 * h2
+    B20, B21, B22 = -g2 * h0, -g2 * h1, -g2 * h2 + dg2
+    for j in range(3):  # J = (I − u uᵀ) B / |b|
+        if j == 0:
+            c0, c1, c2 = B00, B10, B20
+        elif j == 1:
+            c0, c1, c2 = B01, B11, B21
+        else:
+            c0, c1, c2 = B02, B12, B22
+        ub = b0 * c0 + b1 * c1 + b2 * c2
+        J0, J1, J2 = c0 - b0 * ub, c1 - b1 * ub, c2 - b2 * ub
+        out[f, 0, 0, j] += w0 * J0
+        out[f, 1, 0, j] += w1 * J0
+        out[f, 0, 1, j] += w0 * J1
+        out[f, 1, 1, j] += w1 * J1
+        out[f, 0, 2, j] += w0 * J2
+        out[f, 1, 2, j] += w1 * J2
+
+
+@numba.njit(cache=True, nogil=True)
 def fan_jacobian_sums(a, flat, t, blades, inv, tt, out):  # pragma: no cover (machine code)
     """Σ_j J_j and Σ_j tt_j J_j over each frame's fan samples (``out`` (n_frames, 2, 3, 3)),
     J_j = (I − u uᵀ)(dc/dx − I)/|b| the Jacobian of sample j's unit blade u in its point x
@@ -316,10 +363,6 @@ def fan_jacobian_sums(a, flat, t, blades, inv, tt, out):  # pragma: no cover (ma
     a20, a21, a22 = a[0] * a[0], a[1] * a[1], a[2] * a[2]
     ns = tt.shape[0]
     nf = out.shape[0]
-    g = np.empty(3)
-    h = np.empty(3)
-    dg = np.empty(3)
-    B = np.empty((3, 3))
     for f in range(nf):
         for q in range(2):
             for i in range(3):
@@ -330,31 +373,93 @@ def fan_jacobian_sums(a, flat, t, blades, inv, tt, out):  # pragma: no cover (ma
             w0 = inv[n]
             if w0 == 0.0:
                 continue
-            u, v, w = flat[n, 0], flat[n, 1], flat[n, 2]
-            P, Q, R = t[n] + a20, t[n] + a21, t[n] + a22
-            P2, Q2, R2 = P * P, Q * Q, R * R
-            a2u2, b2v2, c2w2 = a20 * u * u, a21 * v * v, a22 * w * w
-            PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
-            fp = 2.0 * (
-                PQR * (QR + PR + PQ)
-                - a2u2 * QR * (Q + R)
-                - b2v2 * PR * (P + R)
-                - c2w2 * PQ * (P + Q)
+            _fan_jacobian_add(
+                a20,
+                a21,
+                a22,
+                flat[n, 0],
+                flat[n, 1],
+                flat[n, 2],
+                t[n],
+                blades[n, 0],
+                blades[n, 1],
+                blades[n, 2],
+                w0,
+                w0 * tt[sj],
+                out,
+                f,
             )
-            h[0] = 2.0 * a20 * u * Q2 * R2 / fp
-            h[1] = 2.0 * a21 * v * P2 * R2 / fp
-            h[2] = 2.0 * a22 * w * P2 * Q2 / fp
-            g[0], g[1], g[2] = a20 * u / (P * P), a21 * v / (Q * Q), a22 * w / (R * R)
-            dg[0], dg[1], dg[2] = a20 / P - 1.0, a21 / Q - 1.0, a22 / R - 1.0
-            for i in range(3):  # B = dc/dx − I = diag(dg) − g hᵀ
-                for j in range(3):
-                    B[i, j] = -g[i] * h[j]
-                B[i, i] += dg[i]
-            b0, b1, b2 = blades[n, 0], blades[n, 1], blades[n, 2]
-            w1 = w0 * tt[sj]
-            for j in range(3):  # J = (I − u uᵀ) B / |b|
-                ub = b0 * B[0, j] + b1 * B[1, j] + b2 * B[2, j]
+
+
+@numba.njit(cache=True, nogil=True)
+def fan_lanes(a, r1, r1r2, tt, roundoff, jet, v_acc, near, sums):  # pragma: no cover
+    """The hybrid method's fan, frame by frame, in one pass (``WrapEllipsoid::wrapLine``):
+    sample j of frame f is x = r1[f] + tt[j]·r1r2[f]; its closest point c on the ellipsoid
+    (the Newton iteration of :func:`closest_point_general_lanes`, same operations; a sample
+    that does not converge gives a zero blade), its unit blade (c − x)/|c − x| (zero where
+    |c − x| is 0; times the reciprocal of the norm when ``jet``, as the jets compute it, else
+    divided by it, as numpy does), summed in sample order into ``v_acc[f]``. ``near[f]``: a
+    sample has a coordinate within ``roundoff`` of 0 (findClosestPoint's special cases). With
+    ``jet``, ``sums[f]`` gets :func:`fan_jacobian_sums` of the frame (else it is not written).
+
+    The same numbers as :func:`closest_point_general_lanes` on the (n_frames·n_samples, 3)
+    samples, then ``ellipsoid._fan_blades``, the sequential sum and :func:`fan_jacobian_sums`
+    (what ``ellipsoid._ellipsoid_planes`` did with them), without the arrays in between."""
+    a20, a21, a22 = a[0] * a[0], a[1] * a[1], a[2] * a[2]
+    amax = max(a[0], max(a[1], a[2]))
+    ns = tt.shape[0]
+    for f in range(r1.shape[0]):
+        if jet:
+            for q in range(2):
                 for i in range(3):
-                    Jij = B[i, j] - blades[n, i] * ub
-                    out[f, 0, i, j] += w0 * Jij
-                    out[f, 1, i, j] += w1 * Jij
+                    for j in range(3):
+                        sums[f, q, i, j] = 0.0
+        s0, s1, s2 = 0.0, 0.0, 0.0
+        nr = False
+        for sj in range(ns):
+            u = r1[f, 0] + tt[sj] * r1r2[f, 0]
+            v = r1[f, 1] + tt[sj] * r1r2[f, 1]
+            w = r1[f, 2] + tt[sj] * r1r2[f, 2]
+            if abs(u) <= roundoff or abs(v) <= roundoff or abs(w) <= roundoff:
+                nr = True
+            a2u2, b2v2, c2w2 = a20 * u * u, a21 * v * v, a22 * w * w
+            x0, x1, x2 = u / a[0], v / a[1], w / a[2]
+            if x0 * x0 + x1 * x1 + x2 * x2 < 1.0:
+                t = 0.0
+            else:
+                t = amax * np.sqrt(u * u + v * v + w * w)
+            c0, c1, c2 = np.nan, np.nan, np.nan
+            for _ in range(64):
+                P, Q, R = t + a20, t + a21, t + a22
+                P2, Q2, R2 = P * P, Q * Q, R * R
+                fv = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2
+                if abs(fv) < 1e-09:
+                    c0, c1, c2 = a20 * u / P, a21 * v / Q, a22 * w / R
+                    break
+                PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
+                fp = 2.0 * (
+                    PQR * (QR + PR + PQ)
+                    - a2u2 * QR * (Q + R)
+                    - b2v2 * PR * (P + R)
+                    - c2w2 * PQ * (P + Q)
+                )
+                t = t - fv / fp
+            b0, b1, b2 = c0 - u, c1 - v, c2 - w
+            nb = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+            if nb > 0.0:
+                if jet:
+                    rn = 1.0 / nb
+                    b0, b1, b2 = b0 * rn, b1 * rn, b2 * rn
+                else:
+                    b0, b1, b2 = b0 / nb, b1 / nb, b2 / nb
+            else:
+                b0, b1, b2 = 0.0, 0.0, 0.0
+            s0 += b0
+            s1 += b1
+            s2 += b2
+            if jet and nb > 0.0:
+                w0 = 1.0 / nb
+                _fan_jacobian_add(a20, a21, a22, u, v, w, t, b0, b1, b2, w0, w0 * tt[sj], sums, f)
+        v_acc[f, 0], v_acc[f, 1], v_acc[f, 2] = s0, s1, s2
+        near[f] = nr
+

@@ -935,6 +935,49 @@ def _fan_sum_jet(
     return Jet(total, d)
 
 
+def _fan_compiled(
+    a: FloatArray,
+    r1: Any,
+    r1r2: Any,
+    tt: FloatArray,
+    jet: bool,
+    redo: NDArray[np.bool_],
+    fi: NDArray[np.intp],
+) -> Any:
+    """The fan's sum of unit blades of the frames ``fi`` (rows of ``r1``, ``r1r2``) in one
+    compiled pass (:func:`~musclesolve.model.wrapping._ellipsoid_kernel.fan_lanes`: the
+    samples, their closest points, blades and sequential sum, and with ``jet`` the two
+    Jacobian sums of :func:`_fan_sum_jet`), the same numbers as the numpy steps it replaces;
+    marks in ``redo[fi]`` the frames with a sample near an axis."""
+    from musclesolve.model.wrapping._ellipsoid_kernel import fan_lanes
+    from musclesolve.model.wrapping.cylinder import _shipped
+
+    nf = len(fi)
+    v_acc = np.empty((nf, 3))
+    near = np.empty(nf, dtype=bool)
+    sums = np.empty((nf, 2, 3, 3) if jet else (0, 2, 3, 3))
+    _shipped(fan_lanes)(
+        np.ascontiguousarray(a, dtype=np.float64),
+        np.ascontiguousarray(value(r1), dtype=np.float64),
+        np.ascontiguousarray(value(r1r2), dtype=np.float64),
+        np.ascontiguousarray(tt, dtype=np.float64),
+        float(ROUNDOFF_ERROR),
+        bool(jet),
+        v_acc,
+        near,
+        sums,
+    )
+    redo[fi] |= near
+    if not jet:
+        return v_acc
+    k = (r1 if isinstance(r1, Jet) else r1r2).d.shape[-1]
+    d1 = r1.d if isinstance(r1, Jet) else np.zeros((nf, 3, k))
+    d12 = r1r2.d if isinstance(r1r2, Jet) else np.zeros((nf, 3, k))
+    S0, S1 = sums[:, 0], sums[:, 1]
+    d = np.einsum("fij,fjk->fik", S0, d1) + np.einsum("fij,fjk->fik", S1, d12)
+    return Jet(v_acc, d)
+
+
 def _ellipsoid_planes(
     ell: WrapEllipsoid, method: str, point1: Any, point2: Any
 ) -> tuple[NDArray[np.int64], NDArray[np.bool_], Any]:
@@ -1034,19 +1077,22 @@ def _ellipsoid_planes(
             mid = r1f + 0.5 * r1r2f
             tt = np.arange(1, _NUM_FAN_SAMPLES - 1) / _NUM_FAN_SAMPLES
             jet = isinstance(r1f, Jet) or isinstance(r1r2f, Jet)
-            svs = value(r1f)[:, None, :] + tt[None, :, None] * value(r1r2f)[:, None, :]
-            ns = svs.shape[1]  # (nf, 298, 3) sample points
-            flat = svs.reshape(fi.size * ns, 3)
-            redo[fi] |= _near_axis(svs).any(axis=1)
-            cps, _, t_fan = _closest_point_general_t(a, flat)
-            bv, pos, nbv = _fan_blades(cps, flat, jet)
-            v_acc = np.zeros((fi.size, 3))
-            bvr = bv.reshape(fi.size, ns, 3)
-            for jb in range(ns):  # sequential sum, as OpenSim
-                v_acc += bvr[:, jb]
-            v_sum: Any = v_acc
-            if jet:
-                v_sum = _fan_sum_jet(a, flat, t_fan, bv, pos, nbv, tt, r1f, r1r2f, v_acc)
+            if _COMPILED:
+                v_sum = _fan_compiled(a, r1f, r1r2f, tt, jet, redo, fi)
+            else:
+                svs = value(r1f)[:, None, :] + tt[None, :, None] * value(r1r2f)[:, None, :]
+                ns = svs.shape[1]  # (nf, 298, 3) sample points
+                flat = svs.reshape(fi.size * ns, 3)
+                redo[fi] |= _near_axis(svs).any(axis=1)
+                cps, _, t_fan = _closest_point_general_t(a, flat)
+                bv, pos, nbv = _fan_blades(cps, flat, jet)
+                v_acc = np.zeros((fi.size, 3))
+                bvr = bv.reshape(fi.size, ns, 3)
+                for jb in range(ns):  # sequential sum, as OpenSim
+                    v_acc += bvr[:, jb]
+                v_sum = v_acc
+                if jet:
+                    v_sum = _fan_sum_jet(a, flat, t_fan, bv, pos, nbv, tt, r1f, r1r2f, v_acc)
             v_sum = _normalize_rows(v_sum)
             fan_c1 = mid + v_sum
             mubf = mub[fi]
