@@ -43,7 +43,7 @@ for name in ("musclesolve.model", "musclesolve.model.wrapping"):
     pkg.__path__ = [root + "/" + name.replace(".", "/")]
     sys.modules[name] = pkg
 n = 0
-for name in ("_cylinder_lanes_kernel", "_cylinder_kernel", "_ellipsoid_kernel"):
+for name in ("_cylinder_lanes_kernel", "_cylinder_kernel", "_ellipsoid_kernel", "_frames_kernel"):
     full = "musclesolve.model.wrapping." + name
     path = f"{root}/musclesolve/model/wrapping/{name}.py"
     spec = importlib.util.spec_from_file_location(full, path)

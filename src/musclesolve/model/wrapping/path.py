@@ -107,7 +107,9 @@ class WrappedPath:
 
 def _to_local(obj: WrapObject, rot: Any, pos: Any, x: Any) -> Any:
     """Ground points x (n,3) -> object frame, given body pose rot (n,3,3), pos (n,3)."""
-    if isinstance(rot, Jet) or isinstance(pos, Jet) or isinstance(x, Jet):
+    if _all_jets(rot, pos, x):
+        xb = _rotate_compiled(rot, pos, x, to_local=True)
+    elif isinstance(rot, Jet) or isinstance(pos, Jet) or isinstance(x, Jet):
         xb = sum_of(rot * (x - pos)[:, :, None], axis=1)
     else:
         xb = np.einsum("nji,nj->ni", rot, x - pos)  # body frame: R^T (x - p)
@@ -117,9 +119,50 @@ def _to_local(obj: WrapObject, rot: Any, pos: Any, x: Any) -> Any:
 
 def _to_ground(obj: WrapObject, rot: Any, pos: Any, x: Any) -> Any:
     xb = x @ obj.rotation.T + np.asarray(obj.translation)
+    if _all_jets(rot, pos, xb):
+        return _rotate_compiled(rot, pos, xb, to_local=False)
     if isinstance(rot, Jet) or isinstance(pos, Jet) or isinstance(xb, Jet):
         return sum_of(rot * xb[:, None, :], axis=2) + pos
     return np.einsum("nij,nj->ni", rot, xb) + pos
+
+
+#: Move jets between frames in the compiled kernel (:mod:`._frames_kernel`); False: with
+#: the jets' numpy operations (the same numbers; for the tests).
+_COMPILED_FRAMES = True
+
+
+def _all_jets(rot: Any, pos: Any, x: Any) -> bool:
+    """rot, pos and x are jets of one width over (n, 3, 3), (n, 3), (n, 3) (the kernel's
+    case: every lane's pose and points with their derivatives)."""
+    return (
+        _COMPILED_FRAMES
+        and isinstance(rot, Jet)
+        and isinstance(pos, Jet)
+        and isinstance(x, Jet)
+        and rot.v.ndim == 3
+        and pos.v.ndim == 2
+        and x.v.ndim == 2
+        and rot.d.shape[-1] == pos.d.shape[-1] == x.d.shape[-1]
+        and len(rot.v) == len(pos.v) == len(x.v)
+    )
+
+
+def _rotate_compiled(rot: Jet, pos: Jet, x: Jet, *, to_local: bool) -> Jet:
+    """``R x + p`` (``to_local`` False) or ``Rᵀ (x − p)`` of jets in the compiled kernel, as
+    the jets' own operations compute them (:func:`._frames_kernel.rotate_lanes`)."""
+    from musclesolve.model.wrapping._frames_kernel import rotate_lanes
+    from musclesolve.model.wrapping.cylinder import _shipped
+
+    n, k = len(x.v), x.d.shape[-1]
+    out_v, out_d = np.empty((n, 3)), np.empty((n, 3, k))
+
+    def c(a: Any) -> Any:
+        return np.ascontiguousarray(a, dtype=np.float64)
+
+    _shipped(rotate_lanes)(
+        c(rot.v), c(rot.d), c(x.v), c(x.d), c(pos.v), c(pos.d), bool(to_local), out_v, out_d
+    )
+    return Jet(out_v, out_d)
 
 
 def _seed(x: Any, dx: Any, what: str) -> Any:
