@@ -392,6 +392,47 @@ def fan_jacobian_sums(a, flat, t, blades, inv, tt, out):  # pragma: no cover (ma
 
 
 @numba.njit(cache=True, nogil=True)
+def _newton_start(a, amax, u, v, w):  # pragma: no cover (machine code)
+    """findClosestPoint's start multiplier t (0 inside the ellipsoid)."""
+    x0, x1, x2 = u / a[0], v / a[1], w / a[2]
+    if x0 * x0 + x1 * x1 + x2 * x2 < 1.0:
+        return 0.0
+    return amax * np.sqrt(u * u + v * v + w * w)
+
+
+@numba.njit(cache=True, nogil=True)
+def _newton_step(t, a20, a21, a22, a2u2, b2v2, c2w2):  # pragma: no cover (machine code)
+    """One step of findClosestPoint's Newton iteration (:func:`closest_point_general_lanes`):
+    (converged, P, Q, R, next t); at convergence t is returned unchanged."""
+    P, Q, R = t + a20, t + a21, t + a22
+    P2, Q2, R2 = P * P, Q * Q, R * R
+    fv = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2
+    if abs(fv) < 1e-09:
+        return True, P, Q, R, t
+    PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
+    fp = 2.0 * (
+        PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q)
+    )
+    return False, P, Q, R, t - fv / fp
+
+
+@numba.njit(cache=True, nogil=True)
+def _fan_blade(jet, a20, a21, a22, u, v, w, done, P, Q, R):  # pragma: no cover
+    """A sample's unit blade (closest point − sample, normalised as ``ellipsoid._fan_blades``;
+    zero where not converged or of norm 0) and 1/|blade| (0 where zero)."""
+    if not done:
+        return 0.0, 0.0, 0.0, 0.0
+    b0, b1, b2 = a20 * u / P - u, a21 * v / Q - v, a22 * w / R - w
+    nb = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    if not nb > 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if jet:
+        rn = 1.0 / nb
+        return b0 * rn, b1 * rn, b2 * rn, rn
+    return b0 / nb, b1 / nb, b2 / nb, 1.0 / nb
+
+
+@numba.njit(cache=True, nogil=True)
 def fan_lanes(a, r1, r1r2, tt, roundoff, jet, v_acc, near, sums):  # pragma: no cover
     """The hybrid method's fan, frame by frame, in one pass (``WrapEllipsoid::wrapLine``):
     sample j of frame f is x = r1[f] + tt[j]·r1r2[f]; its closest point c on the ellipsoid
@@ -404,7 +445,10 @@ def fan_lanes(a, r1, r1r2, tt, roundoff, jet, v_acc, near, sums):  # pragma: no 
 
     The same numbers as :func:`closest_point_general_lanes` on the (n_frames·n_samples, 3)
     samples, then ``ellipsoid._fan_blades``, the sequential sum and :func:`fan_jacobian_sums`
-    (what ``ellipsoid._ellipsoid_planes`` did with them), without the arrays in between."""
+    (what ``ellipsoid._ellipsoid_planes`` did with them), without the arrays in between. The
+    Newton iterations of four consecutive samples run interleaved (each its own steps and
+    stopping test; independent chains of dependent operations overlap in the processor),
+    their blades are then summed in sample order."""
     a20, a21, a22 = a[0] * a[0], a[1] * a[1], a[2] * a[2]
     amax = max(a[0], max(a[1], a[2]))
     ns = tt.shape[0]
@@ -416,50 +460,55 @@ def fan_lanes(a, r1, r1r2, tt, roundoff, jet, v_acc, near, sums):  # pragma: no 
                         sums[f, q, i, j] = 0.0
         s0, s1, s2 = 0.0, 0.0, 0.0
         nr = False
-        for sj in range(ns):
-            u = r1[f, 0] + tt[sj] * r1r2[f, 0]
-            v = r1[f, 1] + tt[sj] * r1r2[f, 1]
-            w = r1[f, 2] + tt[sj] * r1r2[f, 2]
-            if abs(u) <= roundoff or abs(v) <= roundoff or abs(w) <= roundoff:
-                nr = True
-            a2u2, b2v2, c2w2 = a20 * u * u, a21 * v * v, a22 * w * w
-            x0, x1, x2 = u / a[0], v / a[1], w / a[2]
-            if x0 * x0 + x1 * x1 + x2 * x2 < 1.0:
-                t = 0.0
-            else:
-                t = amax * np.sqrt(u * u + v * v + w * w)
-            c0, c1, c2 = np.nan, np.nan, np.nan
+        x0, x1, x2 = r1[f, 0], r1[f, 1], r1[f, 2]
+        y0, y1, y2 = r1r2[f, 0], r1r2[f, 1], r1r2[f, 2]
+        for sj in range(0, ns, 4):
+            # four samples (past the end: a converged dummy, not summed)
+            ja, jb, jc, jd = sj, min(sj + 1, ns - 1), min(sj + 2, ns - 1), min(sj + 3, ns - 1)
+            ua, va, wa = x0 + tt[ja] * y0, x1 + tt[ja] * y1, x2 + tt[ja] * y2
+            ub, vb, wb = x0 + tt[jb] * y0, x1 + tt[jb] * y1, x2 + tt[jb] * y2
+            uc, vc, wc = x0 + tt[jc] * y0, x1 + tt[jc] * y1, x2 + tt[jc] * y2
+            ud, vd, wd = x0 + tt[jd] * y0, x1 + tt[jd] * y1, x2 + tt[jd] * y2
+            ka, la, ma = a20 * ua * ua, a21 * va * va, a22 * wa * wa
+            kb, lb, mb = a20 * ub * ub, a21 * vb * vb, a22 * wb * wb
+            kc, lc, mc = a20 * uc * uc, a21 * vc * vc, a22 * wc * wc
+            kd, ld, md = a20 * ud * ud, a21 * vd * vd, a22 * wd * wd
+            ta = _newton_start(a, amax, ua, va, wa)
+            tb = _newton_start(a, amax, ub, vb, wb)
+            tc = _newton_start(a, amax, uc, vc, wc)
+            td = _newton_start(a, amax, ud, vd, wd)
+            da, db, dc, dd = False, sj + 1 >= ns, sj + 2 >= ns, sj + 3 >= ns
+            Pa = Qa = Ra = Pb = Qb = Rb = Pc = Qc = Rc = Pd = Qd = Rd = 1.0
             for _ in range(64):
-                P, Q, R = t + a20, t + a21, t + a22
-                P2, Q2, R2 = P * P, Q * Q, R * R
-                fv = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2
-                if abs(fv) < 1e-09:
-                    c0, c1, c2 = a20 * u / P, a21 * v / Q, a22 * w / R
+                if not da:
+                    da, Pa, Qa, Ra, ta = _newton_step(ta, a20, a21, a22, ka, la, ma)
+                if not db:
+                    db, Pb, Qb, Rb, tb = _newton_step(tb, a20, a21, a22, kb, lb, mb)
+                if not dc:
+                    dc, Pc, Qc, Rc, tc = _newton_step(tc, a20, a21, a22, kc, lc, mc)
+                if not dd:
+                    dd, Pd, Qd, Rd, td = _newton_step(td, a20, a21, a22, kd, ld, md)
+                if da and db and dc and dd:
                     break
-                PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
-                fp = 2.0 * (
-                    PQR * (QR + PR + PQ)
-                    - a2u2 * QR * (Q + R)
-                    - b2v2 * PR * (P + R)
-                    - c2w2 * PQ * (P + Q)
-                )
-                t = t - fv / fp
-            b0, b1, b2 = c0 - u, c1 - v, c2 - w
-            nb = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-            if nb > 0.0:
-                if jet:
-                    rn = 1.0 / nb
-                    b0, b1, b2 = b0 * rn, b1 * rn, b2 * rn
+            for q in range(4):
+                j = sj + q
+                if j >= ns:
+                    break
+                if q == 0:
+                    u, v, w, ok, P, Q, R, t = ua, va, wa, da, Pa, Qa, Ra, ta
+                elif q == 1:
+                    u, v, w, ok, P, Q, R, t = ub, vb, wb, db, Pb, Qb, Rb, tb
+                elif q == 2:
+                    u, v, w, ok, P, Q, R, t = uc, vc, wc, dc, Pc, Qc, Rc, tc
                 else:
-                    b0, b1, b2 = b0 / nb, b1 / nb, b2 / nb
-            else:
-                b0, b1, b2 = 0.0, 0.0, 0.0
-            s0 += b0
-            s1 += b1
-            s2 += b2
-            if jet and nb > 0.0:
-                w0 = 1.0 / nb
-                _fan_jacobian_add(a20, a21, a22, u, v, w, t, b0, b1, b2, w0, w0 * tt[sj], sums, f)
+                    u, v, w, ok, P, Q, R, t = ud, vd, wd, dd, Pd, Qd, Rd, td
+                if abs(u) <= roundoff or abs(v) <= roundoff or abs(w) <= roundoff:
+                    nr = True
+                b0, b1, b2, w0 = _fan_blade(jet, a20, a21, a22, u, v, w, ok, P, Q, R)
+                s0 += b0
+                s1 += b1
+                s2 += b2
+                if jet and w0 != 0.0:
+                    _fan_jacobian_add(a20, a21, a22, u, v, w, t, b0, b1, b2, w0, w0 * tt[j], sums, f)
         v_acc[f, 0], v_acc[f, 1], v_acc[f, 2] = s0, s1, s2
         near[f] = nr
-
