@@ -171,3 +171,71 @@ def test_wrapping_kernels_compiled_by_the_build_are_loaded_not_compiled(tmp_path
     )
     assert r.stdout.split() == ["1", "0"]  # one load from the shipped folder, no compile
     assert not list(numba_cache.rglob("_cylinder_kernel.*.nb[ic]"))
+
+
+@pytest.mark.parametrize("jets", [True, False])
+def test_ellipsoid_fan_kernel_matches_numpy_steps_to_the_bit(jets, monkeypatch):
+    """The hybrid method's fan in one compiled pass (``_ellipsoid_kernel.fan_lanes``: 298
+    samples per frame, their closest points with four Newton iterations interleaved, unit
+    blades, their sequential sum and the Jacobian sums) vs the numpy steps it replaced
+    around the closest-point kernel: the same operations in the same order per sample, so
+    the same bits — statuses, tangent points, lengths and length gradients."""
+    ell = W.WrapEllipsoid(name="e", body="b", dimensions=(0.03, 0.02, 0.025), quadrant="+y")
+    rng = np.random.default_rng(8)
+    n, k = 80, 3
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c = rng.normal(scale=0.018, size=(n, 3))
+    p: object = _jet.Jet(c + 0.05 * d, rng.normal(size=(n, 3, k)))
+    s: object = _jet.Jet(c - 0.05 * d, rng.normal(size=(n, 3, k)))
+    if not jets:
+        p, s = p.v, s.v  # type: ignore[attr-defined]
+    calls = []
+    real = ellipsoid._fan_compiled
+
+    def counted(*args, **kwargs):  # type: ignore[no-untyped-def]
+        calls.append(len(args[1]))
+        return real(*args, **kwargs)
+
+    got = {}
+    for fan in (True, False):
+        monkeypatch.setattr(ellipsoid, "_FAN_COMPILED", fan)
+        monkeypatch.setattr(ellipsoid, "_fan_compiled", counted)
+        got[fan] = W.ellipsoid_wrap(ell, p, s)
+    assert len(calls) == 1 and calls[0] > n // 4  # the fan ran, for many frames
+    kern, ref = got[True], got[False]
+    assert n // 4 < int(np.sum(kern.active)) < n
+    np.testing.assert_array_equal(kern.status, ref.status)
+    for a, b in ((kern.r1, ref.r1), (kern.r2, ref.r2), (kern.length, ref.length)):
+        np.testing.assert_array_equal(a, b)
+    if jets:
+        np.testing.assert_array_equal(kern.length_gradient, ref.length_gradient)
+
+
+def test_frames_kernel_matches_the_jets_to_the_bit(monkeypatch):
+    """Jets moved between a wrap body's frame and ground in the compiled kernel
+    (``_frames_kernel.rotate_lanes``) vs the jets' own numpy operations: the same products
+    and sums in the same order, so the same bits, values and derivatives."""
+    from musclesolve.model.wrapping import path
+
+    rng = np.random.default_rng(4)
+    n, k = 50, 3
+    q, _ = np.linalg.qr(rng.normal(size=(n, 3, 3)))
+    rot = _jet.Jet(q, rng.normal(size=(n, 3, 3, k)))
+    pos = _jet.Jet(rng.normal(size=(n, 3)), rng.normal(size=(n, 3, k)))
+    x = _jet.Jet(rng.normal(size=(n, 3)), rng.normal(size=(n, 3, k)))
+    obj = W.WrapEllipsoid(
+        name="e",
+        body="b",
+        dimensions=(0.03, 0.02, 0.025),
+        xyz_body_rotation=(0.3, -0.2, 1.1),
+        translation=(0.01, -0.02, 0.005),
+    )
+    got = {}
+    for compiled in (True, False):
+        monkeypatch.setattr(path, "_COMPILED_FRAMES", compiled)
+        got[compiled] = (path._to_local(obj, rot, pos, x), path._to_ground(obj, rot, pos, x))
+    for a, b in zip(got[True], got[False], strict=True):
+        assert np.abs(a.d).max() > 0.1
+        np.testing.assert_array_equal(a.v, b.v)
+        np.testing.assert_array_equal(a.d, b.d)

@@ -509,6 +509,8 @@ def fan_lanes(a, r1, r1r2, tt, roundoff, jet, v_acc, near, sums):  # pragma: no 
                 s1 += b1
                 s2 += b2
                 if jet and w0 != 0.0:
-                    _fan_jacobian_add(a20, a21, a22, u, v, w, t, b0, b1, b2, w0, w0 * tt[j], sums, f)
+                    _fan_jacobian_add(
+                        a20, a21, a22, u, v, w, t, b0, b1, b2, w0, w0 * tt[j], sums, f
+                    )
         v_acc[f, 0], v_acc[f, 1], v_acc[f, 2] = s0, s1, s2
         near[f] = nr

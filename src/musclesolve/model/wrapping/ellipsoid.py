@@ -378,6 +378,9 @@ def _normalize_rows(v: Any) -> Any:
 #: kernels (:mod:`._ellipsoid_kernel`); False: in numpy (jets), as below (the same steps; for
 #: the tests).
 _COMPILED = True
+#: With :data:`_COMPILED`: the hybrid method's fan in one compiled pass (:func:`_fan_compiled`);
+#: False: its numpy steps around the closest-point kernel (the same numbers; for the tests).
+_FAN_COMPILED = True
 
 
 def _tangent_points_compiled(
@@ -1077,7 +1080,7 @@ def _ellipsoid_planes(
             mid = r1f + 0.5 * r1r2f
             tt = np.arange(1, _NUM_FAN_SAMPLES - 1) / _NUM_FAN_SAMPLES
             jet = isinstance(r1f, Jet) or isinstance(r1r2f, Jet)
-            if _COMPILED:
+            if _COMPILED and _FAN_COMPILED:
                 v_sum = _fan_compiled(a, r1f, r1r2f, tt, jet, redo, fi)
             else:
                 svs = value(r1f)[:, None, :] + tt[None, :, None] * value(r1r2f)[:, None, :]
