@@ -60,7 +60,9 @@ CasADi backend of the closed forms), ``_jet`` (forward-mode derivatives), and th
 cylinder's closed form and its Jacobian, generated from CasADi's instructions by
 ``tools/make_wrap_kernels.py``), ``_cylinder_kernel`` (the axial tangency iteration) and
 ``_ellipsoid_kernel`` (the tangent-point iteration, findClosestPoint's Newton iteration and the
-derivative sums of the hybrid method's fan); the package's build compiles them into
+hybrid method's whole fan: samples, closest points, blades, their sum and its derivative sums)
+and ``_frames_kernel`` (jets moved between a wrap body's frame and ground); the package's
+build compiles them into
 the package (``setup.py``, :mod:`musclesolve.staticopt._precompiled`).
 
 Derivatives: the single-wrap cylinder and the sphere are smooth closed-form functions of the two
