@@ -547,6 +547,7 @@ def cached_library(
             why = f"{type(exc).__name__}: {str(exc).strip()[:300]}"
         if why is not None:
             _discard(target, why)
+            _handed.discard(key)  # (its compile finished with a library that cannot be used)
             return None
         _loaded[key] = ext
         return ext
