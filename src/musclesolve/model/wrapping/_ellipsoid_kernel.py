@@ -19,7 +19,12 @@ import numpy as np
 _ELLIPSOID_TINY = 1e-8  # WrapEllipsoid.cpp: ssq threshold of calcTangentPoint
 
 #: the kernels, compiled into the package by its build (setup.py)
-KERNELS = ("tangent_points_lanes", "closest_point_general_lanes", "fan_jacobian_sums")
+KERNELS = (
+    "tangent_points_lanes",
+    "closest_point_general_lanes",
+    "fan_jacobian_sums",
+    "fan_lanes",
+)
 
 
 def signature(name: str) -> object:
@@ -32,6 +37,10 @@ def signature(name: str) -> object:
     if name == "fan_jacobian_sums":
         a4 = types.Array(types.float64, 4, "C")
         return types.void(a1, a2, a1, a2, a1, a1, a4)
+    if name == "fan_lanes":
+        a4 = types.Array(types.float64, 4, "C")
+        b1 = types.Array(types.boolean, 1, "C")
+        return types.void(a1, a2, a2, a1, types.float64, types.boolean, a2, b1, a4)
     return types.void(a2, a3, a2, a3, a2, a3, a1, a2, a1, a1)
 
 
@@ -308,6 +317,44 @@ def tangent_points_lanes(p1, dp1, r1, dr1, vs, dvs, vs4, dvs4, m, a):  # pragma:
 
 
 @numba.njit(cache=True, nogil=True)
+def _fan_jacobian_add(a20, a21, a22, u, v, w, t, b0, b1, b2, w0, w1, out, f):  # pragma: no cover
+    """Add sample (u, v, w)'s unit-blade Jacobian J (times ``w0`` into ``out[f, 0]``, times
+    ``w1`` into ``out[f, 1]``): J = (I − u uᵀ)(dc/dx − I)/|b| (``b``: the unit blade, ``t``
+    the closest point's final multiplier, ``w0`` = 1/|b|)."""
+    P, Q, R = t + a20, t + a21, t + a22
+    P2, Q2, R2 = P * P, Q * Q, R * R
+    a2u2, b2v2, c2w2 = a20 * u * u, a21 * v * v, a22 * w * w
+    PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
+    fp = 2.0 * (
+        PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q)
+    )
+    h0 = 2.0 * a20 * u * Q2 * R2 / fp
+    h1 = 2.0 * a21 * v * P2 * R2 / fp
+    h2 = 2.0 * a22 * w * P2 * Q2 / fp
+    g0, g1, g2 = a20 * u / (P * P), a21 * v / (Q * Q), a22 * w / (R * R)
+    dg0, dg1, dg2 = a20 / P - 1.0, a21 / Q - 1.0, a22 / R - 1.0
+    # B = dc/dx − I = diag(dg) − g hᵀ
+    B00, B01, B02 = -g0 * h0 + dg0, -g0 * h1, -g0 * h2
+    B10, B11, B12 = -g1 * h0, -g1 * h1 + dg1, -g1 * h2
+    B20, B21, B22 = -g2 * h0, -g2 * h1, -g2 * h2 + dg2
+    for j in range(3):  # J = (I − u uᵀ) B / |b|
+        if j == 0:
+            c0, c1, c2 = B00, B10, B20
+        elif j == 1:
+            c0, c1, c2 = B01, B11, B21
+        else:
+            c0, c1, c2 = B02, B12, B22
+        ub = b0 * c0 + b1 * c1 + b2 * c2
+        J0, J1, J2 = c0 - b0 * ub, c1 - b1 * ub, c2 - b2 * ub
+        out[f, 0, 0, j] += w0 * J0
+        out[f, 1, 0, j] += w1 * J0
+        out[f, 0, 1, j] += w0 * J1
+        out[f, 1, 1, j] += w1 * J1
+        out[f, 0, 2, j] += w0 * J2
+        out[f, 1, 2, j] += w1 * J2
+
+
+@numba.njit(cache=True, nogil=True)
 def fan_jacobian_sums(a, flat, t, blades, inv, tt, out):  # pragma: no cover (machine code)
     """Σ_j J_j and Σ_j tt_j J_j over each frame's fan samples (``out`` (n_frames, 2, 3, 3)),
     J_j = (I − u uᵀ)(dc/dx − I)/|b| the Jacobian of sample j's unit blade u in its point x
@@ -316,10 +363,6 @@ def fan_jacobian_sums(a, flat, t, blades, inv, tt, out):  # pragma: no cover (ma
     a20, a21, a22 = a[0] * a[0], a[1] * a[1], a[2] * a[2]
     ns = tt.shape[0]
     nf = out.shape[0]
-    g = np.empty(3)
-    h = np.empty(3)
-    dg = np.empty(3)
-    B = np.empty((3, 3))
     for f in range(nf):
         for q in range(2):
             for i in range(3):
@@ -330,31 +373,144 @@ def fan_jacobian_sums(a, flat, t, blades, inv, tt, out):  # pragma: no cover (ma
             w0 = inv[n]
             if w0 == 0.0:
                 continue
-            u, v, w = flat[n, 0], flat[n, 1], flat[n, 2]
-            P, Q, R = t[n] + a20, t[n] + a21, t[n] + a22
-            P2, Q2, R2 = P * P, Q * Q, R * R
-            a2u2, b2v2, c2w2 = a20 * u * u, a21 * v * v, a22 * w * w
-            PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
-            fp = 2.0 * (
-                PQR * (QR + PR + PQ)
-                - a2u2 * QR * (Q + R)
-                - b2v2 * PR * (P + R)
-                - c2w2 * PQ * (P + Q)
+            _fan_jacobian_add(
+                a20,
+                a21,
+                a22,
+                flat[n, 0],
+                flat[n, 1],
+                flat[n, 2],
+                t[n],
+                blades[n, 0],
+                blades[n, 1],
+                blades[n, 2],
+                w0,
+                w0 * tt[sj],
+                out,
+                f,
             )
-            h[0] = 2.0 * a20 * u * Q2 * R2 / fp
-            h[1] = 2.0 * a21 * v * P2 * R2 / fp
-            h[2] = 2.0 * a22 * w * P2 * Q2 / fp
-            g[0], g[1], g[2] = a20 * u / (P * P), a21 * v / (Q * Q), a22 * w / (R * R)
-            dg[0], dg[1], dg[2] = a20 / P - 1.0, a21 / Q - 1.0, a22 / R - 1.0
-            for i in range(3):  # B = dc/dx − I = diag(dg) − g hᵀ
-                for j in range(3):
-                    B[i, j] = -g[i] * h[j]
-                B[i, i] += dg[i]
-            b0, b1, b2 = blades[n, 0], blades[n, 1], blades[n, 2]
-            w1 = w0 * tt[sj]
-            for j in range(3):  # J = (I − u uᵀ) B / |b|
-                ub = b0 * B[0, j] + b1 * B[1, j] + b2 * B[2, j]
+
+
+@numba.njit(cache=True, nogil=True)
+def _newton_start(a, amax, u, v, w):  # pragma: no cover (machine code)
+    """findClosestPoint's start multiplier t (0 inside the ellipsoid)."""
+    x0, x1, x2 = u / a[0], v / a[1], w / a[2]
+    if x0 * x0 + x1 * x1 + x2 * x2 < 1.0:
+        return 0.0
+    return amax * np.sqrt(u * u + v * v + w * w)
+
+
+@numba.njit(cache=True, nogil=True)
+def _newton_step(t, a20, a21, a22, a2u2, b2v2, c2w2):  # pragma: no cover (machine code)
+    """One step of findClosestPoint's Newton iteration (:func:`closest_point_general_lanes`):
+    (converged, P, Q, R, next t); at convergence t is returned unchanged."""
+    P, Q, R = t + a20, t + a21, t + a22
+    P2, Q2, R2 = P * P, Q * Q, R * R
+    fv = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2
+    if abs(fv) < 1e-09:
+        return True, P, Q, R, t
+    PQ, PR, QR, PQR = P * Q, P * R, Q * R, P * Q * R
+    fp = 2.0 * (
+        PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q)
+    )
+    return False, P, Q, R, t - fv / fp
+
+
+@numba.njit(cache=True, nogil=True)
+def _fan_blade(jet, a20, a21, a22, u, v, w, done, P, Q, R):  # pragma: no cover
+    """A sample's unit blade (closest point − sample, normalised as ``ellipsoid._fan_blades``;
+    zero where not converged or of norm 0) and 1/|blade| (0 where zero)."""
+    if not done:
+        return 0.0, 0.0, 0.0, 0.0
+    b0, b1, b2 = a20 * u / P - u, a21 * v / Q - v, a22 * w / R - w
+    nb = np.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    if not nb > 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if jet:
+        rn = 1.0 / nb
+        return b0 * rn, b1 * rn, b2 * rn, rn
+    return b0 / nb, b1 / nb, b2 / nb, 1.0 / nb
+
+
+@numba.njit(cache=True, nogil=True)
+def fan_lanes(a, r1, r1r2, tt, roundoff, jet, v_acc, near, sums):  # pragma: no cover
+    """The hybrid method's fan, frame by frame, in one pass (``WrapEllipsoid::wrapLine``):
+    sample j of frame f is x = r1[f] + tt[j]·r1r2[f]; its closest point c on the ellipsoid
+    (the Newton iteration of :func:`closest_point_general_lanes`, same operations; a sample
+    that does not converge gives a zero blade), its unit blade (c − x)/|c − x| (zero where
+    |c − x| is 0; times the reciprocal of the norm when ``jet``, as the jets compute it, else
+    divided by it, as numpy does), summed in sample order into ``v_acc[f]``. ``near[f]``: a
+    sample has a coordinate within ``roundoff`` of 0 (findClosestPoint's special cases). With
+    ``jet``, ``sums[f]`` gets :func:`fan_jacobian_sums` of the frame (else it is not written).
+
+    The same numbers as :func:`closest_point_general_lanes` on the (n_frames·n_samples, 3)
+    samples, then ``ellipsoid._fan_blades``, the sequential sum and :func:`fan_jacobian_sums`
+    (what ``ellipsoid._ellipsoid_planes`` did with them), without the arrays in between. The
+    Newton iterations of four consecutive samples run interleaved (each its own steps and
+    stopping test; independent chains of dependent operations overlap in the processor),
+    their blades are then summed in sample order."""
+    a20, a21, a22 = a[0] * a[0], a[1] * a[1], a[2] * a[2]
+    amax = max(a[0], max(a[1], a[2]))
+    ns = tt.shape[0]
+    for f in range(r1.shape[0]):
+        if jet:
+            for q in range(2):
                 for i in range(3):
-                    Jij = B[i, j] - blades[n, i] * ub
-                    out[f, 0, i, j] += w0 * Jij
-                    out[f, 1, i, j] += w1 * Jij
+                    for j in range(3):
+                        sums[f, q, i, j] = 0.0
+        s0, s1, s2 = 0.0, 0.0, 0.0
+        nr = False
+        x0, x1, x2 = r1[f, 0], r1[f, 1], r1[f, 2]
+        y0, y1, y2 = r1r2[f, 0], r1r2[f, 1], r1r2[f, 2]
+        for sj in range(0, ns, 4):
+            # four samples (past the end: a converged dummy, not summed)
+            ja, jb, jc, jd = sj, min(sj + 1, ns - 1), min(sj + 2, ns - 1), min(sj + 3, ns - 1)
+            ua, va, wa = x0 + tt[ja] * y0, x1 + tt[ja] * y1, x2 + tt[ja] * y2
+            ub, vb, wb = x0 + tt[jb] * y0, x1 + tt[jb] * y1, x2 + tt[jb] * y2
+            uc, vc, wc = x0 + tt[jc] * y0, x1 + tt[jc] * y1, x2 + tt[jc] * y2
+            ud, vd, wd = x0 + tt[jd] * y0, x1 + tt[jd] * y1, x2 + tt[jd] * y2
+            ka, la, ma = a20 * ua * ua, a21 * va * va, a22 * wa * wa
+            kb, lb, mb = a20 * ub * ub, a21 * vb * vb, a22 * wb * wb
+            kc, lc, mc = a20 * uc * uc, a21 * vc * vc, a22 * wc * wc
+            kd, ld, md = a20 * ud * ud, a21 * vd * vd, a22 * wd * wd
+            ta = _newton_start(a, amax, ua, va, wa)
+            tb = _newton_start(a, amax, ub, vb, wb)
+            tc = _newton_start(a, amax, uc, vc, wc)
+            td = _newton_start(a, amax, ud, vd, wd)
+            da, db, dc, dd = False, sj + 1 >= ns, sj + 2 >= ns, sj + 3 >= ns
+            Pa = Qa = Ra = Pb = Qb = Rb = Pc = Qc = Rc = Pd = Qd = Rd = 1.0
+            for _ in range(64):
+                if not da:
+                    da, Pa, Qa, Ra, ta = _newton_step(ta, a20, a21, a22, ka, la, ma)
+                if not db:
+                    db, Pb, Qb, Rb, tb = _newton_step(tb, a20, a21, a22, kb, lb, mb)
+                if not dc:
+                    dc, Pc, Qc, Rc, tc = _newton_step(tc, a20, a21, a22, kc, lc, mc)
+                if not dd:
+                    dd, Pd, Qd, Rd, td = _newton_step(td, a20, a21, a22, kd, ld, md)
+                if da and db and dc and dd:
+                    break
+            for q in range(4):
+                j = sj + q
+                if j >= ns:
+                    break
+                if q == 0:
+                    u, v, w, ok, P, Q, R, t = ua, va, wa, da, Pa, Qa, Ra, ta
+                elif q == 1:
+                    u, v, w, ok, P, Q, R, t = ub, vb, wb, db, Pb, Qb, Rb, tb
+                elif q == 2:
+                    u, v, w, ok, P, Q, R, t = uc, vc, wc, dc, Pc, Qc, Rc, tc
+                else:
+                    u, v, w, ok, P, Q, R, t = ud, vd, wd, dd, Pd, Qd, Rd, td
+                if abs(u) <= roundoff or abs(v) <= roundoff or abs(w) <= roundoff:
+                    nr = True
+                b0, b1, b2, w0 = _fan_blade(jet, a20, a21, a22, u, v, w, ok, P, Q, R)
+                s0 += b0
+                s1 += b1
+                s2 += b2
+                if jet and w0 != 0.0:
+                    _fan_jacobian_add(
+                        a20, a21, a22, u, v, w, t, b0, b1, b2, w0, w0 * tt[j], sums, f
+                    )
+        v_acc[f, 0], v_acc[f, 1], v_acc[f, 2] = s0, s1, s2
+        near[f] = nr
