@@ -72,14 +72,17 @@ def time_figures(mod: Any, r: Any) -> dict[str, tuple[float, float, int]]:
     from musclesolve.io.figures import png_bytes, rgba_png_bytes
 
     out = {}
-    kw = {"dpi": mod.DPI, "pil_kwargs": {"compress_level": 1}}
+    kw: dict[str, Any] = {"dpi": mod.DPI}
     drawings = getattr(mod, "DRAWINGS", None)  # since the Figure-less PNGs: what is drawn
     for name, build in (drawings or mod.FIGURES).items():
         with matplotlib.rc_context(mod._RC):
             t0 = time.process_time()
             fig = build(r)
             t1 = time.process_time()
-            png = rgba_png_bytes(fig.rgba(), **kw) if drawings else png_bytes(fig, **kw)
+            if drawings:
+                png = rgba_png_bytes(fig.rgba(), **kw, compress_level=1)
+            else:
+                png = png_bytes(fig, **kw, pil_kwargs={"compress_level": 1})
             t2 = time.process_time()
         out[name] = (t1 - t0, t2 - t1, len(png))
     return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import io
 import re
 from pathlib import Path
 
@@ -209,9 +210,18 @@ def test_batch_index_links_each_report(tmp_path):
     assert Path(tmp_path / "a" / "a_report.html").is_file()
 
 
+def _decoded(png: bytes) -> tuple[np.ndarray, dict]:
+    """The pixels (RGBA) and the metadata (text chunks, dpi) of a PNG file, read by PIL."""
+    from PIL import Image
+
+    with Image.open(io.BytesIO(png)) as im:
+        return np.asarray(im.convert("RGBA")), dict(im.info)
+
+
 def test_the_pngs_are_the_figures_drawn(demo_results):
     """figure_pngs renders the figure objects that make_figures returns (the ones the tests
-    read), byte for byte; another trial's data give other PNGs."""
+    read): pixel for pixel, with the same metadata, as their ``savefig``; another trial's
+    data give other PNGs."""
     import matplotlib
 
     from musclesolve.io.figures import png_bytes
@@ -228,7 +238,10 @@ def test_the_pngs_are_the_figures_drawn(demo_results):
     with matplotlib.rc_context(F._RC):
         figs = make_figures(other)
         for name in F.FIGURES:
-            assert pngs[name] == png_bytes(figs[name], dpi=F.DPI, pil_kwargs={"compress_level": 1})
+            ours, ours_info = _decoded(pngs[name])
+            theirs, their_info = _decoded(png_bytes(figs[name], dpi=F.DPI))
+            assert ours.shape == theirs.shape and np.array_equal(ours, theirs), name
+            assert ours_info == their_info, name
     assert pngs["muscle_forces"] != F.figure_pngs(demo_results)["muscle_forces"]
 
 

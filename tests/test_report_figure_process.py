@@ -169,3 +169,18 @@ def test_the_pngs_are_drawn_without_importing_matplotlib_figure():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_the_figure_process_warms_up_without_importing_matplotlib_figure():
+    """The child's warm-up draws as figure_png draws (rasterised without a Figure), so it does
+    not import matplotlib.figure, Axes and the projections either."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from musclesolve.report.figure_process import _warm_up; _warm_up(); "
+        "print(sorted(m for m in ('matplotlib.figure', 'matplotlib.axes', 'matplotlib.pyplot') "
+        "if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

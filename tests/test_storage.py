@@ -52,6 +52,31 @@ def test_round_trip_is_exact_to_printed_precision(tmp_path):
     np.testing.assert_allclose(s.time, t, rtol=1e-15, atol=1e-300)
 
 
+@pytest.mark.parametrize("special", [None, np.nan, np.inf, -np.inf])
+def test_rows_are_written_value_by_value_as_percent_15e(tmp_path, special):
+    """Every value as ``%.15e`` (signed zeros, tiny and huge magnitudes), NaN / Inf / -Inf as
+    OpenSim writes them; the whole-block formatting (all values finite) writes the same text
+    as the value-by-value one (a file with a non-finite value)."""
+    t = np.array([0.0, 0.01, 0.02])
+    d = np.array([[-0.0, 1e-300, 1.5], [-2.5e300, 0.1, 7.0], [3.0, -1.0 / 3.0, 1e-5]])
+    if special is not None:
+        d[1, 1] = special
+    p = write_storage(tmp_path / "x.sto", t, ["a", "b", "c"], d, name="Test")
+    rows = p.read_text().split("endheader\n")[1].splitlines()
+    assert rows[0] == "time\ta\tb\tc"
+
+    def text(v: float) -> str:
+        if np.isnan(v):
+            return "NaN"
+        if np.isinf(v):
+            return "Inf" if v > 0 else "-Inf"
+        return f"{v:.15e}"
+
+    expected = ["\t".join(text(float(v)) for v in (t[i], *d[i])) for i in range(3)]
+    assert rows[1:] == expected
+    assert rows[1].split("\t")[1] == "-0.000000000000000e+00"
+
+
 def test_bad_files_name_what_is_wrong(tmp_path):
     f = tmp_path / "bad.sto"
     f.write_text("x\nendheader\ntime\ta\n0\t1\n0.2\t2\n0.1\t2\n")

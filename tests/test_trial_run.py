@@ -373,3 +373,49 @@ def test_messages_show_plain_numbers():
     with pytest.raises(ModelError) as e2:
         SimmSpline(x=np.array([0.0, 2.0, 1.0]), y=np.array([0.0, 1.0, 2.0]))
     assert "got [0, 2, 1]" in str(e2.value) and "np." not in str(e2.value)
+
+
+class _Stream:
+    """A text stream that says whether it is a terminal."""
+
+    def __init__(self, tty: bool) -> None:
+        self.tty = tty
+
+    def isatty(self) -> bool:
+        return self.tty
+
+    def write(self, s: str) -> int:
+        return len(s)
+
+    def flush(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("tty", [False, True])
+def test_the_progress_bar_only_on_a_terminal_and_tqdm_imported_only_then(monkeypatch, tty):
+    """The steps' bar is tqdm's on a terminal; on a file or a pipe there is none (tqdm's own
+    ``disable=None`` rule) and tqdm is not imported for it (a regression test of the start-up
+    time of a run whose standard error is not a terminal)."""
+    from musclesolve.trial import progress
+
+    monkeypatch.setattr(sys, "stderr", _Stream(tty))
+    monkeypatch.delitem(sys.modules, "tqdm", raising=False)
+    with progress.steps(2, "trial t") as step:
+        step("a")
+        step("b")
+        assert (step._bar is not None) == tty
+    assert ("tqdm" in sys.modules) == tty
+    assert set(step.timings_s) == {"a", "b"}
+
+
+def test_importing_the_model_and_the_so_task_imports_no_heavy_library():
+    """``musclesolve.model`` and the SO task's module import neither SciPy, pandas,
+    matplotlib nor Numba (each is imported where a run needs it: SciPy by the splines and the
+    solver, pandas by the tables, matplotlib by the figures, Numba by the wrapping kernels);
+    a regression test of the command line's start-up (issue #16)."""
+    code = (
+        "import sys; import musclesolve.model, musclesolve.trial.static_optimization; "
+        "print(sorted(m for m in ('scipy', 'pandas', 'matplotlib', 'numba') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import io
 import os
+import struct
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -23,29 +25,47 @@ def png_bytes(fig: Any, *, dpi: float, **savefig_kwargs: Any) -> bytes:
     return buf.getvalue()
 
 
-def rgba_png_bytes(rgba: Any, *, dpi: float, pil_kwargs: Mapping[str, Any] | None = None) -> bytes:
+def rgba_png_bytes(rgba: Any, *, dpi: float, compress_level: int = 1) -> bytes:
     """The PNG file of the image ``rgba`` (rows top to bottom, RGBA, uint8) at ``dpi`` [dots
-    per inch], as bytes: written as matplotlib's ``savefig`` writes a figure's pixels
-    (``matplotlib.image.imsave``'s PNG branch: PIL, the "Software" text chunk, the dpi), so
-    that the same pixels give the same bytes — without ``imsave``, which imports
-    ``matplotlib.figure`` (and with it ``Axes`` and the projections: 0.15 s)."""
+    per inch], as bytes: 8-bit RGBA, every row unfiltered (PNG filter type 0), deflated by
+    zlib at ``compress_level``, with the chunks matplotlib's ``savefig`` writes through PIL
+    (the "Software" text, the resolution in pixels per metre) — the same pixels and metadata
+    as ``savefig`` of the same figure (``tests/test_report.py`` decodes both), encoded here
+    with numpy and zlib instead of PIL.
+
+    Why: PIL chooses a filter for every row by trying all five, which on the figures of a
+    gait trial (white for the most part) makes files no smaller and takes about twice as
+    long as deflating the raw rows (gait2392's four figures: 0.19 s against 0.08 s of CPU,
+    ``benchmarks/figures.py``); and PIL need not be imported.
+    """
     import matplotlib
     import numpy as np
-    from PIL import Image, PngImagePlugin
 
-    rgba = np.require(rgba, dtype=np.uint8, requirements="C")
-    image = Image.frombuffer("RGBA", (rgba.shape[1], rgba.shape[0]), rgba, "raw", "RGBA", 0, 1)
-    kw = dict(pil_kwargs or {})
-    if "pnginfo" not in kw:
-        kw["pnginfo"] = info = PngImagePlugin.PngInfo()
-        info.add_text(
-            "Software", f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"
+    rgba = np.asarray(rgba)
+    if rgba.dtype != np.uint8 or rgba.ndim != 3 or rgba.shape[2] != 4:
+        raise ValueError(
+            f"an RGBA image (rows, columns, 4) of uint8, not {rgba.dtype} {rgba.shape}"
         )
-    kw.setdefault("format", "png")
-    kw.setdefault("dpi", (dpi, dpi))
-    buf = io.BytesIO()
-    image.save(buf, **kw)
-    return buf.getvalue()
+    h, w = rgba.shape[:2]
+    rows = np.zeros((h, 1 + 4 * w), dtype=np.uint8)  # each row: filter type 0, then its pixels
+    rows[:, 1:] = rgba.reshape(h, 4 * w)
+    software = f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"
+    ppm = int(dpi / 0.0254 + 0.5)  # pixels per metre, rounded as PIL rounds them
+    return b"".join(
+        [
+            b"\x89PNG\r\n\x1a\n",
+            _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 6, 0, 0, 0)),
+            _chunk(b"tEXt", b"Software\0" + software.encode("latin-1")),
+            _chunk(b"pHYs", struct.pack(">IIB", ppm, ppm, 1)),
+            _chunk(b"IDAT", zlib.compress(rows.data, compress_level)),
+            _chunk(b"IEND", b""),
+        ]
+    )
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    """A PNG chunk: length, type, data, CRC-32 of type and data."""
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
 
 
 def write_pngs(folder: str | os.PathLike[str], files: Mapping[str, bytes]) -> list[Path]:

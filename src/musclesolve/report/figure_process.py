@@ -265,13 +265,14 @@ def _warn(message: str) -> None:
 # ------------------------------------------------------------------------------ the child
 def _warm_up() -> None:
     """Import what drawing needs and draw one small figure with every text size and weight
-    the figures use (fonts loaded, FreeType, Agg and the PNG writer run once)."""
+    the figures use, as :func:`musclesolve.report.figures.figure_png` draws (fonts loaded,
+    FreeType, Agg and the PNG writer run once; no ``matplotlib.figure``)."""
     import numpy as np
 
     import musclesolve.trial.results  # noqa: F401  (what unpickling the results imports)
-    from musclesolve.io.figures import png_bytes
+    from musclesolve.io.figures import rgba_png_bytes
     from musclesolve.report import figures as F
-    from musclesolve.report.panels import Grid, Panel, Series, render
+    from musclesolve.report.panels import Drawing, Grid, Panel, Series
 
     x = np.linspace(0.0, 1.0, 5)
     p = Panel(0, 0, (0.0, 1.0), (0.0, 1.0), yticks=[0.0, 1.0], xticks=[0.0, 1.0], title="a",
@@ -284,8 +285,9 @@ def _warm_up() -> None:
         F._colour_map(["g"])
         for pt, weight in ((9.0, "bold"), (8.0, "normal")):
             p.title_style = (pt, weight)
-            fig = render([p], Grid(1.5, 1.0, 1, 1, 0.3, 0.3, 0.3, 0.3, 0.0, 0.0), title="h")
-            png_bytes(fig, dpi=F.DPI, pil_kwargs={"compress_level": 1})
+            grid = Grid(1.5, 1.0, 1, 1, 0.3, 0.3, 0.3, 0.3, 0.0, 0.0)
+            rgba = Drawing([p], grid, title="h", dpi=F.DPI).rgba()  # as figure_png draws
+            rgba_png_bytes(rgba, dpi=F.DPI)
 
 
 def _draw(results: Any) -> tuple[Any, ...]:

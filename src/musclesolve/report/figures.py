@@ -33,6 +33,7 @@ what the tests read. ``benchmarks/figures.py`` times it.
 from __future__ import annotations
 
 import contextvars
+import functools
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -128,7 +129,7 @@ class XAxis:
                 out.append((f"_{kind}", x[::3].copy(), ls))
         return out
 
-    @property
+    @functools.cached_property
     def xlim(self) -> tuple[float, float]:
         """The x range of every panel: the data's, padded by 2 %."""
         if not self.x.size:
@@ -137,7 +138,7 @@ class XAxis:
         pad = 0.02 * (hi - lo) if hi > lo else 0.5
         return (lo - pad, hi + pad)
 
-    @property
+    @functools.cached_property
     def ticks(self) -> list[float]:
         """x ticks: 0, 25 … 100 % of the cycle, else round times."""
         lo, hi = self.xlim
@@ -496,15 +497,16 @@ def figure_names(results: TrialResults) -> list[str]:
 
 def figure_png(results: TrialResults, name: str, *, x_axis: str = "auto") -> bytes:
     """The figure ``name`` of :data:`FIGURES` of ``results`` rendered as PNG (``x_axis`` as
-    :func:`make_figures`): the bytes of ``savefig`` of its :class:`matplotlib.figure.Figure`,
-    rasterised without one (:func:`musclesolve.report.panels.rasterize`)."""
+    :func:`make_figures`): the pixels of ``savefig`` of its :class:`matplotlib.figure.Figure`,
+    rasterised without one (:func:`musclesolve.report.panels.rasterize`) and encoded by
+    :func:`musclesolve.io.figures.rgba_png_bytes`."""
     import matplotlib
 
     token = _x_mode(x_axis)
     try:
         with matplotlib.rc_context(_RC):
             rgba = DRAWINGS[name](results).rgba()
-            return rgba_png_bytes(rgba, dpi=DPI, pil_kwargs={"compress_level": 1})
+            return rgba_png_bytes(rgba, dpi=DPI, compress_level=1)
     finally:
         _X_MODE.reset(token)
 

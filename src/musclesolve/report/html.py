@@ -132,10 +132,11 @@ def table_html(df: pd.DataFrame, *, float_format: str = "{:.4g}", index: bool = 
         escape(str(c)) for c in df.columns
     ]
     rows = []
-    for idx, row in df.iterrows():
+    # the rows of df.to_numpy() (what iterrows gives each row, without a Series per row)
+    for idx, values in zip(df.index, df.to_numpy(), strict=True):
         first = f"{idx:.4f}" if isinstance(idx, float | np.floating) else str(idx)
         cells = ([f"<td>{escape(first)}</td>"] if index else []) + [
-            f"<td>{fmt(v)}</td>" for v in row.to_numpy()
+            f"<td>{fmt(v)}</td>" for v in values
         ]
         rows.append("<tr>" + "".join(cells) + "</tr>")
     return (

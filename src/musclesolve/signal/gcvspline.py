@@ -34,7 +34,6 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import solve_banded
 
 from musclesolve.errors import InputError
 
@@ -526,6 +525,8 @@ def _solve(
     B: list[list[float]], WE: list[list[float]], m: int, n: int, dp: float, y: FloatArray
 ) -> FloatArray:
     """Solve (B + dp·WE) c = y for all columns at once (LAPACK band solver)."""
+    from scipy.linalg import solve_banded  # here: importing the module (and the model) is quick
+
     ab = np.zeros((2 * m + 1, n))
     E = _system(B, WE, m, n, dp)
     for i in range(1, n + 1):

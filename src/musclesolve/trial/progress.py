@@ -5,6 +5,7 @@ a terminal; each step's wall time is logged at INFO (``-v``) and kept in ``timin
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -49,7 +50,11 @@ class _Steps:
 def steps(total: int, desc: str) -> Iterator[_Steps]:
     """``with steps(5, "trial walk1") as step: step("kinematics"); …``"""
     bar = None
-    if log.isEnabledFor(logging.WARNING):
+    # tqdm's own test for disable=None (no bar unless standard error is a terminal), made
+    # before importing it: a run whose standard error is a file or a pipe skips its import
+    # (with the multiprocessing lock it creates: some 0.03–0.05 s)
+    err = sys.stderr
+    if log.isEnabledFor(logging.WARNING) and not (hasattr(err, "isatty") and not err.isatty()):
         from tqdm import tqdm
 
         bar = tqdm(total=total, desc=desc, unit="step", leave=False, disable=None)
