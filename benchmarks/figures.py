@@ -61,7 +61,31 @@ def module_at(rev: str) -> Any:
     mod.__file__ = f"{rev}:src/musclesolve/report/figures.py"
     sys.modules[name] = mod
     exec(compile(code, mod.__file__, "exec"), mod.__dict__)
+    if "pil_kwargs={" in code and "rgba_png_bytes(rgba" in code:
+        # a revision from before the numpy/zlib PNG writer: it encoded with PIL, as it did
+        mod.rgba_png_bytes = pil_rgba_png_bytes
     return mod
+
+
+def pil_rgba_png_bytes(rgba: Any, *, dpi: float, pil_kwargs: Any = None) -> bytes:
+    """The PNG writer of the revisions before the numpy/zlib one (``io/figures.py`` up to
+    df856db): PIL, with matplotlib's "Software" text chunk and the dpi."""
+    import io
+
+    import matplotlib
+    import numpy as np
+    from PIL import Image, PngImagePlugin
+
+    rgba = np.require(rgba, dtype=np.uint8, requirements="C")
+    image = Image.frombuffer("RGBA", (rgba.shape[1], rgba.shape[0]), rgba, "raw", "RGBA", 0, 1)
+    kw = dict(pil_kwargs or {})
+    kw["pnginfo"] = info = PngImagePlugin.PngInfo()
+    info.add_text(
+        "Software", f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"
+    )
+    buf = io.BytesIO()
+    image.save(buf, format="png", dpi=(dpi, dpi), **kw)
+    return buf.getvalue()
 
 
 def time_figures(mod: Any, r: Any) -> dict[str, tuple[float, float, int]]:
@@ -79,7 +103,9 @@ def time_figures(mod: Any, r: Any) -> dict[str, tuple[float, float, int]]:
             t0 = time.process_time()
             fig = build(r)
             t1 = time.process_time()
-            if drawings:
+            if drawings and mod.rgba_png_bytes is pil_rgba_png_bytes:  # an older revision's
+                png = pil_rgba_png_bytes(fig.rgba(), **kw, pil_kwargs={"compress_level": 1})
+            elif drawings:
                 png = rgba_png_bytes(fig.rgba(), **kw, compress_level=1)
             else:
                 png = png_bytes(fig, **kw, pil_kwargs={"compress_level": 1})
