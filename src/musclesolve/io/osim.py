@@ -1246,6 +1246,15 @@ def read_osim(path: str | Path, *, ignore_unsupported_forces: bool = False) -> M
     return _Reader(p, ignore_unsupported_forces).read()
 
 
+def _model_root(path: str | Path) -> ET.Element:
+    """The model file's XML root element (for the readers of one list of names)."""
+    p = Path(path)
+    try:
+        return ET.parse(p).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise InputError(f"cannot read model file {p}: {exc}") from exc
+
+
 def jointset_order(path: str | Path) -> tuple[str, ...]:
     """The joints' names in the order of the model file: OpenSim's JointSet order (OpenSim 3.x
     files: each body's joint in BodySet order), the order of JointReaction's ``All``.
@@ -1257,11 +1266,7 @@ def jointset_order(path: str | Path) -> tuple[str, ...]:
     InputError
         The file is missing or not XML.
     """
-    p = Path(path)
-    try:
-        root = ET.parse(p).getroot()
-    except (OSError, ET.ParseError) as exc:
-        raise InputError(f"cannot read model file {p}: {exc}") from exc
+    root = _model_root(path)
     js = root.find(".//Model/JointSet/objects")
     if js is not None:
         return tuple(j.get("name", "") for j in js)
@@ -1284,12 +1289,7 @@ def force_order(path: str | Path) -> tuple[str, ...]:
     InputError
         The file is missing or not XML.
     """
-    p = Path(path)
-    try:
-        root = ET.parse(p).getroot()
-    except (OSError, ET.ParseError) as exc:
-        raise InputError(f"cannot read model file {p}: {exc}") from exc
-    m = root.find("Model")
+    m = _model_root(path).find("Model")
     if m is None:
         return ()
     comps = m.find("components")
