@@ -336,6 +336,33 @@ def test_model_fingerprint_is_the_model_content_and_the_options(shared):
     assert compiled.model_fingerprint(lambda: 0) is None  # not picklable: no fingerprint
 
 
+def test_the_source_digest_covers_every_module_that_builds_a_cached_function():
+    # The key hashes only FUNCTION_SOURCES (an edit of the trial layer must not recompile every
+    # model): every entry must exist, and every module that hands a function to the cache with
+    # a fingerprint (maybe_compile(..., fingerprint=...)) or builds CasADi graphs must be in it
+    # — else an edit of how a function is built would load a stale library.
+    import re
+    from pathlib import Path
+
+    root = Path(compiled.__file__).resolve().parents[1]
+    covered: set[Path] = set()
+    for rel in compiled.FUNCTION_SOURCES:
+        p = root / rel
+        assert p.exists(), rel
+        covered.update(p.rglob("*.py") if p.is_dir() else [p])
+    builders = [
+        p
+        for p in root.rglob("*.py")
+        if re.search(r"fingerprint=|^\s*import casadi", p.read_text(), flags=re.M)
+    ]
+    assert builders, "found no module that builds functions: the scan is wrong"
+    # the CasADi NLP backend of the solvers builds its problems per solve, never cached
+    uncovered = {str(p.relative_to(root)) for p in builders if p not in covered}
+    assert uncovered == {"staticopt/backends/casadi_.py"}
+    d = compiled._package_source_digest()
+    assert len(d) == 64 and d == compiled._package_source_digest()
+
+
 @requires_gcc
 def test_auto_inverse_dynamics_hit_equals_interpreted(cache, monkeypatch):
     # arm26 (1418 instructions): the first InverseDynamics is interpreted and schedules its

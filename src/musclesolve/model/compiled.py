@@ -13,16 +13,16 @@ Compiling a model-sized function takes seconds to minutes, so the shared library
 with ``<cache>`` = ``$MUSCLESOLVE_CACHE_DIR`` or ``~/.cache/musclesolve/compiled``. The key is
 a digest of what the function is made from: the caller's *fingerprint* of it when it gives one
 (a digest of the model's content and of every option that shapes the function, see
-:func:`model_fingerprint`; computing it costs milliseconds) with the package's source and the
-numpy version, or else ``f.serialize()`` (as long to compute as building the function), plus
-the CasADi version, the compiler and the flags. Writes are atomic (a temporary file in the
-same folder, then a rename) and a compile holds a lock file (``fcntl.flock``), so two
-processes do not compile the same function at once and none ever reads a half-written
-library. A library that is cut short, fails to load, or whose outputs differ from the
-function's at a probe point (:func:`_agrees`) is ignored (said at INFO), deleted and compiled
-again. A library found to agree with its function gets a description beside it
-(``<function name>-<key>.json``: input/output names and sparsity, the outputs at the probe
-point, the library's size), so that a caller with a fingerprint loads it on the next runs
+:func:`model_fingerprint`; computing it costs milliseconds) with the package's sources that
+build functions (:data:`FUNCTION_SOURCES`) and the numpy version, or else ``f.serialize()`` (as
+long to compute as building the function), plus the CasADi version, the compiler and the flags.
+Writes are atomic (a temporary file in the same folder, then a rename) and a compile holds a
+lock file (``fcntl.flock``), so two processes do not compile the same function at once and none
+ever reads a half-written library. A library that is cut short, fails to load, or whose outputs
+differ from the function's at a probe point (:func:`_agrees`) is ignored (said at INFO),
+deleted and compiled again. A library found to agree with its function gets a description
+beside it (``<function name>-<key>.json``: input/output names and sparsity, the outputs at the
+probe point, the library's size), so that a caller with a fingerprint loads it on the next runs
 without building the function's symbolic graph at all (:func:`cached_library`; the library is
 checked against the description as it would be against the function). The classes that build
 the model's functions (:class:`~musclesolve.model.skeleton.Kinematics`,
@@ -198,13 +198,25 @@ def _opt_flags(flags: Sequence[str] | None) -> tuple[str, ...]:
     return tuple(env.split()) if env else DEFAULT_OPT_FLAGS
 
 
+#: the package's sources that build a model's functions (folders and files, relative to the
+#: package): the model, its muscles and contact models, the GCV spline fit of spline functions,
+#: the errors they raise. Only these enter the cache key, so that an edit elsewhere (the trial
+#: layer, the solvers, the command line) does not recompile every model's functions.
+FUNCTION_SOURCES = ("model", "muscles", "contact", "signal/gcvspline.py", "errors.py")
+
+
 def _package_source_digest() -> str:
-    """sha256 of the package's Python sources (what builds the functions), once per process."""
+    """sha256 of the package's sources that build the functions (:data:`FUNCTION_SOURCES`),
+    once per process."""
     global _source_digest
     if _source_digest is None:
         root = Path(__file__).resolve().parents[1]
+        files: set[Path] = set()
+        for rel in FUNCTION_SOURCES:
+            p = root / rel
+            files.update(p.rglob("*.py") if p.is_dir() else [p])
         h = hashlib.sha256()
-        for p in sorted(root.rglob("*.py")):
+        for p in sorted(files):
             h.update(str(p.relative_to(root)).encode() + b"\0")
             h.update(p.read_bytes())
         _source_digest = h.hexdigest()
