@@ -563,3 +563,74 @@ def test_leftovers_of_a_killed_compile_are_removed_when_stale(cache):
         os.utime(p, (past, past))
     compiled._remove_stale(cache)
     assert not any(p.exists() for p in old) and fresh.exists() and lib.exists()
+
+
+# ---------------------------------------------------------------------------- C libraries
+_C_SOURCE = "double twice(double x) { return 2.0 * x; }\n"
+
+
+def _c_file(tmp_path):
+    src = tmp_path / "twice.c"
+    src.write_text(_C_SOURCE)
+    return src
+
+
+@pytest.fixture
+def c_cache(cache, monkeypatch):
+    monkeypatch.setattr(compiled, "_loaded_c", {})
+    return cache
+
+
+@requires_gcc
+def test_c_library_compiles_loads_and_is_keyed_by_its_source(c_cache, tmp_path, monkeypatch):
+    """compile=True compiles the C file into the cache and loads it with ctypes; "auto" finds
+    it; another text is another library; False is None (the caller's fallback)."""
+    import ctypes
+
+    src = _c_file(tmp_path)
+    lib = compiled.c_library("twice", [src], ["twice"], True)
+    assert lib is not None
+    lib.twice.restype, lib.twice.argtypes = ctypes.c_double, (ctypes.c_double,)
+    assert lib.twice(1.25) == 2.5
+    (so,) = c_cache.glob("twice-*.so")
+    monkeypatch.setattr(compiled, "_loaded_c", {})
+    assert compiled.c_library("twice", [src], ["twice"], "auto") is not None  # a hit
+    assert compiled.c_library("twice", [src], ["twice"], False) is None
+    src.write_text(_C_SOURCE.replace("2.0", "3.0"))
+    assert compiled.c_library("twice", [src], ["twice"], "auto") is None  # a miss
+    assert not compiled._pending  # (the background is off in the tests)
+    assert list(c_cache.glob("twice-*.so")) == [so]
+    # a host-specific flag puts the CPU into the key: another library
+    src.write_text(_C_SOURCE)
+    assert compiled.c_library("twice", [src], ["twice"], True, flags=["-O1", "-march=native"])
+    assert len(list(c_cache.glob("twice-*.so"))) == 2
+
+
+@requires_gcc
+@pytest.mark.parametrize("damage", ["truncated", "missing symbol"])
+def test_c_library_ignores_a_damaged_library_and_compiles_it_again(
+    c_cache, tmp_path, monkeypatch, caplog, damage
+):
+    """A library cut short, or without a symbol the caller needs, is said at INFO, deleted,
+    and handed to the background compile again; the caller gets None (its fallback)."""
+    _background(monkeypatch)
+    src = _c_file(tmp_path)
+    # compiled by the background job, never loaded by this process (a library loaded here is
+    # mapped: rewriting it under the process would kill it)
+    assert compiled.c_library("twice", [src], ["twice"], "auto") is None
+    _run_background_jobs(compiled.start_background_compiles(start=False))
+    monkeypatch.setattr(compiled, "_handed", set())
+    (so,) = c_cache.glob("twice-*.so")
+    symbols = ["twice"]
+    if damage == "truncated":
+        so.write_bytes(so.read_bytes()[:2000])
+    else:
+        symbols = ["twice", "thrice"]
+    with caplog.at_level(logging.INFO, logger="musclesolve"):
+        assert compiled.c_library("twice", [src], symbols, "auto") is None
+    assert "ignored" in caplog.text and not so.exists()
+    assert [type(job[0]) for job in compiled._pending.values()] == [compiled.CSources]
+    if damage == "truncated":  # the background job compiles it again
+        _run_background_jobs(compiled.start_background_compiles(start=False))
+        assert so.exists()
+        assert compiled.c_library("twice", [src], symbols, "auto") is not None

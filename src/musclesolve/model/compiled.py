@@ -46,6 +46,11 @@ Three settings (``compile=`` where a class offers it, ``[model] compile`` in a s
   :class:`~musclesolve.errors.MuscleSolveError` with ``fallback=False``).
 - ``False``: CasADi's virtual machine, no cache.
 
+The same cache holds C kernels written by hand or generated (:func:`c_library`: the
+cylinder's wrapping kernels, :mod:`musclesolve.model.wrapping._native`), keyed by their
+source text, compiled with the same compiler, flags, lock and background process, and loaded
+with ``ctypes``.
+
 ``MUSCLESOLVE_CACHE=0`` turns the cache off (``"auto"`` is then ``False``). Environment:
 ``MUSCLESOLVE_CC`` (compiler, default ``$CC`` or ``gcc``), ``MUSCLESOLVE_CFLAGS``
 (optimisation flags, default ``-O1``).
@@ -57,6 +62,7 @@ cache of compiled code, not a data file (``tests/test_layout.py`` lists it as th
 from __future__ import annotations
 
 import atexit
+import ctypes
 import dataclasses
 import hashlib
 import json
@@ -85,6 +91,7 @@ from musclesolve.errors import InputError, MuscleSolveError, MuscleSolveWarning
 __all__ = [
     "CompileSetting",
     "CompiledFunctionError",
+    "c_library",
     "cache_dir",
     "cached_function",
     "cached_library",
@@ -122,9 +129,21 @@ _lock = threading.Lock()
 _warned = False
 _announced = False
 _loaded: dict[str, ca.Function] = {}
-#: "auto" misses of this process: library path → (its job: the function's serialization,
-#: compiler, flags), written and handed to the background compile at exit
-_pending: dict[str, tuple[ca.Function, str, tuple[str, ...]]] = {}
+_loaded_c: dict[str, ctypes.CDLL] = {}
+
+
+@dataclasses.dataclass(frozen=True)
+class CSources:
+    """The C files of a :func:`c_library`: their names and texts."""
+
+    names: tuple[str, ...]
+    texts: tuple[str, ...]
+
+
+#: "auto" misses of this process: library path → (its job: the function (serialized in the
+#: job) or the C sources, compiler, flags), written and handed to the background compile at
+#: exit
+_pending: dict[str, tuple[ca.Function | CSources, str, tuple[str, ...]]] = {}
 #: libraries this process has handed to a background compile (not handed again while it runs:
 #: a long-lived process, such as a Dask worker running many trials of one model, would
 #: otherwise serialize the same functions for every trial)
@@ -713,7 +732,8 @@ def start_background_compiles(*, start: bool = True) -> list[Path]:
     that the process deletes when done. ``start=False``: only write the job files (for a
     caller that runs them itself). Errors are said at DEBUG, never raised."""
     with _lock:
-        jobs = list(_pending.items())
+        # C kernels first: they take seconds, a model's functions up to minutes
+        jobs = sorted(_pending.items(), key=lambda job: not isinstance(job[1][0], CSources))
         _pending.clear()
     paths: list[Path] = []
     for key, (f, cc, opt) in jobs:
@@ -723,9 +743,12 @@ def start_background_compiles(*, start: bool = True) -> list[Path]:
         job = target.parent / f".{target.name}.job"
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
-            text = json.dumps(
-                {"target": key, "cc": cc, "flags": list(opt), "function": f.serialize()}
-            )
+            spec: dict[str, Any] = {"target": key, "cc": cc, "flags": list(opt)}
+            if isinstance(f, CSources):
+                spec["c_names"], spec["c_texts"] = list(f.names), list(f.texts)
+            else:
+                spec["function"] = f.serialize()
+            text = json.dumps(spec)
             fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}-", suffix=".tmp", dir=target.parent)
             with os.fdopen(fd, "w") as fh:
                 fh.write(text)
@@ -791,7 +814,17 @@ def _run_jobs(jobs: Sequence[str]) -> int:
             spec = json.loads(job.read_text())
             target = Path(spec["target"])
             with _build_lock(target, blocking=False) as mine:
-                if mine and not target.exists():
+                if mine and not target.exists() and "c_texts" in spec:
+                    src = CSources(tuple(spec["c_names"]), tuple(spec["c_texts"]))
+                    _build_c(src, target, spec["cc"], tuple(spec["flags"]))
+                    why = _truncated(target)
+                    if why is None:
+                        ctypes.CDLL(str(target))  # (loads: else OSError, reported below)
+                    else:
+                        raise CompiledFunctionError(f"the library {target} is unusable ({why})")
+                    done += 1
+                    print(f"compiled {target}", file=sys.stderr, flush=True)
+                elif mine and not target.exists():
                     f = ca.Function.deserialize(spec["function"])
                     _build(f, target, spec["cc"], tuple(spec["flags"]))
                     if _load(f, target) is None:  # (checked, and described for the next runs)
@@ -804,6 +837,153 @@ def _run_jobs(jobs: Sequence[str]) -> int:
             with _suppress_oserror():
                 job.unlink()
     return done
+
+
+# ------------------------------------------------------------------ C kernels
+
+
+def _build_c(src: CSources, target: Path, cc: str, flags: tuple[str, ...]) -> None:
+    """Compile the C files ``src`` into the shared library ``target`` atomically."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="musclesolve-cc-") as td:
+        files = []
+        for name, text in zip(src.names, src.texts, strict=True):
+            (Path(td) / name).write_text(text)
+            files.append(str(Path(td) / name))
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}-", suffix=".so", dir=target.parent)
+        os.close(fd)
+        try:
+            cmd = [cc, *flags, *BASE_FLAGS, *files, "-o", tmp, "-lm"]
+            res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            if res.returncode != 0:
+                raise CompiledFunctionError(
+                    f"compiling {', '.join(src.names)} failed ({' '.join(cmd)}): "
+                    f"{res.stderr.strip()[-2000:]}"
+                )
+            os.replace(tmp, target)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+
+def _load_c(target: Path, symbols: Sequence[str]) -> ctypes.CDLL | None:
+    """The library ``target`` loaded with ctypes, or None (cut short, unloadable or without
+    one of ``symbols``: said at INFO, and the file deleted so that it is compiled again)."""
+    try:
+        why = _truncated(target)
+        if why is None:
+            lib = ctypes.CDLL(str(target))
+            missing = [s for s in symbols if not hasattr(lib, s)]
+            why = f"no symbol {missing[0]!r}" if missing else None
+    except (OSError, struct.error) as exc:
+        why = f"{type(exc).__name__}: {str(exc).strip()[:300]}"
+    if why is None:
+        return lib
+    _discard(target, why)
+    return None
+
+
+def c_library(
+    name: str,
+    sources: Sequence[str | os.PathLike[str]],
+    symbols: Sequence[str],
+    compile: CompileSetting = None,
+    *,
+    flags: Sequence[str] | None = None,
+    compiler: str | None = None,
+    directory: str | os.PathLike[str] | None = None,
+) -> ctypes.CDLL | None:
+    """The C files ``sources`` compiled into one shared library in the cache and loaded with
+    ``ctypes``, or None (the caller then uses its fallback).
+
+    The library is ``<cache>/<name>-<key>.so``, the key a digest of the sources' names and
+    texts, the compiler, the flags (``flags``, default those of the CasADi functions;
+    ``-ffp-contract=off`` always) and the CasADi version (no other source enters it: the C is
+    all there is), and the CPU (:func:`_cpu_identity`) when a flag targets the host's (such as
+    ``-march=native``; a cache shared by other machines then keeps one library per CPU). As
+    :func:`maybe_compile` for ``compile`` (:func:`compile_setting`): True compiles now when
+    the cache does not have it (waiting for it; None if that fails); "auto" loads it from the
+    cache, else returns None and hands its compile to the background process started at exit
+    (:func:`start_background_compiles`); False: None. A library cut short, that does not
+    load or lacks one of ``symbols`` is said at INFO, deleted and compiled again. No compiler
+    or the cache off (``MUSCLESOLVE_CACHE=0``): None. Never raises for want of them.
+    """
+    setting = compile_setting(compile)
+    if setting is False or not _cache_enabled():
+        return None
+    cc = _compiler(compiler)
+    if cc is None:
+        log.debug("no C compiler: %s not compiled", name)
+        return None
+    opt = _opt_flags(flags)
+    paths = [Path(s) for s in sources]
+    src = CSources(tuple(p.name for p in paths), tuple(p.read_text() for p in paths))
+    h = hashlib.sha256(b"c-library\0" + name.encode())
+    for n_, text in zip(src.names, src.texts, strict=True):
+        h.update(b"\0" + n_.encode() + b"\0" + text.encode())
+    h.update(b"\0" + cc.encode() + b"\0" + " ".join((*opt, *BASE_FLAGS)).encode())
+    h.update(b"\0" + str(getattr(ca, "__version__", "")).encode())
+    if any(f.endswith("=native") for f in opt):
+        h.update(b"\0" + _cpu_identity().encode())
+    folder = Path(directory).expanduser() if directory is not None else cache_dir()
+    target = folder / f"{name}-{h.hexdigest()[:24]}.so"
+    key = str(target)
+    with _lock:
+        if key in _loaded_c:
+            return _loaded_c[key]
+        if key in _pending:
+            return None
+        if target.exists():
+            lib = _load_c(target, symbols)
+            if lib is not None:
+                _loaded_c[key] = lib
+                return lib
+            _handed.discard(key)
+        if setting is True:
+            try:
+                with _build_lock(target, blocking=True):
+                    if not target.exists():
+                        _build_c(src, target, cc, opt)
+                lib = _load_c(target, symbols)
+            except (CompiledFunctionError, OSError) as exc:
+                log.info("%s not compiled (%s)", name, exc)
+                return None
+            if lib is not None:
+                _loaded_c[key] = lib
+            return lib
+        if _background_enabled() and key not in _handed:
+            _schedule_c(src, target, cc, opt)
+    return None
+
+
+def _cpu_identity() -> str:
+    """The CPU's model and instruction-set features (``/proc/cpuinfo``; elsewhere
+    ``platform``), what code compiled for the host's CPU depends on."""
+    import platform
+
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    keep = ("model name", "flags", "cpu model", "features", "cpu part", "cpu implementer")
+    first: dict[str, str] = {}
+    for line in lines:
+        k, _, v = line.partition(":")
+        k = k.strip().lower()
+        if k in keep and k not in first:
+            first[k] = " ".join(sorted(v.split())) if k in ("flags", "features") else v.strip()
+    if not first:
+        return f"{platform.machine()} {platform.processor()}"
+    return f"{platform.machine()} " + "; ".join(f"{k}={first[k]}" for k in sorted(first))
+
+
+def _schedule_c(src: CSources, target: Path, cc: str, opt: tuple[str, ...]) -> None:
+    global _atexit_registered
+    _pending[str(target)] = (src, cc, opt)
+    if not _atexit_registered:
+        _atexit_registered = True
+        atexit.register(start_background_compiles)
+    log.debug("%s is compiled in the background when this run ends", target)
 
 
 def mapped(

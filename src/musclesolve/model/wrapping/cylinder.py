@@ -369,6 +369,10 @@ _LANE_BUFFERS: dict[Any, Any] = {}
 #: tools/make_wrap_kernels.py: the same operations, 1–4 µs per lane against ~90 µs in CasADi's
 #: virtual machine); False: CasADi as above (for the tests).
 _LANES_COMPILED = True
+#: Run the compiled kernels (lanes and axial iteration) as C from the compiled-function cache
+#: when it has them (:mod:`._native`: the same operations, the same bits, no Numba import);
+#: else, or False (for the tests), the Numba kernels.
+_NATIVE = True
 
 
 def lanes_source_stamp() -> str:
@@ -382,13 +386,29 @@ def lanes_source_stamp() -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+_LANE_KERNELS = ("lanes_x", "lanes_y", "lanes_z")
+
+
+def _lanes_kernel_name(cyl: WrapCylinder) -> str:
+    """The name of the compiled kernel of ``_cylinder_core`` for the quadrant of ``cyl``."""
+    return "lanes_all" if cyl.wrap_sign == 0 else _LANE_KERNELS[cyl.wrap_axis]
+
+
 def _lanes_kernel(cyl: WrapCylinder) -> Any:
-    """The compiled kernel of ``_cylinder_core`` for the quadrant of ``cyl``."""
+    """The Numba kernel of ``_cylinder_core`` for the quadrant of ``cyl``."""
     from musclesolve.model.wrapping import _cylinder_lanes_kernel as K
 
-    if cyl.wrap_sign == 0:
-        return _shipped(K.lanes_all)
-    return _shipped((K.lanes_x, K.lanes_y, K.lanes_z)[cyl.wrap_axis])
+    return _shipped(getattr(K, _lanes_kernel_name(cyl)))
+
+
+def _native_kernels() -> Any:
+    """:func:`._native.kernels` (None: use the Numba kernels), or None when :data:`_NATIVE`
+    is False."""
+    if not _NATIVE:
+        return None
+    from musclesolve.model.wrapping import _native
+
+    return _native.kernels()
 
 
 @functools.cache
@@ -432,11 +452,23 @@ def _cylinder_lanes_compiled(
     out = np.empty((n, 51))
     pv = np.ascontiguousarray(pa.v if isinstance(pa, Jet) else pa, dtype=np.float64)
     sv = np.ascontiguousarray(sa.v if isinstance(sa, Jet) else sa, dtype=np.float64)
-    for cyl, m in runs:
-        if m.stop > m.start:
-            _lanes_kernel(cyl)(
-                pv[m], sv[m], float(cyl.radius), float(cyl.length), float(cyl.wrap_sign), out[m]
-            )
+    native = _native_kernels()
+    if native is not None:
+        native.lanes_runs(
+            [
+                (_lanes_kernel_name(c), m.start, m.stop, c.radius, c.length, c.wrap_sign)
+                for c, m in runs
+            ],
+            pv,
+            sv,
+            out,
+        )
+    else:
+        for cyl, m in runs:
+            if m.stop > m.start:
+                _lanes_kernel(cyl)(
+                    pv[m], sv[m], float(cyl.radius), float(cyl.length), float(cyl.wrap_sign), out[m]
+                )
     status = np.rint(out[:, 0]).astype(np.int64)
     lw = out[:, 1] > 0.5
     y = out[:, 2:9]
@@ -677,24 +709,31 @@ _COMPILED = True
 def _spiral_adjust_compiled(
     p: Any, s: Any, r1: Any, r2: Any, radius: Any, long_wrap: NDArray[np.bool_]
 ) -> tuple[Any, Any, Any]:
-    """:func:`_spiral_adjust_batch` in the compiled kernel (values and derivatives)."""
-    from musclesolve.model.wrapping._cylinder_kernel import spiral_adjust_lanes
+    """:func:`_spiral_adjust_batch` in the compiled kernel (values and derivatives): C from
+    the cache (:mod:`._native`), else Numba's."""
+    native = _native_kernels()
+    if native is not None:
+        kernel = native.spiral_adjust_lanes
+    else:
+        from musclesolve.model.wrapping._cylinder_kernel import spiral_adjust_lanes
 
+        kernel = _shipped(spiral_adjust_lanes)
     n = len(long_wrap)
     xs = (p, s, r1, r2)
     k = next((x.d.shape[-1] for x in xs if isinstance(x, Jet)), 0)
 
     def split(x: Any) -> tuple[FloatArray, FloatArray]:
         if isinstance(x, Jet):
-            return np.array(x.v, dtype=np.float64), np.array(x.d, dtype=np.float64)
-        return np.array(x, dtype=np.float64), np.zeros((n, 3, k))
+            return np.array(x.v, np.float64, order="C"), np.array(x.d, np.float64, order="C")
+        return np.array(x, np.float64, order="C"), np.zeros((n, 3, k))
 
     (pv, pd), (sv, sd), (r1v, r1d), (r2v, r2d) = (split(x) for x in xs)
-    # writable C-contiguous copies: the kernel's one compiled signature (read-only arrays,
-    # e.g. broadcast views, are another Numba type and would compile another specialization)
+    # writable C-contiguous copies: the kernel's one compiled signature (read-only or
+    # strided arrays are other Numba types and would compile another specialization), what
+    # the C kernel takes
     rad = np.array(np.broadcast_to(np.asarray(radius, dtype=np.float64), (n,)))
     lw = np.array(long_wrap, dtype=np.bool_)
-    length, dlength = _shipped(spiral_adjust_lanes)(pv, pd, sv, sd, r1v, r1d, r2v, r2d, rad, lw)
+    length, dlength = kernel(pv, pd, sv, sd, r1v, r1d, r2v, r2d, rad, lw)
     if k == 0 and not any(isinstance(x, Jet) for x in xs):
         return r1v, r2v, length
     return Jet(r1v, r1d), Jet(r2v, r2d), Jet(length, dlength)

@@ -1,0 +1,217 @@
+"""The cylinder's kernels as C from the compiled-function cache (model/wrapping/_native.py).
+
+The C lane kernels are generated from the same CasADi instructions as the Numba ones
+(tools/make_wrap_kernels.py), the axial iteration is the Numba kernel's statements in C, and
+both are compiled with ``-ffp-contract=off``: the same operations in the same order, so the
+results must equal the Numba kernels' bit for bit (values, derivatives, NaN where they have
+NaN), on the lanes of every quadrant and on degenerate segments. A process that finds the
+library in the cache must not import Numba (the point of the library: ~0.5 s of a run).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from musclesolve.model import compiled
+from musclesolve.model import wrapping as W
+from musclesolve.model.wrapping import _jet, _native, cylinder
+
+pytestmark = pytest.mark.skipif(not compiled.compiler_available(), reason="needs a C compiler")
+
+QUADRANTS = ["all", "+x", "-x", "+y", "-y", "+z", "-z"]
+
+
+def _segments(seed: int, n: int, k: int) -> tuple[_jet.Jet, _jet.Jet]:
+    """Segments around cylinders of radius ~0.02 m, length ~0.2 m (wrapped, mandatory,
+    no-wrap and inside-radius lanes), with k seeds; the last lanes degenerate: a zero-length
+    segment, a point on the axis, a segment along the axis, parallel to it, through it."""
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c = rng.normal(size=(n, 3)) * np.array([0.015, 0.015, 0.04])
+    p, s = c + 0.06 * d, c - 0.06 * d
+    odd = [
+        ([0.03, 0.01, 0.02], [0.03, 0.01, 0.02]),
+        ([0.0, 0.0, 0.01], [0.05, -0.02, -0.03]),
+        ([0.0, 0.0, 0.05], [0.0, 0.0, -0.05]),
+        ([0.03, 0.0, 0.05], [0.03, 0.0, -0.05]),
+        ([0.05, 0.0, 0.0], [-0.05, 0.0, 0.0]),
+    ]
+    for i, (a, b) in enumerate(odd):
+        p[-1 - i], s[-1 - i] = a, b
+    return _jet.Jet(p, rng.normal(size=(n, 3, k))), _jet.Jet(s, rng.normal(size=(n, 3, k)))
+
+
+def _equal(a, b, what: str) -> None:
+    """Equal bits (NaN where the other has NaN)."""
+    assert (a is None) == (b is None), what
+    if a is not None:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=what)
+
+
+@pytest.fixture(scope="module")
+def native_cache(tmp_path_factory):
+    """A compiled-function cache holding the library, reached the way a user's first run
+    reaches it: a miss (None, its compile handed to the background), then the background
+    job, run here as the background process runs it. Yields what the miss returned and the
+    job's kind, the cache folder and the kernels."""
+    folder = tmp_path_factory.mktemp("native-cache")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MUSCLESOLVE_CACHE_DIR", str(folder))
+    mp.setenv("MUSCLESOLVE_BACKGROUND_COMPILE", "1")
+    mp.delenv("MUSCLESOLVE_CACHE", raising=False)
+    mp.delenv("MUSCLESOLVE_COMPILE", raising=False)
+    mp.setattr(compiled, "_pending", {})
+    mp.setattr(compiled, "_handed", set())
+    mp.setattr(compiled, "_atexit_registered", True)  # no compile at pytest's exit
+    _native.kernels.cache_clear()
+    miss = _native.kernels()
+    pending = [type(job[0]).__name__ for job in compiled._pending.values()]
+    jobs = compiled.start_background_compiles(start=False)
+    code = "import sys; from musclesolve.model.compiled import _run_jobs; _run_jobs(sys.argv[1:])"
+    res = subprocess.run(
+        [sys.executable, "-c", code, *map(str, jobs)], capture_output=True, text=True, timeout=600
+    )
+    assert res.returncode == 0, res.stderr
+    _native.kernels.cache_clear()
+    kernels = _native.kernels()
+    assert kernels is not None, res.stderr
+    yield {"miss": miss, "pending": pending, "folder": folder, "kernels": kernels}
+    _native.kernels.cache_clear()
+    mp.undo()
+
+
+def test_a_miss_uses_numba_and_compiles_the_library_in_the_background(native_cache):
+    """The first run finds no library: None (the callers' Numba kernels), and one job, of C
+    sources, for the background process, which leaves the library and nothing else."""
+    assert native_cache["miss"] is None
+    assert native_cache["pending"] == ["CSources"]
+    names = sorted(p.name for p in native_cache["folder"].iterdir())
+    assert len(names) == 1 and names[0].startswith(_native.LIBRARY + "-"), names
+    assert names[0].endswith(".so")
+
+
+@pytest.mark.parametrize("single_wrap", [True, False], ids=["single", "multi"])
+@pytest.mark.parametrize("jets", [True, False], ids=["jets", "values"])
+def test_c_kernels_equal_the_numba_kernels_bit_for_bit(
+    native_cache, single_wrap, jets, monkeypatch
+):
+    """cylinder_wrap_runs over cylinders of every quadrant (radii and lengths differ) with the
+    C kernels and with the Numba kernels: statuses, tangent points, surface and path lengths
+    and their derivatives, the same bits; the axial iteration (multi) runs in C too."""
+    cyls = [
+        W.WrapCylinder(name=f"c{i}", body="b", radius=0.02 - 0.001 * i, length=0.2, quadrant=q)
+        for i, q in enumerate(QUADRANTS)
+    ]
+    sizes = [60] * len(cyls)
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
+    p, s = _segments(23, int(bounds[-1]), 13)
+    pp, ss = (p, s) if jets else (p.v, s.v)
+    calls = {"lanes_runs": 0, "spiral_adjust_lanes": 0}
+    for name in calls:
+        real = getattr(_native.NativeKernels, name)
+
+        def counted(self, *a, _real=real, _name=name):  # type: ignore[no-untyped-def]
+            calls[_name] += 1
+            return _real(self, *a)
+
+        monkeypatch.setattr(_native.NativeKernels, name, counted)
+    got = {}
+    for native in (True, False):
+        monkeypatch.setattr(cylinder, "_NATIVE", native)
+        with np.errstate(all="ignore"):
+            got[native] = W.cylinder_wrap_runs(cyls, bounds, pp, ss, single_wrap=single_wrap)
+    # guards: the C kernels ran (lanes once, the axial iteration for the multi-object case),
+    # and every outcome occurs
+    assert calls["lanes_runs"] == 1
+    assert calls["spiral_adjust_lanes"] == (0 if single_wrap else 1)
+    statuses = set(got[True].status.tolist())
+    assert {W.NO_WRAP, W.INSIDE_RADIUS, W.MANDATORY_WRAP, W.WRAPPED} <= statuses
+    for f in ("status", "r1", "r2", "surface_length", "length", "length_gradient"):
+        _equal(getattr(got[True], f), getattr(got[False], f), f)
+    assert (got[True].length_gradient is not None) == jets
+
+
+def test_fresh_process_with_the_library_in_the_cache_imports_no_numba(native_cache, tmp_path):
+    """What a second run does: a new process wraps multi-object cylinder segments (the lane
+    kernels and the axial iteration, with derivatives) from the cache's library — without
+    importing Numba — and gets this process's Numba-kernel results bit for bit."""
+    code = textwrap.dedent(
+        """
+        import sys
+        import numpy as np
+        sys.path.insert(0, sys.argv[2])
+        from test_wrapping_native import _segments
+        from musclesolve.model import wrapping as W
+
+        cyls = [W.WrapCylinder(name="a", body="b", radius=0.02, length=0.2, quadrant="-y"),
+                W.WrapCylinder(name="c", body="b", radius=0.015, length=0.1)]
+        p, s = _segments(5, 120, 4)
+        with np.errstate(all="ignore"):
+            r = W.cylinder_wrap_runs(cyls, [0, 70, 120], p, s, single_wrap=False)
+        np.savez(sys.argv[1], length=r.length, gradient=r.length_gradient, r1=r.r1)
+        print(sorted(m for m in sys.modules if m.split(".")[0] == "numba"))
+        """
+    )
+    out = tmp_path / "result.npz"
+    env = dict(os.environ, MUSCLESOLVE_CACHE_DIR=str(native_cache["folder"]))
+    env["MUSCLESOLVE_BACKGROUND_COMPILE"] = "0"
+    res = subprocess.run(
+        [sys.executable, "-c", code, str(out), str(Path(__file__).parent)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]"  # no numba module at all
+    cyls = [
+        W.WrapCylinder(name="a", body="b", radius=0.02, length=0.2, quadrant="-y"),
+        W.WrapCylinder(name="c", body="b", radius=0.015, length=0.1),
+    ]
+    p, s = _segments(5, 120, 4)
+    cylinder_native = cylinder._NATIVE
+    try:
+        cylinder._NATIVE = False  # the Numba kernels
+        with np.errstate(all="ignore"):
+            ref = W.cylinder_wrap_runs(cyls, [0, 70, 120], p, s, single_wrap=False)
+    finally:
+        cylinder._NATIVE = cylinder_native
+    got = np.load(out)
+    assert int(np.sum(ref.active)) > 20  # guard: many lanes wrap
+    _equal(got["length"], ref.length, "length")
+    _equal(got["gradient"], ref.length_gradient, "length gradient")
+    _equal(got["r1"], ref.r1, "r1")
+
+
+def test_the_kernels_refuse_arrays_they_would_not_write_back(native_cache):
+    """The C kernels take C-contiguous float64 arrays; a strided or read-only output is an
+    error (a silent copy would lose the results)."""
+    k = native_cache["kernels"]
+    p = np.zeros((4, 3))
+    out = np.zeros((4, 51))
+    with pytest.raises(TypeError, match="C-contiguous"):
+        k.lanes_runs([("lanes_all", 0, 4, 0.02, 0.2, 0.0)], p, p, np.zeros((4, 102))[:, ::2])
+    out.flags.writeable = False
+    with pytest.raises(TypeError, match="read-only"):
+        k.lanes_runs([("lanes_all", 0, 4, 0.02, 0.2, 0.0)], p, p, out)
+    with pytest.raises(ValueError, match="run 2:9"):
+        k.lanes_runs([("lanes_all", 2, 9, 0.02, 0.2, 0.0)], p, p, np.zeros((4, 51)))
+
+
+def test_the_c_sources_are_up_to_date():
+    """Guards against editing ``_cylinder_core`` or the generator without re-running
+    tools/make_wrap_kernels.py: the generated C is what the generator writes now."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    try:
+        import make_wrap_kernels
+    finally:
+        sys.path.pop(0)
+    assert _native.SOURCES[0].read_text() == make_wrap_kernels.generate_c()
