@@ -193,6 +193,8 @@ def test_wrapping_kernels_compiled_by_the_build_are_loaded_not_compiled(tmp_path
     use = (
         "import sys, pathlib, numpy as np; from musclesolve.staticopt import _precompiled as p; "
         "p.SHIPPED = pathlib.Path(sys.argv[1]); from musclesolve.model import wrapping as W; "
+        # the Numba kernel, also where the compiled-function cache has the C kernels
+        "from musclesolve.model.wrapping import cylinder; cylinder._NATIVE = False; "
         f"import {mod} as m; "
         "c = W.WrapCylinder(name='c', body='b', radius=0.01, length=0.2, quadrant='+x'); "
         "r = W.cylinder_wrap(c, np.array([[0.005, 0.04, 0.02]]), np.array([[0.005, -0.04, "
