@@ -1,6 +1,7 @@
 /* The cylinder's axial tangency iteration with derivatives, as C: spiral_adjust_lanes of
    _cylinder_kernel.py statement for statement (the same floating-point operations in the
-   same order, the same libm functions), for the compiled-function cache
+   same order, the same libm functions; only the length's derivative, which the Numba kernel
+   overwrites at every iteration, is computed once, at the exit), for the compiled-function cache
    (model/wrapping/_native.py). Compiled with -ffp-contract=off (no fused multiply-add), so
    that the results equal the Numba kernel's bit for bit (tests/test_wrapping_native.py).
    Edit the two together. */
@@ -145,10 +146,15 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
             double rt = rad * theta;
             double li = sqrt(rt * rt + axd * axd);
             length[i] = li;
-            for (long j = 0; j < k; ++j) dlength[i * k + j] = (rad * rt * dtheta[j] + axd * dax[j]) / li;
+            /* the length's derivative is that of the last iteration's top: written at the two
+               exits only (the Numba kernel writes it every iteration, the same values) */
             long n_seg = (long)(li / 0.002);
             if (n_seg < 1) n_seg = 1;
-            if (n_seg < 2 || iterations >= 100) break;
+            if (n_seg < 2 || iterations >= 100) {
+                for (long j = 0; j < k; ++j)
+                    dlength[i * k + j] = (rad * rt * dtheta[j] + axd * dax[j]) / li;
+                break;
+            }
             double t = 1.0 / (double)n_seg;
             double f0 = sense * t, f1 = t;
             double ang = f0 * theta;
@@ -185,7 +191,12 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
                 }
                 a2z = z;
             }
-            if (!(adj1 || adj2)) break;
+            if (!(adj1 || adj2)) {
+                /* nothing moved: d1, d2, dtheta and dax are those of this iteration's top */
+                for (long j = 0; j < k; ++j)
+                    dlength[i * k + j] = (rad * rt * dtheta[j] + axd * dax[j]) / li;
+                break;
+            }
         }
         r1[3 * i + 2] = a1z;
         r2[3 * i + 2] = a2z;
