@@ -15,8 +15,11 @@ the cylinder's whole share of a run). Where it is not there yet (the first run, 
 Why C through ctypes and not the CasADi functions of ``cylinder._cylinder_lane_functions``
 through ``casadi.external``: the axial iteration is a loop with a data-dependent stopping
 test, which no CasADi ``SX`` function expresses, so it needed C of its own; one library and
-one call convention then serve both (a ctypes call costs ~2 µs, a mapped CasADi call through
-its buffers ~10 µs plus a ``Map`` per count of lanes).
+one call convention then serve both, and the call is cheaper: measured (load 2 on 2 cores)
+4.6 µs for :meth:`NativeKernels.lanes_runs` on one run of 4 lanes, kernel included, against
+40 µs for :func:`~musclesolve.model.compiled.evaluate` of a trivial mapped function with the
+lanes' inputs (and a ``Map`` per count of lanes). The kernels take the Numba kernels' time
+(benchmarks/cylinder_kernels.py: rlu-run's geometry within 1 %).
 """
 
 from __future__ import annotations
@@ -83,7 +86,7 @@ class NativeKernels:
         n = p.shape[0]
         if s.shape != (n, 3) or p.shape != (n, 3) or out.shape != (n, 51):
             raise ValueError(f"lane kernels: shapes {p.shape}, {s.shape}, {out.shape}")
-        pp, sp, op = _c(p).ctypes.data, _c(s).ctypes.data, _c(out, writable=True).ctypes.data
+        pp, sp, op = _address(_c(p)), _address(_c(s)), _address(_c(out, writable=True))
         for name, start, stop, radius, length, sign in runs:
             if not 0 <= start <= stop <= n:
                 raise ValueError(f"lane kernels: run {start}:{stop} of {n} lanes")
@@ -120,9 +123,20 @@ class NativeKernels:
         lw = np.ascontiguousarray(long_wrap, dtype=np.bool_)
         length, dlength, work = np.empty(n), np.empty((n, k)), np.empty(6 * max(k, 1))
         # the C function's order: p dp s ds r1 dr1 r2 dr2 radius long_wrap length dlength work
-        ptr = [x.ctypes.data for x in (*ins[:4], *outs, ins[4], lw, length, dlength, work)]
+        ptr = [_address(x) for x in (*ins[:4], *outs, ins[4], lw, length, dlength, work)]
         self._spiral(n, k, *ptr)
         return length, dlength
+
+
+def _address(x: Any) -> int:
+    """The address of ``x``'s first element (0 for an empty array, which the kernels do not
+    read): through the buffer protocol where ``x`` is writable (~0.3 µs, against ~1 µs for
+    ``x.ctypes.data``, which is the way for read-only arrays)."""
+    if x.size == 0:
+        return 0
+    if x.flags.writeable:
+        return ctypes.addressof(ctypes.c_char.from_buffer(x))
+    return int(x.ctypes.data)
 
 
 def _c(x: Any, writable: bool = False) -> Any:

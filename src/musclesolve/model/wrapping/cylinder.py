@@ -406,9 +406,9 @@ def _native_kernels() -> Any:
     is False."""
     if not _NATIVE:
         return None
-    from musclesolve.model.wrapping import _native
+    from musclesolve.model.wrapping._native import kernels
 
-    return _native.kernels()
+    return kernels()
 
 
 @functools.cache
