@@ -114,7 +114,7 @@ def test_model_actuators_with_a_force_set_and_contact_count_once(tmp_path):
     np.testing.assert_allclose(
         split.solution.actuator_forces[:, k], both.solution.actuator_forces, atol=1e-7
     )
-    a, b = split.contact["knee_r"], both.contact["knee_r"]
+    a, b = split.contact["knee_r"].to_pandas(), both.contact["knee_r"].to_pandas()
     np.testing.assert_allclose(a.to_numpy(), b[a.columns].to_numpy(), atol=1e-6)
     # the same actuator in both places: both kept, the file's renamed (as OpenSim does)
     with pytest.warns(MuscleSolveWarning, match="'lumbar_extension_reserve_0'"):

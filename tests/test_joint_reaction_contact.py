@@ -95,7 +95,7 @@ def contact_run(request, tmp_path_factory):
     case = request.param
     folder = tmp_path_factory.mktemp(f"contact_{case}")
     results = run(toml_setup(case, folder))
-    table = pd.concat(list(results.contact.values()), axis=1)
+    table = pd.concat([t.to_pandas() for t in results.contact.values()], axis=1)
     return case, results, table, folder / "out"
 
 
@@ -194,7 +194,7 @@ def contact_table(case: str, results, frame: str) -> pd.DataFrame:
 @pytest.fixture(scope="module")
 def rlu_contact_run(tmp_path_factory):
     results = run(toml_setup("rlu-run", tmp_path_factory.mktemp("contact_rlu")))
-    return results, pd.concat(list(results.contact.values()), axis=1)
+    return results, pd.concat([t.to_pandas() for t in results.contact.values()], axis=1)
 
 
 def test_rlu_run_contact_step_is_opensims_joint_reaction_of_its_forces(rlu_contact_run):

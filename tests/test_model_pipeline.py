@@ -251,7 +251,7 @@ formats = ["sto", "csv"]
 """
     )
     r = run(setup)
-    knee = r.contact["knee_r"]
+    knee = r.contact["knee_r"].to_pandas()
     bw = knee.filter(like="resultant_BW").to_numpy()
     # Knee contact in walking is a few body weights (OpenSim's JointReaction with OpenSim's own
     # forces gives 4.84 BW at push-off for this trial, see tests/test_contact.py).

@@ -19,6 +19,8 @@ from musclesolve.demo.trial import demo_setup_path
 from musclesolve.errors import InputError, MuscleSolveWarning
 from musclesolve.io.results import write_results
 from musclesolve.report import figure_process as fp
+from musclesolve.table import Table
+from musclesolve.trial.result_tables import TrialTables
 from musclesolve.trial.results import TrialResults
 from musclesolve.trial.run import read_any_setup, run
 
@@ -28,18 +30,26 @@ def demo_results():
     return run(demo_setup_path(), write=False)
 
 
+class _BrokenTables(TrialTables):
+    """Tables whose reserve table raises (the ``checks`` figure reads it)."""
+
+    @property
+    def dof_summary(self) -> Table:
+        if getattr(self.results, "error", "value") == "input":
+            raise InputError("dof table: no column 'kind'")
+        raise ValueError("the dof table is broken")
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class _BrokenChecks(TrialResults):
-    """Results whose reserve table raises (the ``checks`` figure reads it): a bug stand-in;
-    at module level, so that the child can unpickle it."""
+    """Results whose reserve table raises: a bug stand-in; at module level, so that the child
+    can unpickle it."""
 
     error: str = "value"
 
     @property
-    def dof_summary(self) -> pd.DataFrame:
-        if self.error == "input":
-            raise InputError("dof table: no column 'kind'")
-        raise ValueError("the dof table is broken")
+    def labelled(self) -> TrialTables:
+        return _BrokenTables(self)
 
 
 def _broken(results: TrialResults, error: str) -> _BrokenChecks:

@@ -22,6 +22,8 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from musclesolve.errors import InputError
 from musclesolve.io.atomic import default_file_mode
 
@@ -29,6 +31,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from musclesolve.report.figure_process import FigureProcess
+    from musclesolve.table import Table
     from musclesolve.trial.results import TrialResults
 
 __all__ = [
@@ -46,8 +49,6 @@ __all__ = [
     "write_summary_table",
     "write_tables",
 ]
-
-log = logging.getLogger("musclesolve")
 
 log = logging.getLogger("musclesolve")
 
@@ -196,40 +197,48 @@ def staged_output(folder: str | os.PathLike[str]) -> Iterator[StagedOutput]:
             shutil.rmtree(stage)
 
 
-def write_storage_table(path: Path, df: pd.DataFrame, name: str) -> None:
-    """A time-indexed DataFrame as an OpenSim storage file (the columns' labels as they are)."""
+def write_storage_table(path: Path, table: Table | pd.DataFrame, name: str) -> None:
+    """A time-indexed table (a :class:`~musclesolve.table.Table` or a DataFrame) as an OpenSim
+    storage file (the columns' labels as they are)."""
     from musclesolve.io.storage import write_storage
+    from musclesolve.table import as_table
 
+    t = as_table(table)
     write_storage(
-        path, df.index.to_numpy(), [str(c) for c in df.columns], df.to_numpy(float), name=name
+        path, np.asarray(t.index, dtype=float), [str(c) for c in t.columns], t.matrix(), name=name
     )
 
 
-def write_tables(stage: StagedOutput, name: str, tables: dict[str, pd.DataFrame], fmts) -> None:
-    """``<name>_<table>.csv`` / ``.parquet`` for every table, as ``fmts`` asks."""
-    if "csv" in fmts:
-        for key, df in tables.items():
-            df.to_csv(stage.path(f"{name}_{key}.csv"))
+def write_tables(
+    stage: StagedOutput, name: str, tables: Mapping[str, Table | pd.DataFrame], fmts
+) -> None:
+    """``<name>_<table>.csv`` / ``.parquet`` for every table, as ``fmts`` asks (the files
+    pandas' ``to_csv`` / ``to_parquet`` write, :mod:`musclesolve.io.table_files`; an
+    :class:`InputError` for Parquet without pyarrow)."""
+    from musclesolve.io.table_files import require_pyarrow, write_csv, write_parquet
+    from musclesolve.table import as_table
+
     if "parquet" in fmts:
-        try:
-            import pyarrow  # noqa: F401
-        except ImportError as exc:
-            raise InputError(
-                "Parquet output needs pyarrow: pip install 'musclesolve[parquet]' "
-                "(or drop 'parquet' from the output formats)"
-            ) from exc
-        for key, df in tables.items():
-            df.to_parquet(stage.path(f"{name}_{key}.parquet"))
+        require_pyarrow()
+    if "csv" in fmts:
+        for key, t in tables.items():
+            write_csv(as_table(t), stage.path(f"{name}_{key}.csv"))
+    if "parquet" in fmts:
+        for key, t in tables.items():
+            write_parquet(as_table(t), stage.path(f"{name}_{key}.parquet"))
 
 
-def write_summary_table(df: pd.DataFrame, root: Path, stem: str) -> tuple[Path, ...]:
+def write_summary_table(df: Table | pd.DataFrame, root: Path, stem: str) -> tuple[Path, ...]:
     """``<stem>.csv`` (and ``.parquet`` with pyarrow) in ``root``, each written atomically."""
     from musclesolve.io.atomic import atomic_write
+    from musclesolve.io.table_files import write_csv, write_parquet
+    from musclesolve.table import as_table
 
+    t = as_table(df)
     root.mkdir(parents=True, exist_ok=True)
     csv = root / f"{stem}.csv"
     with atomic_write(csv) as fh:
-        df.to_csv(fh)
+        write_csv(t, fh)
     files = [csv]
     try:
         import pyarrow  # noqa: F401
@@ -237,7 +246,7 @@ def write_summary_table(df: pd.DataFrame, root: Path, stem: str) -> tuple[Path, 
         return tuple(files)
     pq = root / f"{stem}.parquet"
     with atomic_write(pq, "wb") as fh:
-        df.to_parquet(fh)
+        write_parquet(t, fh)
     files.append(pq)
     return tuple(files)
 
@@ -255,7 +264,7 @@ def write_task_outputs(
     formats: Iterable[str] | None,
     supported: Sequence[str],
     sto_files: Mapping[str, Callable[[Path], object]],
-    tables: Callable[[], dict[str, pd.DataFrame]],
+    tables: Callable[[], Mapping[str, Table | pd.DataFrame]],
     summary: Callable[[], str],
 ) -> list[Path]:
     """The outputs of a task without figures (inverse dynamics, joint reactions), atomically:
@@ -344,12 +353,12 @@ def write_results(
         if "sto" in fmts:
             write_storage_table(
                 stage.path(f"{name}_StaticOptimization_force.sto"),
-                results.force_file,
+                results.labelled.force_file,
                 "ModelForces",
             )
             write_storage_table(
                 stage.path(f"{name}_StaticOptimization_activation.sto"),
-                results.activation_file,
+                results.labelled.activation_file,
                 "Static Optimization",
             )
             if results.inverse_dynamics is not None:
@@ -364,7 +373,7 @@ def write_results(
                     df,
                     "Joint Reaction",
                 )
-        write_tables(stage, name, results.tables(), fmts)
+        write_tables(stage, name, results.labelled.tables(), fmts)
         if "summary" in fmts:
             write_summary(stage, name, results.summary_text())
         if drawing:

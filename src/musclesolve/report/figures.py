@@ -259,7 +259,7 @@ def _muscle_panels(results: TrialResults, what: str) -> Drawing:
     groups = groups + [MuscleGroup(other, sd, "", tuple(ix)) for sd, ix in by_side.items()]
     by_key = {(g.action, g.side): g for g in groups}
     rows, cols, cell = _layout(list(by_key))
-    emg = results.emg_envelopes
+    emg = results.labelled.emg_envelopes
     info = results.info
     lo = None if info is None or info.activation_min is None else np.asarray(info.activation_min)
     data = s.forces if what == "force" else s.activations
@@ -294,9 +294,9 @@ def _muscle_panels(results: TrialResults, what: str) -> Drawing:
             p.lines.append(Series(stem(name), xa.x, data[:, i], col, lw=1.3))
             p.legend.append((stem(name), col, "-"))
             if what == "activation" and emg is not None and name in emg.columns:
-                e = emg[name]
-                p.lines.append(Series(f"{stem(name)} EMG", xa.of(e.index.to_numpy(float)),
-                                      e.to_numpy(float), col, lw=0.8, alpha=0.45))  # fmt: skip
+                e = np.asarray(emg.column(name), dtype=float)
+                p.lines.append(Series(f"{stem(name)} EMG", xa.of(emg.index.astype(float)),
+                                      e, col, lw=0.8, alpha=0.45))  # fmt: skip
         if n_more:
             p.legend.append((f"{n_more} more", "0.7", "-"))
         if what == "activation":
@@ -381,11 +381,11 @@ def _moments(results: TrialResults) -> Drawing:
 
 
 def _checks(results: TrialResults) -> Drawing:
-    d = results.dof_summary
-    rs = results.residual_summary
-    joints = d[d["kind"] != "residual"]
-    share = joints["reserve_share_pct"].to_numpy(float)
-    alone = (joints["kind"] == "reserves alone").to_numpy()
+    d = results.labelled.dof_summary
+    rs = results.labelled.residual_summary
+    joints = d.rows(d.column("kind") != "residual")
+    share = np.asarray(joints.column("reserve_share_pct"), dtype=float)
+    alone = np.asarray(joints.column("kind") == "reserves alone")
     shown = np.where(alone, 0.0, np.minimum(np.nan_to_num(share, nan=100.0, posinf=100.0), 20.0))
     colours = [
         "C2" if v <= 100 * RESERVE_GOOD else ("C1" if v <= 100 * RESERVE_ACCEPTABLE else "C3")
@@ -395,7 +395,7 @@ def _checks(results: TrialResults) -> Drawing:
     x = np.arange(len(joints), dtype=float)
     reserves = Panel(
         0, 0, (-0.7, nj - 0.3), (0.0, 27.0), yticks=[0.0, 5.0, 10.0, 15.0, 20.0],
-        xticks=list(x), xtick_names=list(joints.index),
+        xticks=list(x), xtick_names=joints.index.tolist(),
         ylabel="peak reserve /\npeak net moment [%]",
         title="joint reserves (Hicks et al. 2015: ≤ 5 % good, ≤ 10 % acceptable; bars end "
         "at 20 %)",
@@ -407,7 +407,7 @@ def _checks(results: TrialResults) -> Drawing:
                 ("10 %", np.array([100 * RESERVE_ACCEPTABLE]), "k", ":")],
         legend=[("5 %", "k", "--"), ("10 %", "k", ":")],
     )  # fmt: skip
-    pct = rs["peak_of_limit_pct"].to_numpy(float) if len(rs) else np.zeros(0)
+    pct = np.asarray(rs.column("peak_of_limit_pct"), dtype=float) if len(rs) else np.zeros(0)
     xr = np.arange(len(rs), dtype=float)
     top = max(120.0, float(np.nanmax(pct)) * 1.1) if np.isfinite(pct).any() else 120.0
     info = results.info
@@ -419,14 +419,14 @@ def _checks(results: TrialResults) -> Drawing:
     residuals = Panel(
         0, 1, (-0.7, nr - 0.3), (0.0, top), yticks=nice_ticks(0.0, top, 4), xticks=list(xr),
         xtick_names=[f"{a} ({'force' if k == 'residual force' else 'moment'})"
-                     for a, k in zip(rs.index, rs["kind"], strict=True)],
+                     for a, k in zip(rs.index, rs.column("kind"), strict=True)],
         ylabel="peak residual / limit [%]", title=f"residuals (Hicks et al. 2015){lim}",
         title_style=(8.0, "normal"),
         bars=[(xr, pct, ["C2" if v <= 100 else "C3" for v in pct])],
         notes=[] if len(rs) else [(0.0, 50.0, "no residual actuators", "0.4")],
         hlines=[("limit", np.array([100.0]), "k", "--")],
     )  # fmt: skip
-    names = [*joints.index, *residuals.xtick_names]
+    names = [*joints.index.tolist(), *residuals.xtick_names]
     below = 0.25 + 0.055 * max((len(str(n)) for n in names), default=4)
     wj, wr = 0.3 * nj + 0.4, 0.4 * nr + 0.4
     width = wj + wr + 2.9

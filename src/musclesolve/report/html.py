@@ -29,10 +29,14 @@ import html
 import os
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
+
+from musclesolve.table import Table, as_table
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "SECTION_BUILDERS",
@@ -118,8 +122,11 @@ padding:.4em .7em;min-width:9em}.card b{display:block;font-size:1.15em}
 """
 
 
-def table_html(df: pd.DataFrame, *, float_format: str = "{:.4g}", index: bool = True) -> str:
-    """A DataFrame as an HTML table (numbers with ``float_format``; NaN shown as –)."""
+def table_html(
+    df: Table | pd.DataFrame, *, float_format: str = "{:.4g}", index: bool = True
+) -> str:
+    """A table (:class:`~musclesolve.table.Table` or DataFrame) as an HTML table (numbers with
+    ``float_format``; NaN shown as –)."""
 
     def fmt(v: Any) -> str:
         if isinstance(v, bool | np.bool_):
@@ -128,12 +135,14 @@ def table_html(df: pd.DataFrame, *, float_format: str = "{:.4g}", index: bool = 
             return "–" if not np.isfinite(v) else float_format.format(v)
         return escape(str(v))
 
-    head = ([escape(str(df.index.name or ""))] if index else []) + [
-        escape(str(c)) for c in df.columns
+    t = as_table(df)
+    head = ([escape(str(t.index_name or ""))] if index else []) + [
+        escape(str(c)) for c in t.columns
     ]
     rows = []
-    # the rows of df.to_numpy() (what iterrows gives each row, without a Series per row)
-    for idx, values in zip(df.index, df.to_numpy(), strict=True):
+    cols = [c.tolist() for c in t.data]
+    for i, idx in enumerate(t.index.tolist()):
+        values = [c[i] for c in cols]
         first = f"{idx:.4f}" if isinstance(idx, float | np.floating) else str(idx)
         cells = ([f"<td>{escape(first)}</td>"] if index else []) + [
             f"<td>{fmt(v)}</td>" for v in values
@@ -173,14 +182,15 @@ def key_figures(results: Any) -> dict[str, str]:
         "frames not optimal": str(int((~s.ok).sum())),
         "max joint reserve share": f"{100 * results.max_reserve_share:.2f} %",
     }
-    rs = results.residual_summary
+    rs = results.labelled.residual_summary
     if len(rs):
-        n_ok = int(rs["within_limit"].sum())
+        n_ok = int(np.sum(rs.column("within_limit")))
         out["residuals within Hicks limits"] = f"{n_ok} of {len(rs)}"
-    ms = results.muscle_summary
-    if len(ms):
-        m = str(ms["peak_force_N"].idxmax())
-        out["peak muscle force"] = f"{ms.loc[m, 'peak_force_N']:.0f} N ({m})"
+    ms = results.labelled.muscle_summary
+    peak = np.asarray(ms.column("peak_force_N"), dtype=float)
+    if len(ms) and not np.isnan(peak).all():
+        k = int(np.nanargmax(peak))  # Series.idxmax: the first largest, NaN skipped
+        out["peak muscle force"] = f"{peak[k]:.0f} N ({ms.index[k]})"
     ev = info.events
     if ev is not None and ev.cycle is not None:
         c = ev.cycle
@@ -279,7 +289,7 @@ def report_html(
             ]
         )
     )
-    st = results.status
+    st = results.labelled.status
     bad = "" if not n_bad else " open"
     parts.append(
         f"<details{bad}><summary>per-frame status ({s.n_frames} frames)</summary>"
@@ -287,7 +297,7 @@ def report_html(
         + "</details>"
     )
 
-    ev = results.events_table
+    ev = results.labelled.events
     if ev is not None:
         parts.append(f"<h2>Gait events</h2><p>{escape(info.events.source)}</p>")
         parts.append(table_html(ev, index=False))
@@ -302,16 +312,16 @@ def report_html(
                 f"= {0.01 * h * f:.2f} N·m"
             )
         parts.append(f"<p>{escape(lim)}.</p>")
-    rs = results.residual_summary
+    rs = results.labelled.residual_summary
     if len(rs):
         parts.append(table_html(rs))
     parts.append(
         "<p>Reserves against the peak net joint moment: ≤ 5 % good, ≤ 10 % acceptable; dofs that "
         "no muscle crosses are actuated by reserves alone (reported, not flagged).</p>"
     )
-    parts.append(table_html(results.dof_summary))
+    parts.append(table_html(results.labelled.dof_summary))
     parts.append("<h2>Muscles</h2>")
-    parts.append(table_html(results.muscle_summary))
+    parts.append(table_html(results.labelled.muscle_summary))
 
     figs = dict(figures or {})
     if figs:

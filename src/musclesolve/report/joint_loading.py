@@ -18,12 +18,14 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from musclesolve.io.figures import png_bytes, write_pngs_staged
+
+if TYPE_CHECKING:  # pandas imported where a table is built: most trials have none of these
+    import pandas as pd
 
 __all__ = [
     "CAPTIONS",
@@ -41,6 +43,21 @@ __all__ = [
 ]
 
 _COMP_SUFFIX = "_compartments"
+
+
+def _table_names(raw: Any) -> list[str]:
+    """The names of a trial's tables (a result's, without building its DataFrames)."""
+    if hasattr(raw, "labelled"):
+        return list(raw.labelled.tables())
+    return list(raw.tables() if hasattr(raw, "tables") else raw)
+
+
+def _has_joint_loading(raw: Any) -> bool:
+    """Whether a trial's tables include any a joint-loading table or figure is made from."""
+    names = _table_names(raw)
+    return any(n in names for n in _FIGURE_TABLES) or any(
+        n.startswith("contact_") and n.endswith(_COMP_SUFFIX) for n in names
+    )
 
 
 def _muscle_tables(raw: Any) -> dict[str, pd.DataFrame]:
@@ -65,6 +82,8 @@ def _pairs(df: pd.DataFrame, unit: str = "N") -> list[str]:
 def compartment_summary(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     """One row per knee: peak medial, lateral and total force [N] (and [BW] when known), the
     medial share of the total at the total's peak, the peak knee adduction moment [N·m]."""
+    import pandas as pd
+
     rows = {}
     for name, df in tables.items():
         if not (name.startswith("contact_") and name.endswith(_COMP_SUFFIX)):
@@ -92,6 +111,8 @@ def bounds_summary(
     and, with ``values`` (the solution's forces, or components, same names as the bounds), the
     largest excursion of the solution outside its band (≈ 0: a check) and where the solution
     sits in the band on average (0 = at the minimum, 1 = at the maximum)."""
+    import pandas as pd
+
     rows = {}
     t = bounds.index.to_numpy()
     for n in _pairs(bounds, unit):
@@ -115,6 +136,8 @@ def bounds_summary(
 
 def emg_summary(excitations: pd.DataFrame, activations: pd.DataFrame) -> pd.DataFrame:
     """One row per EMG muscle: RMS and largest |a − e|, and the correlation of a and e."""
+    import pandas as pd
+
     rows = {}
     for c in excitations.columns:
         m = c[: -len("_excitation")] if c.endswith("_excitation") else c
@@ -136,8 +159,10 @@ def joint_loading_tables(results_or_tables: Any) -> dict[str, pd.DataFrame]:
     """The summary tables of a :class:`~musclesolve.trial.results.TrialResults` (or of its
     ``tables()`` dict): ``compartments``, ``bounds_forces``, ``bounds_contact``, ``emg`` — each
     present when the trial computed it."""
-    tables = _muscle_tables(results_or_tables)
     out: dict[str, pd.DataFrame] = {}
+    if not _has_joint_loading(results_or_tables):
+        return out
+    tables = _muscle_tables(results_or_tables)
     comp = compartment_summary(tables)
     if len(comp):
         out["compartments"] = comp
@@ -213,13 +238,11 @@ def joint_loading_figures(results_or_tables: Any) -> dict[str, Any]:
     ``compartments_<knee>`` (medial, lateral, total), ``bounds_forces`` and ``bounds_contact``
     (one axes per name: the band as a filled area, the solution as a line), ``emg`` (one axes
     per muscle: excitation and activation). The caller closes them. A trial without these
-    tables costs no pyplot import (most trials have none)."""
-    tables = _muscle_tables(results_or_tables)
+    tables costs no pyplot import, nor pandas' (most trials have none)."""
     figs: dict[str, Any] = {}
-    if not any(name in tables for name in _FIGURE_TABLES) and not any(
-        name.startswith("contact_") and name.endswith(_COMP_SUFFIX) for name in tables
-    ):
+    if not _has_joint_loading(results_or_tables):
         return figs
+    tables = _muscle_tables(results_or_tables)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -26,12 +26,16 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 import scipy.signal as sps
 
 from musclesolve.errors import InputError
+
+if TYPE_CHECKING:
+    from musclesolve.table import Table
 
 __all__ = [
     "DEFAULT_BAND_HZ",
@@ -146,15 +150,18 @@ class MuscleExcitations:
     peak: Mapping[str, float]
     delay: float
 
+    def to_table(self) -> Table:
+        """Columns ``<muscle>_excitation``, index ``time_s``, as a
+        :class:`~musclesolve.table.Table`."""
+        from musclesolve.table import Table
+
+        return Table.from_matrix(
+            self.time, "time_s", [f"{m}_excitation" for m in self.muscle_names], self.values
+        )
+
     def to_dataframe(self) -> object:  # pandas at the edge
         """Columns ``<muscle>_excitation``, index ``time_s``."""
-        import pandas as pd
-
-        return pd.DataFrame(
-            self.values,
-            columns=[f"{m}_excitation" for m in self.muscle_names],
-            index=pd.Index(self.time, name="time_s"),
-        )
+        return self.to_table().to_pandas()
 
 
 def muscle_excitations(

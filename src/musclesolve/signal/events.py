@@ -27,12 +27,15 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from musclesolve.errors import InputError
+
+if TYPE_CHECKING:
+    from musclesolve.table import Table
 
 __all__ = [
     "DEFAULT_THRESHOLD_N",
@@ -122,21 +125,28 @@ class GaitEvents:
         out += [(s, "toe_off", t) for s, ts in self.toe_offs.items() for t in ts]
         return sorted(out, key=lambda e: e[2])
 
-    def to_dataframe(self) -> Any:
-        """One row per event: side, event, time_s, percent_cycle (NaN without a cycle)."""
-        import pandas as pd
+    def to_table(self) -> Table:
+        """One row per event (index 0 … n-1): side, event, time_s, percent_cycle (NaN without
+        a cycle)."""
+        from musclesolve.table import Table
 
         ev = self.events()
         t = np.array([e[2] for e in ev], dtype=np.float64)
         pct = self.percent(t) if self.cycle is not None else np.full(t.size, np.nan)
-        return pd.DataFrame(
+        return Table.from_columns(
+            np.arange(len(ev)),
+            None,
             {
-                "side": [e[0] for e in ev],
-                "event": [e[1] for e in ev],
+                "side": np.array([e[0] for e in ev], dtype=object),
+                "event": np.array([e[1] for e in ev], dtype=object),
                 "time_s": t,
                 "percent_cycle": pct,
-            }
+            },
         )
+
+    def to_dataframe(self) -> Any:
+        """:meth:`to_table` as a :class:`pandas.DataFrame`."""
+        return self.to_table().to_pandas()
 
 
 def _crossings(t: FloatArray, f: FloatArray, thr: float, min_phase_s: float):

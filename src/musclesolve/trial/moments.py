@@ -10,6 +10,7 @@ import pandas as pd
 
 from musclesolve.errors import InputError
 from musclesolve.io.tables import read_strengths, read_table
+from musclesolve.table import Table
 from musclesolve.trial.results import TrialResults
 from musclesolve.trial.setup import Setup, make_criterion
 
@@ -67,13 +68,13 @@ def solve_moments_trial(setup: Setup) -> TrialResults:
         moments, arms, strengths, passive_force=passive, **kwargs
     )
     crit = make_criterion(setup.criterion)
-    extra: dict[str, pd.DataFrame] = {}
+    extra: dict[str, Table] = {}
     if setup.emg:  # EMG-informed: the [emg] criterion at the moments' frames
         from musclesolve.trial.static_optimization import emg_criterion, trial_excitations
 
         t_emg = np.asarray(time, dtype=np.float64)
         crit = emg_criterion(setup, problem, t_emg, crit)
-        extra["emg_excitations"] = trial_excitations(setup, t_emg).to_dataframe()
+        extra["emg_excitations"] = trial_excitations(setup, t_emg).to_table()
     sol = solve(
         problem,
         crit,

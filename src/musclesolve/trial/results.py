@@ -1,9 +1,14 @@
 """What one trial produces, as tables: muscle forces, activations, actuators, moments, summary.
 
 The core hands over arrays (a :class:`~musclesolve.staticopt.Solution` and the net moments it was
-asked to produce); this module turns them into pandas tables with units in the column names, and
-a summary a researcher reads first: peak force per muscle, the share of each joint moment carried
+asked to produce); this module turns them into tables with units in the column names, and a
+summary a researcher reads first: peak force per muscle, the share of each joint moment carried
 by reserve actuators against the 10 % rule of thumb, residuals and the frames not solved optimally.
+
+Inside, the tables are numpy-backed :class:`~musclesolve.table.Table` objects
+(:attr:`TrialResults.labelled`, :mod:`musclesolve.trial.result_tables`): the summary, the writers,
+the report and the figures read those, so a run never imports pandas. The DataFrame properties
+(:attr:`~TrialResults.forces`, :meth:`~TrialResults.tables` …) import it when called.
 """
 
 from __future__ import annotations
@@ -15,12 +20,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
-import pandas as pd
 
 from musclesolve.staticopt.solution import Solution
-from musclesolve.trial.checks import TrialInfo, reserve_check
+from musclesolve.table import Table, as_table
+from musclesolve.trial.checks import TrialInfo
+from musclesolve.trial.result_tables import TrialTables, descending_order
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from musclesolve.report.figure_process import FigureProcess
 
 __all__ = ["RESERVE_SHARE_LIMIT", "TaskResult", "TrialResults", "reserve_share"]
@@ -109,6 +117,9 @@ class TrialResults:
         (n_frames, n_dofs) net generalized forces that were distributed [N·m or N].
     inverse_dynamics
         The inverse-dynamics table (OpenSim column names), if the pipeline computed it.
+        This and the other tables given (``contact``, ``extra_tables``, ``external_loads``,
+        ``model_forces``, ``emg``) are held as :class:`~musclesolve.table.Table` objects
+        (pandas DataFrames given are converted; ``.to_pandas()`` gives them back).
     contact
         Joint contact/reaction tables keyed by joint name, if computed.
     extra_tables
@@ -149,15 +160,15 @@ class TrialResults:
     time: np.ndarray
     solution: Solution
     moments: np.ndarray
-    inverse_dynamics: pd.DataFrame | None = None
-    contact: Mapping[str, pd.DataFrame] = dataclasses.field(default_factory=dict)
-    extra_tables: Mapping[str, pd.DataFrame] = dataclasses.field(default_factory=dict)
-    external_loads: pd.DataFrame | None = None
-    model_forces: Mapping[str, pd.DataFrame] = dataclasses.field(default_factory=dict)
+    inverse_dynamics: Table | None = None
+    contact: Mapping[str, Table] = dataclasses.field(default_factory=dict)
+    extra_tables: Mapping[str, Table] = dataclasses.field(default_factory=dict)
+    external_loads: Table | None = None
+    model_forces: Mapping[str, Table] = dataclasses.field(default_factory=dict)
     force_order: tuple[str, ...] = ()
     settings: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     info: TrialInfo | None = None
-    emg: pd.DataFrame | None = None
+    emg: Table | None = None
     notes: tuple[str, ...] = ()
     dof_units: tuple[str, ...] = ()
     actuator_units: Mapping[str, str] = dataclasses.field(default_factory=dict)
@@ -170,6 +181,20 @@ class TrialResults:
         "figures",
         "report",
     )
+
+    def __post_init__(self) -> None:
+        for name in ("inverse_dynamics", "external_loads", "emg"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, as_table(v))
+        for name in ("contact", "extra_tables", "model_forces"):
+            object.__setattr__(self, name, {k: as_table(v) for k, v in getattr(self, name).items()})
+
+    @property
+    def labelled(self) -> TrialTables:
+        """Every table of the trial as a :class:`~musclesolve.table.Table` (no pandas):
+        ``results.labelled.forces`` is :attr:`forces` before ``to_pandas()``."""
+        return TrialTables(self)
 
     @property
     def n_frames(self) -> int:
@@ -213,17 +238,10 @@ class TrialResults:
             return self.dof_unit(dofs.index(name[: -len("_reserve")]))
         return "N"
 
-    def _index(self) -> pd.Index:
-        return pd.Index(np.asarray(self.time, dtype=np.float64), name="time_s")
-
     @property
     def forces(self) -> pd.DataFrame:
         """Muscle forces [N] (columns: muscle names), then actuator forces [N·m or N]."""
-        s = self.solution
-        df = pd.DataFrame(s.forces, columns=list(s.muscle_names), index=self._index())
-        for k, a in enumerate(s.actuator_names):
-            df[a] = s.actuator_forces[:, k]
-        return df
+        return self.labelled.forces.to_pandas()
 
     @property
     def force_file(self) -> pd.DataFrame:
@@ -232,34 +250,19 @@ class TrialResults:
         actuators their force [N or N·m], a passive force its record columns
         (:attr:`model_forces`) — then the other actuators (force-set files, reserves), then the
         external loads' columns."""
-        forces = self.forces
-        blocks: dict[str, pd.DataFrame] = {c: forces[[c]] for c in forces.columns}
-        for name, df in self.model_forces.items():  # labels may repeat (PotentialEnergy)
-            blocks[name] = df.set_axis(forces.index, axis=0)
-        listed = [n for n in self.force_order if n in blocks]
-        rest = [n for n in blocks if n not in set(listed)]
-        parts = [blocks[n] for n in (*listed, *rest)]
-        if self.external_loads is not None:
-            parts.append(self.external_loads.set_axis(forces.index, axis=0))
-        return pd.concat(parts, axis=1)
+        return self.labelled.force_file.to_pandas()
 
     @property
     def activation_file(self) -> pd.DataFrame:
         """The table of ``<name>_StaticOptimization_activation.sto``: :attr:`activations` with
         the model's muscles and actuators in :attr:`force_order` (OpenSim's: its ForceSet's
         actuators in file order), then the other actuators."""
-        act = self.activations
-        listed = [n for n in self.force_order if n in act.columns]
-        return act[[*listed, *(c for c in act.columns if c not in set(listed))]]
+        return self.labelled.activation_file.to_pandas()
 
     @property
     def activations(self) -> pd.DataFrame:
         """Muscle activations [1], then actuator controls [1] (OpenSim's activation file)."""
-        s = self.solution
-        df = pd.DataFrame(s.activations, columns=list(s.muscle_names), index=self._index())
-        for k, a in enumerate(s.actuator_names):
-            df[a] = s.actuator_controls[:, k]
-        return df
+        return self.labelled.activations.to_pandas()
 
     @property
     def muscle_moments(self) -> np.ndarray:
@@ -272,72 +275,29 @@ class TrialResults:
         """:attr:`forces` with units in the labels: ``<muscle>_force_N``, then
         ``<actuator>_force_N`` or ``<actuator>_moment_Nm`` (:attr:`forces` keeps OpenSim's
         names, those of the .sto file)."""
-        s = self.solution
-        muscles = set(s.muscle_names)
-
-        def label(c: str) -> str:
-            if c in muscles:
-                return f"{c}_force_N"
-            return f"{c}_moment_Nm" if self.actuator_unit(c) == "Nm" else f"{c}_force_N"
-
-        return self.forces.rename(columns=label)
+        return self.labelled.forces_table.to_pandas()
 
     @property
     def activations_table(self) -> pd.DataFrame:
         """:attr:`activations` labelled ``<muscle>_activation`` and ``<actuator>_control``
         (both dimensionless [1])."""
-        muscles = set(self.solution.muscle_names)
-        return self.activations.rename(
-            columns=lambda c: f"{c}_activation" if c in muscles else f"{c}_control"
-        )
+        return self.labelled.activations_table.to_pandas()
 
     @property
     def moments_table(self) -> pd.DataFrame:
         """Per dof: net moment, muscle moment, reserve moment and residual, labelled
         ``<dof>_net_Nm`` … (``_N`` for a translational dof)."""
-        s = self.solution
-        cols: dict[str, np.ndarray] = {}
-        mm = self.muscle_moments
-        for j, d in enumerate(s.dof_names):
-            u = self.dof_unit(j)
-            cols[f"{d}_net_{u}"] = np.asarray(self.moments)[:, j]
-            cols[f"{d}_muscles_{u}"] = mm[:, j]
-            cols[f"{d}_reserve_{u}"] = s.reserve_moments[:, j]
-            cols[f"{d}_residual_{u}"] = s.moment_residuals[:, j]
-        return pd.DataFrame(cols, index=self._index())
+        return self.labelled.moments_table.to_pandas()
 
     @property
     def status(self) -> pd.DataFrame:
         """Per frame: status, reason, objective, KKT residual."""
-        s = self.solution
-        return pd.DataFrame(
-            {
-                "status": s.status,
-                "reason": list(s.reasons),
-                "objective": s.objective,
-                "kkt_residual": s.kkt_residuals,
-                "max_abs_moment_residual": np.max(np.abs(s.moment_residuals), axis=1)
-                if s.moment_residuals.size
-                else np.zeros(s.n_frames),
-            },
-            index=self._index(),
-        )
+        return self.labelled.status.to_pandas()
 
     @property
     def muscle_summary(self) -> pd.DataFrame:
         """Per muscle: peak force [N], time of the peak [s], peak and mean activation."""
-        s = self.solution
-        t = np.asarray(self.time)
-        k = np.argmax(s.forces, axis=0) if s.n_frames else np.zeros(len(s.muscle_names), int)
-        return pd.DataFrame(
-            {
-                "peak_force_N": s.forces.max(axis=0),
-                "time_of_peak_s": t[k],
-                "peak_activation": s.activations.max(axis=0),
-                "mean_activation": s.activations.mean(axis=0),
-            },
-            index=pd.Index(list(s.muscle_names), name="muscle"),
-        )
+        return self.labelled.muscle_summary.to_pandas()
 
     @property
     def info_or_default(self) -> TrialInfo:
@@ -357,12 +317,8 @@ class TrialResults:
         """EMG envelopes to draw over the activations (time_s index, one column per muscle,
         [0, 1]): :attr:`emg`, else the setup's [emg] excitations (the ``emg_excitations``
         table, :mod:`musclesolve.signal.emg`), else None."""
-        if self.emg is not None:
-            return self.emg
-        ex = self.extra_tables.get("emg_excitations")
-        if ex is None:
-            return None
-        return ex.rename(columns=lambda c: str(c).removesuffix("_excitation"))
+        t = self.labelled.emg_envelopes
+        return None if t is None else t.to_pandas()
 
     @property
     def dof_summary(self) -> pd.DataFrame:
@@ -373,82 +329,40 @@ class TrialResults:
         Value columns carry their unit: ``…_Nm`` for rotational dofs, ``…_N`` for translational
         ones (NaN in the other); the ``_N`` columns exist only when a dof is a translation.
         """
-        s = self.solution
-        info = self.info_or_default
-        net = np.asarray(self.moments)
-        share = reserve_share(s.reserve_moments, net)
-        kinds = list(info.dof_kinds)
-        units = np.array(info.dof_units)
-        cols: dict[str, Any] = {"kind": kinds, "unit": list(units)}
-        values = {
-            "peak_abs_net": np.max(np.abs(net), axis=0),
-            "peak_abs_muscles": np.max(np.abs(self.muscle_moments), axis=0),
-            "peak_abs_reserve": np.max(np.abs(s.reserve_moments), axis=0),
-        }
-        suffixes = [("Nm", "N·m")] + ([("N", "N")] if (units == "N").any() else [])
-        for key, v in values.items():
-            for suf, unit in suffixes:
-                cols[f"{key}_{suf}"] = np.where(units == unit, v, np.nan)
-        cols["reserve_share_pct"] = 100 * share
-        cols["reserve_check"] = [
-            reserve_check(float(x), k) for x, k in zip(share, kinds, strict=True)
-        ]
-        res = np.max(np.abs(s.moment_residuals), axis=0)
-        for suf, unit in suffixes:
-            cols[f"max_abs_equality_residual_{suf}"] = np.where(units == unit, res, np.nan)
-        return pd.DataFrame(cols, index=pd.Index(list(s.dof_names), name="dof"))
+        return self.labelled.dof_summary.to_pandas()
 
     @property
     def max_reserve_share(self) -> float:
         """Largest reserve share of the joint dofs (residual dofs and dofs actuated by reserves
         alone excluded) [1]; 0 when there are none."""
-        d = self.dof_summary
-        share = d.loc[d["kind"] == "joint", "reserve_share_pct"].to_numpy(float) / 100
+        d = self.labelled.dof_summary
+        joint = d.column("kind") == "joint"
+        share = np.asarray(d.column("reserve_share_pct")[joint], dtype=float) / 100
         return float(np.max(share)) if share.size else 0.0
 
     @property
     def residual_summary(self) -> pd.DataFrame:
         """Per residual actuator (:mod:`musclesolve.trial.checks`): peak |force| [N] or
         |moment| [N·m], its limit from Hicks et al. (2015) and whether it is within it."""
-        s = self.solution
-        info = self.info_or_default
-        rows = [k for k, kind in enumerate(info.actuator_kinds) if kind.startswith("residual")]
-        peak = np.max(np.abs(s.actuator_forces[:, rows]), axis=0) if rows else np.zeros(0)
-        f_lim, m_lim = info.residual_force_limit_N, info.residual_moment_limit_Nm
-        kinds = [info.actuator_kinds[k] for k in rows]
-        is_f = np.array([k == "residual force" for k in kinds], dtype=bool)
-        lim = np.array([(f_lim if f else m_lim) for f in is_f] if rows else [], dtype=float)
-        lim = np.where(np.isnan(lim), np.nan, lim)
-        return pd.DataFrame(
-            {
-                "kind": kinds,
-                "peak_abs_N": np.where(is_f, peak, np.nan),
-                "limit_N": np.where(is_f, lim, np.nan),
-                "peak_abs_Nm": np.where(~is_f, peak, np.nan),
-                "limit_Nm": np.where(~is_f, lim, np.nan),
-                "peak_of_limit_pct": 100 * peak / lim,
-                "within_limit": peak <= lim,
-            },
-            index=pd.Index([s.actuator_names[k] for k in rows], name="actuator"),
-        )
+        return self.labelled.residual_summary.to_pandas()
 
     @property
     def events_table(self) -> pd.DataFrame | None:
         """The gait events (side, event, time_s, percent_cycle), or None."""
-        ev = self.info_or_default.events
-        return None if ev is None else ev.to_dataframe()
+        ev = self.labelled.events
+        return None if ev is None else ev.to_pandas()
 
     @property
     def frames_not_optimal(self) -> pd.DataFrame:
         """The frames whose status is not optimal, with the reason."""
-        st = self.status
-        return st[st["status"] != "optimal"]
+        st = self.labelled.status
+        return st.rows(st.column("status") != "optimal").to_pandas()
 
     def checks_text(self) -> list[str]:
         """The residual and reserve checks as Markdown lines (summary and report)."""
         info = self.info_or_default
         lines: list[str] = []
-        rs = self.residual_summary
+        rs = self.labelled.residual_summary
         if len(rs):
             f, h = info.peak_external_force_N, info.com_height_m
             lines += ["## Residuals (Hicks et al. 2015)", ""]
@@ -470,7 +384,7 @@ class TrialResults:
                 "| actuator | kind | peak [N or N·m] | limit | within |",
                 "|---|---|---:|---:|:---:|",
             ]
-            for a, row in rs.iterrows():
+            for a, row in _rows(rs):
                 is_f = row["kind"] == "residual force"
                 peak = row["peak_abs_N"] if is_f else row["peak_abs_Nm"]
                 lim = row["limit_N"] if is_f else row["limit_Nm"]
@@ -487,8 +401,8 @@ class TrialResults:
             "| max equality residual |",
             "|---|---|---:|---:|---:|---:|:---:|---:|",
         ]
-        d = self.dof_summary
-        for dof, row in d.iterrows():
+        d = self.labelled.dof_summary
+        for dof, row in _rows(d):
             suf = "N" if row["unit"] == "N" else "Nm"
             u = row["unit"]
             lines.append(
@@ -497,7 +411,7 @@ class TrialResults:
                 f"{row[f'peak_abs_reserve_{suf}']:.3f} {u} | {row['reserve_share_pct']:.2f} % | "
                 f"{row['reserve_check']} | {row[f'max_abs_equality_residual_{suf}']:.1e} {u} |"
             )
-        alone = [str(x) for x in d.index[d["kind"] == "reserves alone"]]
+        alone = [str(x) for x in d.index[d.column("kind") == "reserves alone"]]
         if alone:
             lines += [
                 "",
@@ -537,36 +451,29 @@ class TrialResults:
                 pct = f" ({ev.percent([t])[0]:.1f} % of the cycle)" if c is not None else ""
                 lines.append(f"- {side} {kind.replace('_', ' ')}: {t:.3f} s{pct}")
         lines += ["", "## Muscles (peak force)", ""]
-        ms = self.muscle_summary.sort_values("peak_force_N", ascending=False)
+        ms = self.labelled.muscle_summary
+        ms = ms.rows(descending_order(ms.column("peak_force_N")))
         lines.append("| muscle | peak force [N] | at [s] | peak activation [1] |")
         lines.append("|---|---:|---:|---:|")
-        for m, row in ms.iterrows():
+        for m, row in _rows(ms):
             lines.append(
-                f"| {m} | {row.peak_force_N:.1f} | {row.time_of_peak_s:.3f} | "
-                f"{row.peak_activation:.3f} |"
+                f"| {m} | {row['peak_force_N']:.1f} | {row['time_of_peak_s']:.3f} | "
+                f"{row['peak_activation']:.3f} |"
             )
         lines += ["", *self.checks_text()]
         return "\n".join(lines) + "\n"
 
     def tables(self) -> dict[str, pd.DataFrame]:
-        """Every table by name (the names of the CSV/Parquet files)."""
-        out: dict[str, pd.DataFrame] = {
-            "forces": self.forces_table,
-            "activations": self.activations_table,
-            "moments": self.moments_table,
-            "status": self.status,
-            "muscle_summary": self.muscle_summary,
-            "dof_summary": self.dof_summary,
-        }
-        rs = self.residual_summary
-        if len(rs):
-            out["residual_summary"] = rs
-        ev = self.events_table
-        if ev is not None:
-            out["events"] = ev
-        if self.inverse_dynamics is not None:
-            out["inverse_dynamics"] = self.inverse_dynamics
-        for joint, df in self.contact.items():
-            out[f"contact_{joint}"] = df
-        out.update(self.extra_tables)
-        return out
+        """Every table by name (the names of the CSV/Parquet files): forces, activations,
+        moments, status, muscle_summary, dof_summary, residual_summary (when there are
+        residual actuators), events (when known), inverse_dynamics, ``contact_<joint>`` and
+        the extra tables."""
+        return {k: t.to_pandas() for k, t in self.labelled.tables().items()}
+
+
+def _rows(table: Table) -> Any:
+    """(index label, {column: value}) per row of ``table`` (what ``DataFrame.iterrows``
+    gives, without pandas)."""
+    cols = [c.tolist() for c in table.data]
+    for i, label in enumerate(table.index.tolist()):
+        yield label, {c: v[i] for c, v in zip(table.columns, cols, strict=True)}

@@ -39,9 +39,10 @@ from musclesolve.model.actuators import (
 )
 from musclesolve.trial.setup import Setup, make_criterion
 
-if TYPE_CHECKING:  # pandas at the edges: imported where the tables are made
+if TYPE_CHECKING:  # pandas at the edges: the tables here are numpy Tables
     import pandas as pd
 
+    from musclesolve.table import Table
     from musclesolve.trial.results import TrialResults
 
 __all__ = [
@@ -571,7 +572,7 @@ def _read_model(path: Any, *, ignore_unsupported_forces: bool = False) -> Any:
 
 def external_load_table(
     model: Any, loads: Sequence[Any], q: FloatArray, kinematics: Any, time: FloatArray
-) -> pd.DataFrame | None:
+) -> Table | None:
     """The external loads as OpenSim's force file records them (``ExternalForce``'s record
     values, ``ExternalForce::getRecordValues``): per load ``<body>_<name>_Fx Fy Fz`` (force)
     and ``_Tx Ty Tz`` (torque) expressed in ground, ``_px py pz`` (point of application)
@@ -587,9 +588,9 @@ def external_load_table(
 
     Returns
     -------
-    DataFrame (``time_s`` index) or None when there are no loads.
+    A :class:`~musclesolve.table.Table` (``time_s`` index) or None when there are no loads.
     """
-    import pandas as pd
+    from musclesolve.table import Table
 
     if not loads:
         return None
@@ -629,10 +630,10 @@ def external_load_table(
         if ld.torque is not None:
             t = rotate(ld.torque, ld.force_frame)
             cols.update({root + c: t[:, i] for i, c in enumerate(("Tx", "Ty", "Tz"))})
-    return pd.DataFrame(cols, index=pd.Index(np.asarray(time, float), name="time_s"))
+    return Table.from_columns(np.asarray(time, float), "time_s", cols)
 
 
-def model_force_records(model: Any, dynamics: Any, data: ModelTrialData) -> dict[str, pd.DataFrame]:
+def model_force_records(model: Any, dynamics: Any, data: ModelTrialData) -> dict[str, Table]:
     """The model's passive forces as OpenSim's static optimisation records them in its force
     file (its ForceReporter: every Force's ``getRecordValues``, labels of
     :func:`~musclesolve.model.forces.opensim_record_labels`): evaluated at the trial's q and u
@@ -641,22 +642,21 @@ def model_force_records(model: Any, dynamics: Any, data: ModelTrialData) -> dict
 
     Returns
     -------
-    Force name → a DataFrame (``time_s`` index, OpenSim's record labels), in
-    ``model.forces`` order; empty when the model has none.
+    Force name → a :class:`~musclesolve.table.Table` (``time_s`` index, OpenSim's record
+    labels), in ``model.forces`` order; empty when the model has none.
     """
     if not model.forces:
         return {}
-    import pandas as pd
-
     from musclesolve.model.forces import opensim_record_labels
+    from musclesolve.table import Table
 
     q, u = data.q, data.u
     if model.couplers:
         q, u, _, _ = coupled_kinematics(model, data.q, data.u, data.udot)
     rec = dynamics.model_force_evaluator().evaluate(q, u).records
-    index = pd.Index(np.asarray(data.time, float), name="time_s")
+    index = np.asarray(data.time, float)
     return {
-        f.name: pd.DataFrame(rec[f.name], columns=list(opensim_record_labels(f)), index=index)
+        f.name: Table.from_matrix(index, "time_s", opensim_record_labels(f), rec[f.name])
         for f in model.forces
     }
 
@@ -951,12 +951,12 @@ def emg_band_notes(setup: Setup, crit: Any, problem: Any, sol: Any) -> list[str]
 
 def _extra_tables(
     setup: Setup, model: Any, actuators: Sequence[Any], problem: Any, sol: Any, data: Any
-) -> dict[str, pd.DataFrame]:
+) -> dict[str, Table | pd.DataFrame]:
     """EMG excitations and solution-space bounds tables, when the setup asks for them."""
-    out: dict[str, pd.DataFrame] = {}
+    out: dict[str, Table | pd.DataFrame] = {}
     if setup.emg:
         ex = trial_excitations(setup, data.time)
-        out["emg_excitations"] = ex.to_dataframe()
+        out["emg_excitations"] = ex.to_table()
     b = setup.bounds
     if b:
         from musclesolve.staticopt.bounds import solution_bounds
@@ -1115,29 +1115,29 @@ def solve_model_trial(setup: Setup) -> TrialResults:
         note = describe_short_musculotendon(model.muscle_names, data.short_mtu, data.time)
         if note:
             notes.append(note)
-    import pandas as pd
-
+    from musclesolve.table import Table, as_table
     from musclesolve.trial.results import TrialResults
 
     order = tree_order(model)
     names = tuple(model.coordinate_names)
     unit = {c.name: "N" if c.motion_type == "translational" else "Nm" for c in model.coordinates}
-    id_df = pd.DataFrame(
+    id_table = Table.from_matrix(
+        data.time,
+        "time_s",
+        generalized_force_labels(model),
         data.generalized_forces_all[:, [names.index(c) for c in order]],
-        columns=list(generalized_force_labels(model)),
-        index=pd.Index(data.time, name="time_s"),
     )
     return TrialResults(
         name=setup.name,
         time=data.time,
         solution=sol,
         moments=data.moments,
-        inverse_dynamics=id_df,
-        contact=contact,
+        inverse_dynamics=id_table,
+        contact={k: as_table(v) for k, v in contact.items()},
         external_loads=ext,
         model_forces=records,
         force_order=_force_order(setup),
-        extra_tables=extra,
+        extra_tables={k: as_table(v) for k, v in extra.items()},
         settings=setup_settings(setup),
         info=info,
         dof_units=tuple(unit[d] for d in data.dof_names),
