@@ -157,12 +157,10 @@ def test_every_table_of_a_trial_is_written_as_pandas_writes_it(g10_results, tmp_
         _assert_files_are_pandas(t, tmp_path, name)
 
 
-def test_a_command_line_run_imports_no_pandas(tmp_path):
-    """A fresh process runs the CLI on g10's SO setup and ends without pandas in sys.modules
-    (pandas costs ~0.3 s of a ~1 s run). The figures are drawn in the process (core_idle
-    patched to False), the path that reads the most tables."""
-    setup = _g10_so()
-    out = tmp_path / "out"
+def _cli_in_a_fresh_process(setup: Path, out: Path) -> str:
+    """Run ``musclesolve run setup -o out`` in a new interpreter; its last line says the exit
+    code and whether pandas and pyarrow were imported. The figures are drawn in the process
+    (core_idle patched to False): the path that reads the most tables."""
     code = (
         "import sys\n"
         "import musclesolve.report.figure_process as fp\n"
@@ -175,7 +173,14 @@ def test_a_command_line_run_imports_no_pandas(tmp_path):
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=False
     )
     assert p.returncode == 0, p.stderr[-3000:]
-    last = p.stdout.strip().splitlines()[-1]
+    return p.stdout.strip().splitlines()[-1]
+
+
+def test_a_command_line_so_run_imports_no_pandas(tmp_path):
+    """g10's static optimisation from the command line: every output written (tables as CSV
+    and Parquet, figures, report) and pandas never imported (~0.3 s of a ~1 s run)."""
+    out = tmp_path / "out"
+    last = _cli_in_a_fresh_process(_g10_so(), out)
     assert last == "RC 0 PANDAS False PYARROW True", last  # pyarrow: the Parquet files
     stem = "so_physiology_true"
     for suffix in ("_StaticOptimization_force.sto", "_forces.csv", "_forces.parquet",
@@ -183,3 +188,15 @@ def test_a_command_line_run_imports_no_pandas(tmp_path):
         assert (out / f"{stem}{suffix}").stat().st_size > 0, suffix
     df = pd.read_parquet(out / f"{stem}_dof_summary.parquet")
     assert df.index.name == "dof" and "reserve_share_pct" in df.columns
+
+
+@pytest.mark.parametrize(("setup", "sto"), [("setup_id.xml", "inverse_dynamics.sto"),
+                                             ("setup_jr.xml", "_ReactionLoads")])  # fmt: skip
+def test_a_command_line_id_or_jr_run_imports_no_pandas(setup, sto, tmp_path):
+    """g10's inverse dynamics and joint reactions (OpenSim setups: the .sto files) too."""
+    path = shared_path("reference", "opensim-4.6", "g10", setup)
+    out = tmp_path / "out"
+    last = _cli_in_a_fresh_process(path, out)
+    assert last.startswith("RC 0 PANDAS False"), last
+    written = [p.name for p in out.iterdir()]
+    assert any(sto in n and n.endswith(".sto") for n in written), written

@@ -492,11 +492,18 @@ class InverseDynamicsTaskResult:
         """The file name of the generalized forces."""
         return self.output_file or f"{self.name}_InverseDynamics.sto"
 
+    def labelled_tables(self) -> dict[str, Any]:
+        """:meth:`tables` as :class:`~musclesolve.table.Table` objects (no pandas)."""
+        from musclesolve.table import Table
+
+        r = self.result
+        return {
+            "inverse_dynamics": Table.from_matrix(r.time, "time_s", r.labels, r.generalized_forces)
+        }
+
     def tables(self) -> dict[str, Any]:
         """``inverse_dynamics``: the generalized forces (``time_s`` index, OpenSim's labels)."""
-        df = self.result.to_dataframe()
-        df.index.name = "time_s"
-        return {"inverse_dynamics": df}
+        return {k: t.to_pandas() for k, t in self.labelled_tables().items()}
 
     def summary_text(self) -> str:
         """Frames, time span, and the peak |generalized force| of each coordinate."""
@@ -526,6 +533,6 @@ class InverseDynamicsTaskResult:
             formats=formats,
             supported=self.supported_formats,
             sto_files={self.sto_name: lambda path: write_generalized_forces(path, self.result)},
-            tables=self.tables,
+            tables=self.labelled_tables,
             summary=self.summary_text,
         )

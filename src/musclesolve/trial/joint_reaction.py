@@ -53,16 +53,21 @@ class JointReactionTaskResult:
         """Analysis name → OpenSim's file name of its reaction loads."""
         return dict(self.run.file_names)
 
-    def tables(self) -> dict[str, Any]:
-        """``joint_reactions`` (one analysis) or ``joint_reactions_<analysis>`` (several):
-        every reaction (``time_s`` index, OpenSim's labels)."""
+    def labelled_tables(self) -> dict[str, Any]:
+        """:meth:`tables` as :class:`~musclesolve.table.Table` objects (no pandas)."""
+        from musclesolve.table import Table
+
         out = {}
         several = len(self.run.results) > 1
         for k, r in self.run.results.items():
-            df = r.to_dataframe()
-            df.index.name = "time_s"
-            out[f"joint_reactions_{k}" if several else "joint_reactions"] = df
+            t = Table.from_matrix(np.asarray(r.time, float), "time_s", r.labels, r.data)
+            out[f"joint_reactions_{k}" if several else "joint_reactions"] = t
         return out
+
+    def tables(self) -> dict[str, Any]:
+        """``joint_reactions`` (one analysis) or ``joint_reactions_<analysis>`` (several):
+        every reaction (``time_s`` index, OpenSim's labels)."""
+        return {k: t.to_pandas() for k, t in self.labelled_tables().items()}
 
     def summary_text(self) -> str:
         """One line per analysis: frames, reactions and the largest resultant force."""
@@ -87,6 +92,6 @@ class JointReactionTaskResult:
             formats=formats,
             supported=self.supported_formats,
             sto_files={self.run.file_names[k]: writer(r) for k, r in self.run.results.items()},
-            tables=self.tables,
+            tables=self.labelled_tables,
             summary=self.summary_text,
         )
