@@ -14,8 +14,10 @@ no script, no font).
     from musclesolve.report.html import Section, register_section, table_html
 
     def knee_compartments(results):
-        df = results.extra_tables.get("knee_compartments")
-        return None if df is None else Section("Knee compartments", table_html(df.describe()))
+        t = results.extra_tables.get("knee_compartments")  # a musclesolve.table.Table
+        if t is None:
+            return None
+        return Section("Knee compartments", table_html(t.to_pandas().describe()))
 
     register_section(knee_compartments)
 """
