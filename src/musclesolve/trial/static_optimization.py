@@ -695,9 +695,9 @@ def _contact_tables(
     data: ModelTrialData,
     step: Any,
     dynamics: Any = None,
-) -> dict[str, pd.DataFrame]:
+) -> dict[str, Table]:
     """Joint contact (reaction) tables of the setup's ``[contact]`` joints, from ``sol``."""
-    contact: dict[str, pd.DataFrame] = {}
+    contact: dict[str, Table] = {}
     if not setup.contact_joints and not setup.compartments:
         return contact
     from musclesolve.contact import ActuatorForces
@@ -716,18 +716,53 @@ def _contact_tables(
             on=setup.contact_on,
             in_frame=setup.contact_in_frame,
         )
-        table = jr.to_dataframe(body_weights=True)
-        table.index.name = "time_s"
+        table = _reaction_table(jr)
         for spec in jr.specs:
-            cols = [c for c in table.columns if str(c).startswith(spec.label_root)]
-            contact[spec.joint] = table[cols]
+            cols = [c for c in table.columns if c.startswith(spec.label_root)]
+            contact[spec.joint] = table.select(cols)
     contact.update(_compartment_tables(setup, jra, sol, data))
     return contact
 
 
-def _compartment_tables(
-    setup: Setup, jra: Any, sol: Any, data: ModelTrialData
-) -> dict[str, pd.DataFrame]:
+def _reaction_table(jr: Any) -> Table:
+    """A :class:`~musclesolve.contact.JointReactionResult` as ``to_dataframe(body_weights=True)``
+    gives it (OpenSim's labels, then ``<root>_resultant_BW`` per reaction), index ``time_s``,
+    as a :class:`~musclesolve.table.Table`."""
+    from musclesolve.table import Table, hstack
+
+    time = np.asarray(jr.time, dtype=np.float64)
+    bw = {
+        f"{spec.label_root}_resultant_BW": np.linalg.norm(jr.force[:, i], axis=1) / jr.body_weight
+        for i, spec in enumerate(jr.specs)
+    }
+    return hstack(
+        [
+            Table.from_matrix(time, "time_s", jr.labels, jr.data),
+            Table.from_columns(time, "time_s", bw),
+        ]
+    )
+
+
+def _compartment_table(kc: Any) -> Table:
+    """A :class:`~musclesolve.contact.KneeCompartments` as ``to_dataframe(body_weights=True)``
+    gives it (``medial_N, lateral_N, total_N, adduction_moment_Nm``, then ``*_BW``), index
+    ``time_s``, as a :class:`~musclesolve.table.Table`."""
+    from musclesolve.table import Table
+
+    if not kc.body_weight > 0:
+        raise InputError("no body weight known for these compartment forces")
+    cols = {
+        "medial_N": np.asarray(kc.medial, dtype=np.float64),
+        "lateral_N": np.asarray(kc.lateral, dtype=np.float64),
+        "total_N": np.asarray(kc.total, dtype=np.float64),
+        "adduction_moment_Nm": np.asarray(kc.adduction_moment, dtype=np.float64),
+    }
+    for c in ("medial", "lateral", "total"):
+        cols[f"{c}_BW"] = cols[f"{c}_N"] / kc.body_weight
+    return Table.from_columns(np.asarray(kc.time, dtype=np.float64), "time_s", cols)
+
+
+def _compartment_tables(setup: Setup, jra: Any, sol: Any, data: ModelTrialData) -> dict[str, Table]:
     """``<knee>_compartments`` tables (medial_N, lateral_N, …) of the setup's compartments."""
     if not setup.compartments:
         return {}
@@ -755,7 +790,7 @@ def _compartment_tables(
             medial_point=pts.get("medial"),
             lateral_point=pts.get("lateral"),
         )
-        out[f"{joint}_compartments"] = kc.to_dataframe(body_weights=True)
+        out[f"{joint}_compartments"] = _compartment_table(kc)
     return out
 
 
