@@ -157,6 +157,25 @@ def test_every_table_of_a_trial_is_written_as_pandas_writes_it(g10_results, tmp_
         _assert_files_are_pandas(t, tmp_path, name)
 
 
+def test_the_public_frames_are_pandas_frames_of_the_same_tables(g10_results):
+    """The DataFrame API is kept: each property is its Table's to_pandas(), string columns
+    pandas strings; frames_not_optimal of an all-optimal trial keeps the status table's dtypes
+    (regression: an empty selection of object arrays came back as object columns)."""
+    import dataclasses
+
+    r = g10_results
+    st = r.status
+    assert pd.api.types.is_string_dtype(st["status"]) and st.index.name == "time_s"
+    none_bad = r.frames_not_optimal
+    assert len(none_bad) == 0 and none_bad.dtypes.equals(st.dtypes)
+    pd.testing.assert_frame_equal(r.dof_summary, r.labelled.dof_summary.to_pandas())
+    assert r.dof_summary.index.name == "dof"
+    # a DataFrame given for a table field is held as a Table
+    again = dataclasses.replace(r, inverse_dynamics=r.inverse_dynamics.to_pandas())
+    assert isinstance(again.inverse_dynamics, Table)
+    np.testing.assert_array_equal(again.inverse_dynamics.matrix(), r.inverse_dynamics.matrix())
+
+
 def _cli_in_a_fresh_process(setup: Path, out: Path) -> str:
     """Run ``musclesolve run setup -o out`` in a new interpreter; its last line says the exit
     code and whether pandas and pyarrow were imported. The figures are drawn in the process

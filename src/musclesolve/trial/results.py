@@ -355,8 +355,8 @@ class TrialResults:
     @property
     def frames_not_optimal(self) -> pd.DataFrame:
         """The frames whose status is not optimal, with the reason."""
-        st = self.labelled.status
-        return st.rows(st.column("status") != "optimal").to_pandas()
+        st = self.status  # filtered as a frame: its string columns keep their dtype when empty
+        return st[st["status"] != "optimal"]
 
     def checks_text(self) -> list[str]:
         """The residual and reserve checks as Markdown lines (summary and report)."""
