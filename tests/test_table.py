@@ -131,13 +131,20 @@ def test_repeated_labels_select_rename_stack_rows():
         write_parquet(s, io.BytesIO())
 
 
-def test_parquet_without_pyarrow_is_an_input_error(monkeypatch):
+def test_parquet_without_pyarrow_is_an_input_error(monkeypatch, tmp_path):
     from musclesolve.errors import InputError
     from musclesolve.io import table_files
+    from musclesolve.io.results import staged_output, write_tables
 
     monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow raises ImportError
     with pytest.raises(InputError, match=r"pip install 'musclesolve\[parquet\]'"):
         table_files.write_parquet(_odd_table(), io.BytesIO())
+    out = tmp_path / "out"  # a trial's writer: the error before any file, nothing left behind
+    with pytest.raises(InputError, match=r"^Parquet output needs pyarrow"):
+        with staged_output(out) as stage:
+            write_tables(stage, "t", {"a": _odd_table()}, {"csv", "parquet"})
+            stage.commit()
+    assert list(out.iterdir()) == []
 
 
 @pytest.fixture(scope="module")
