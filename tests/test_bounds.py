@@ -207,12 +207,12 @@ def test_near_optimal_quadratic_on_a_real_problem():
         B = solution_bounds(sub, solution=sol, near_optimal=eps)
         assert set(B.status) == {"optimal"}
         # Clarabel's 1e-9 tolerances: the solution inside its band to 1e-5 N for ε > 0
-        # (measured 1.0e-6 N); at ε = 0 the cone has radius 0, where an interior-point method
-        # is accurate to about √tol·F_max ≈ 3e-5·5 kN: measured 1.2e-4 N, allowed 1e-3 N
-        tol = 1e-3 if eps == 0 else 1e-5
+        # (measured 1.0e-6 N); at ε = 0 the band is the solution itself (no cone program:
+        # one of radius 0 is degenerate for an interior-point method), exactly
+        tol = 0.0 if eps == 0 else 1e-5
         assert np.all(B.force_min <= sol.forces + tol) and np.all(sol.forces <= B.force_max + tol)
         widths.append(B.force_max - B.force_min)
-    # ε = 0: the strictly convex optimum is unique — measured widths ≤ 0.18 N (√tol as above)
-    assert widths[0].max() < 0.5
+    # ε = 0: the strictly convex optimum is unique — the band has width 0
+    assert np.all(widths[0] == 0.0)
     assert np.all(widths[1] >= widths[0] - 0.5) and np.all(widths[2] >= widths[1] - 1e-3)
     assert np.median(widths[2]) > 10.0

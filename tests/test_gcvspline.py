@@ -29,6 +29,40 @@ def test_error_variance_zero_is_the_natural_interpolating_spline(m, bc):
             assert np.max(np.abs(s(T, d)[:, j] - ref(T, d))) < tol, (m, j, d)
 
 
+@pytest.mark.parametrize("m", [1, 2, 3])
+@pytest.mark.parametrize("n", [6, 64, 65, 200])
+@pytest.mark.parametrize("pel", [1e-15, 1.0])
+def test_band_solve_matches_dense_solve_across_blocks(m, n, pel):
+    # GCVSPL's system (B + p·WE) c = y solved by block LU on diagonal blocks of _BLOCK = 64
+    # rows (n = 6, 64: one block; 65: a second block of one row; 200: four, the last partial),
+    # at the interpolating end p·el = 1e-15 (OpenSim's default) and a smoothing p·el = 1,
+    # against LAPACK's dense solve of the same matrix. Both are solves of one matrix: their
+    # difference is bounded by the condition number times the rounding (‖Δc‖/‖c‖ ≲ κ·n·ε;
+    # measured ≤ 7e-16 for these κ ≤ 6e3), and the band solve's residual is at rounding
+    # level (bound n·1e-14 of ‖y‖; measured ≤ 9e-16).
+    from musclesolve.signal import gcvspline as g
+
+    rng = np.random.default_rng(n + 10 * m)
+    x = np.cumsum(rng.uniform(0.5, 1.5, n)) * 0.01
+    y = rng.standard_normal((n, 3))
+    xl = [0.0, *x.tolist()]
+    B, bl = g._basis(m, xl)
+    WE, el = g._prep(m, xl, [0.0] + [1.0] * n)
+    dp = pel / (el / bl)
+    c = g._solve(B, WE, m, n, dp, y)
+    E = g._system(B, WE, m, n, dp)
+    M = np.zeros((n, n))
+    for i in range(1, n + 1):
+        for l in range(-min(m, i - 1), min(m, n - i) + 1):
+            M[i - 1, i - 1 + l] = E[i][l + m]
+    ref = np.linalg.solve(M, y)
+    kappa = np.linalg.cond(M)
+    assert kappa < 1e6  # a well-posed system (the bound below is meaningful)
+    err = np.abs(c - ref).max() / np.abs(ref).max()
+    assert err <= max(kappa, 1.0) * n * np.finfo(float).eps, (err, kappa)
+    assert np.abs(M @ c - y).max() <= 1e-14 * np.abs(y).max() * n
+
+
 def test_derivatives_match_finite_differences_and_extrapolate_naturally():
     s = gcvspl(X, Y[:, 0], half_order=3)
     h = 1e-5

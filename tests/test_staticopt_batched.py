@@ -176,13 +176,48 @@ def test_warm_start_from_the_solution_takes_no_step(engine):
     np.testing.assert_allclose(z2, z, rtol=0, atol=1e-12)
 
 
-def test_public_operator_path_gives_the_same_answer(monkeypatch):
-    # the direct CSR kernel and scipy's public operator must compute the same thing
-    fp = get_sparse_f40e5v14_qp(5, reserves=True)
-    z1, *_ = _solve(fp)
-    monkeypatch.setattr(bm, "_csr_matvecs", None)
-    z2, *_ = _solve(fp)
-    np.testing.assert_allclose(z1, z2, rtol=0, atol=1e-13)
+def test_summing_operator_adds_rows_by_group_in_member_order():
+    # S @ X of the 0/1 summing matrix, against its closed form: each group's rows added one
+    # after the other in member order from +0.0 (a Python loop over floats, the order of a CSR
+    # product): equal bit for bit. Groups of 0 (empty: zero rows), 1 and up to 9 members, a
+    # member order that is not the identity, and values from 1e-20 to 1e20 (order matters).
+    rng = np.random.default_rng(7)
+    for trial in range(30):
+        n_groups = int(rng.integers(1, 12))
+        group = np.sort(rng.integers(0, n_groups, int(rng.integers(0, 60))))
+        member = rng.permutation(group.size) if trial % 2 else np.arange(group.size)
+        X = rng.standard_normal((group.size, 5)) * 10.0 ** rng.integers(-20, 21, (group.size, 1))
+        X[rng.random(X.shape) < 0.1] = -0.0
+        want = np.zeros((n_groups, 5))
+        for g in range(n_groups):
+            for c in range(5):
+                acc = 0.0
+                for i in np.flatnonzero(group == g):
+                    acc += float(X[member[i], c])
+                want[g, c] = acc
+        got = bm._Summing(group, member, n_groups) @ X
+        assert got.shape == want.shape
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))  # +0.0 ≠ −0.0 too
+    for n_groups in (1, 3):  # no member at all: zeros
+        empty = np.zeros(0, dtype=np.int64)
+        got = bm._Summing(empty, empty, n_groups) @ np.zeros((0, 4))
+        assert got.shape == (n_groups, 4) and not got.any()
+
+
+def test_connected_components_numbered_by_smallest_node():
+    from musclesolve.staticopt._graph import connected_components
+
+    # 0–3, 1–4–5 (an edge given one way only), 2 alone, 6–7: 4 components, numbered in the
+    # order of their smallest node, as scipy's csgraph numbers them
+    adj = np.zeros((8, 8), dtype=bool)
+    for i, j in ((0, 3), (4, 1), (4, 5), (6, 7)):
+        adj[i, j] = True
+    n, label = connected_components(adj)
+    assert n == 4
+    assert label.tolist() == [0, 1, 2, 0, 1, 1, 3, 3]
+    assert connected_components(np.zeros((0, 0), dtype=bool))[0] == 0
+    with pytest.raises(ValueError, match="square"):
+        connected_components(np.zeros((2, 3)))
 
 
 def test_row_without_free_variable_at_start(engine):

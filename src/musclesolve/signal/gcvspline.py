@@ -524,16 +524,65 @@ def gcvspl(
 def _solve(
     B: list[list[float]], WE: list[list[float]], m: int, n: int, dp: float, y: FloatArray
 ) -> FloatArray:
-    """Solve (B + dp·WE) c = y for all columns at once (LAPACK band solver)."""
-    from scipy.linalg import solve_banded  # here: importing the module (and the model) is quick
+    """Solve (B + dp·WE) c = y for all columns at once (:func:`_band_solve`)."""
+    E = dp * np.asarray(WE[1 : n + 1], dtype=np.float64)  # (n, 2m+1): element (i, i + l)
+    E[:, 1:-1] += np.asarray(B[1 : n + 1], dtype=np.float64)  # as _system: B + dp·WE
+    return _band_solve(E, m, y)
 
-    ab = np.zeros((2 * m + 1, n))
-    E = _system(B, WE, m, n, dp)
-    for i in range(1, n + 1):
-        for l in range(-min(m, i - 1), min(m, n - i) + 1):
-            # element (row i, column i + l) → ab[m − l, i + l − 1] (scipy's upper-first layout)
-            ab[m - l, i + l - 1] = E[i][l + m]
-    return np.asarray(solve_banded((m, m), ab, y), dtype=np.float64)
+
+#: rows per diagonal block of :func:`_band_solve` (measured on the trials' fits, n = 421–5091,
+#: k = 18–39 columns: 24–64 within 15 %, 64 the fastest; 8 is 1.7× slower at n = 5091)
+_BLOCK = 64
+
+
+def _band_solve(E: FloatArray, m: int, y: FloatArray) -> FloatArray:
+    """Solve the band system M c = y, M (n, n) with m bands each side, for the k columns of y.
+
+    ``E`` (n, 2m + 1): E[i, l + m] = M[i, i + l] (entries outside M ignored). Numpy only (no
+    SciPy import on the path of a trial): M is cut into diagonal blocks of ``_BLOCK`` rows,
+    block-tridiagonal since m ≤ ``_BLOCK``, and solved by block LU without pivoting between
+    blocks (the block Thomas algorithm: one LAPACK solve with partial pivoting per diagonal
+    block, n/``_BLOCK`` of them, then the back substitution). GCVSPL's own BANDET/BANSOL
+    decompose M without any pivoting (all its leading principal minors are nonzero), so its
+    block LU exists as well. O(n·(_BLOCK² + _BLOCK·k)) operations.
+    """
+    n = E.shape[0]
+    k = y.shape[1]
+    s = max(_BLOCK, m)
+    nb = -(-n // s)
+    N = nb * s
+    i = np.repeat(np.arange(n), 2 * m + 1)
+    j = i + np.tile(np.arange(-m, m + 1), n)
+    inside = (j >= 0) & (j < n)
+    i, j, v = i[inside], j[inside], E.reshape(-1)[inside]
+    bi, bj, ri, rj = i // s, j // s, i % s, j % s
+    D = np.zeros((nb, s, s))  # diagonal blocks (rows past n: identity)
+    C = np.zeros((nb, m, m))  # block b's first m rows × block b − 1's last m columns
+    F = np.zeros((nb, s, m))  # block b's rows × block b + 1's first m columns (last m rows)
+    same, low, up = bi == bj, bj < bi, bj > bi
+    D[bi[same], ri[same], rj[same]] = v[same]
+    C[bi[low], ri[low], rj[low] - (s - m)] = v[low]
+    F[bi[up], ri[up], rj[up]] = v[up]
+    pad = np.arange(n, N)
+    D[pad // s, pad % s, pad % s] = 1.0
+    R = np.zeros((nb, s, m + k))  # right-hand sides of the block solves: [F_b, y_b]
+    R[:, :, :m] = F
+    Y = np.zeros((N, k))
+    Y[:n] = y
+    R[:, :, m:] = Y.reshape(nb, s, k)
+    X = np.empty((nb, s, m + k))  # D'_b⁻¹ [F_b, y'_b] (D'_b: the Schur complement)
+    top = slice(s - m, s)
+    for b in range(nb):
+        if b:
+            Wt = X[b - 1, top]  # last m rows of D'_{b−1}⁻¹ [F_{b−1}, y'_{b−1}]
+            upd = C[b] @ Wt
+            D[b, :m, :m] -= upd[:, :m]
+            R[b, :m, m:] -= upd[:, m:]
+        X[b] = np.linalg.solve(D[b], R[b])
+    c = X[:, :, m:]
+    for b in range(nb - 2, -1, -1):
+        c[b] -= X[b, :, :m] @ c[b + 1, :m]
+    return np.ascontiguousarray(c.reshape(N, k)[:n])
 
 
 def _splder(ider: int, m: int, x: FloatArray, c: FloatArray, t_in: npt.ArrayLike) -> FloatArray:

@@ -370,7 +370,17 @@ def _near_optimal_quadratic(
     settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-9
     z_star = np.concatenate([solution.activations, solution.actuator_controls], axis=1)
     jstar = cfp.objective(z_star)
+    so_ok = solution.ok
     for f in range(nf):
+        if eps == 0.0 and so_ok[f]:
+            # J ≤ J* of a strictly convex cost (P > 0) leaves only the optimum: its bounds are
+            # the solution itself. (The cone program of radius 0 is degenerate: an interior-point
+            # method ends √tol from it, or, by the rounding of J*, "almost solved" just past
+            # the 1e-8 acceptance of _cone_min.)
+            out[0][f] = out[1][f] = z_star[f, list(mi)]
+            if nc:
+                cout[0][f] = cout[1][f] = reactions.k[f] + reactions.K[f] @ z_star[f]
+            continue
         P, q = cfp.P[f], cfp.q[f]
         const = 0.0 if cfp.const is None else float(cfp.const[f])
         fixed = lb[f] == ub[f]
@@ -501,9 +511,7 @@ def _simplex_bounds(
     zero — a change of ≤ 1e-12 relative in the moments). A linear objective splits over the
     blocks: its optimum is the sum of the blocks' optima.
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
-
+    from musclesolve.staticopt._graph import connected_components
     from musclesolve.staticopt._simplex import phase_one, phase_two
 
     nf, ne, _nv = A.shape
@@ -525,7 +533,7 @@ def _simplex_bounds(
     adj = np.zeros((nr + nc_free, nr + nc_free), dtype=bool)
     adj[:nr, nr:] = pat[rows]
     adj[nr:, :nr] = pat[rows].T
-    ncomp, label = connected_components(csr_matrix(adj), directed=False)
+    ncomp, label = connected_components(adj)
     lo_all, hi_all = lb[:, fr], ub[:, fr]
     pos = {int(v): j for j, v in enumerate(fr)}
     comps = reactions is not None

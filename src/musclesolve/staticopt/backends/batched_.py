@@ -88,11 +88,10 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from musclesolve.errors import SolverError
 from musclesolve.staticopt import _accel
+from musclesolve.staticopt._graph import connected_components
 from musclesolve.staticopt.backends.base import FAILED, OPTIMAL, BackendResult
 from musclesolve.staticopt.frameproblem import EqualityRows, FrameProblem
 
@@ -144,29 +143,67 @@ def _min_degree(adj: np.ndarray) -> np.ndarray:
     return order
 
 
-try:  # the C kernel behind scipy's CSR @ dense, without the Python-level dispatch per call
-    from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
-except ImportError:  # pragma: no cover - scipy moved it: use the public operator
-    _csr_matvecs = None
+class _Summing:
+    """The 0/1 matrix S (n_groups, n_members) with S[group[i], member[i]] = 1 (``group``
+    sorted), applied as ``S @ X``: the sums of the rows of a dense (n_members, n) X by group.
+
+    Numpy only (no SciPy import on a static optimisation's path). The groups are ordered by
+    decreasing size and X's rows gathered rank by rank (every group's first member, then every
+    second member, ...), so the sum is a few in-place additions of contiguous slices: rank r
+    adds to the first ``counts[r]`` groups. Each group's rows are added one after the other in
+    member order, starting from +0.0, as a CSR product's accumulator does: the two agree bit
+    for bit (``np.add.reduceat`` does not: it may sum pairwise). Empty groups give 0.
+    """
+
+    def __init__(self, group: np.ndarray, member: np.ndarray, n_groups: int) -> None:
+        group = np.asarray(group, dtype=np.int64)
+        member = np.asarray(member, dtype=np.int64)
+        self.shape = (int(n_groups), int(member.size))
+        size = np.bincount(group, minlength=n_groups)
+        start = np.concatenate(([0], np.cumsum(size)))
+        by_size = np.argsort(-size, kind="stable")  # groups, largest first
+        top = int(size.max(initial=0))
+        # per rank r: the members of rank r of the groups with more than r members
+        self.counts = [int(np.count_nonzero(size > r)) for r in range(top)]
+        parts = [member[start[by_size[:c]] + r] for r, c in enumerate(self.counts)]
+        gather = np.concatenate(parts) if parts else np.zeros(0, np.int64)
+        # None: already in that order, no gather
+        self.gather = None if np.array_equal(gather, np.arange(member.size)) else gather
+        # row g of the result is row place[g] of the accumulator (n_active: an extra zero row)
+        n_active = self.counts[0] if top else 0
+        place = np.full(n_groups, n_active, dtype=np.int64)
+        place[by_size[:n_active]] = np.arange(n_active)
+        self.n_active = n_active
+        identity = n_active == n_groups and np.array_equal(place, np.arange(n_groups))
+        self.place = None if identity else place
+
+    def __matmul__(self, X: np.ndarray) -> np.ndarray:
+        k = self.shape[1]
+        if X.shape[0] != k:
+            raise ValueError(f"_Summing: X has {X.shape[0]} rows, expected {k}")
+        Xg = X if self.gather is None else X[self.gather]
+        acc = np.empty((self.n_active + (self.place is not None), *X.shape[1:]))
+        if not self.counts:
+            acc[:] = 0.0
+            return acc if self.place is None else acc[self.place]
+        c0 = self.counts[0]
+        np.add(Xg[:c0], 0.0, out=acc[:c0])  # 0.0 + x: the CSR accumulator's first step
+        acc[c0:] = 0.0  # the zero row of the empty groups
+        pos = c0
+        for c in self.counts[1:]:
+            acc[:c] += Xg[pos : pos + c]
+            pos += c
+        return acc if self.place is None else acc[self.place]
 
 
-def _spmm(S: sp.csr_matrix, X: np.ndarray) -> np.ndarray:
-    """S @ X for a CSR matrix S and a dense (k, n) array X, as a new C-contiguous array."""
-    if _csr_matvecs is None:
-        return np.ascontiguousarray(S @ X)
-    m, k = S.shape
-    n = X.shape[1]
-    out = np.zeros((m, n))
-    _csr_matvecs(m, k, n, S.indptr, S.indices, S.data, np.ascontiguousarray(X).ravel(), out.ravel())
-    return out
+def _spmm(S: _Summing, X: np.ndarray) -> np.ndarray:
+    """S @ X for a summing matrix S and a dense (k, n) array X, as a new C-contiguous array."""
+    return np.ascontiguousarray(S @ X)
 
 
-def _summing(group: np.ndarray, member: np.ndarray, n_groups: int) -> sp.csr_matrix:
-    """CSR matrix S (n_groups, n_members) with S[group[i], member[i]] = 1; ``group`` sorted."""
-    indptr = np.searchsorted(group, np.arange(n_groups + 1))
-    return sp.csr_matrix(
-        (np.ones(member.size), member, indptr), shape=(n_groups, member.size), copy=False
-    )
+def _summing(group: np.ndarray, member: np.ndarray, n_groups: int) -> _Summing:
+    """The 0/1 matrix S (n_groups, n_members) with S[group[i], member[i]] = 1; ``group`` sorted."""
+    return _Summing(group, member, n_groups)
 
 
 def _sel(idx: np.ndarray) -> slice | np.ndarray:
@@ -181,8 +218,8 @@ class _Structure:
 
     The rows (equations) are renumbered in a minimum-degree order of the dual Hessian's pattern
     (less fill in its Cholesky factor). ``row``/``col``: the entries, sorted by column then row;
-    ``sum_col``, ``sum_row``, ``sum_pair``: 0/1 sparse matrices that add the entries by column
-    (Aᵀλ), by row (A z) and the products of entries sharing a column by Hessian element
+    ``sum_col``, ``sum_row``, ``sum_pair``: 0/1 matrices (:class:`_Summing`) that add the entries
+    by column (Aᵀλ), by row (A z) and the products of entries sharing a column by Hessian element
     (A D Aᵀ, lower triangle); ``chol``: per column j of the Cholesky factor, the columns k < j
     and the rows i > j where it has structural nonzeros.
     """
@@ -253,7 +290,7 @@ class _Structure:
         entry; ``blk_pad``: padding entries (identity); ``blk_row`` (s, n_blocks): the row of
         each block position; ``blk_pos``: (block position, block) of every row."""
         ne = self.ne
-        n_comp, label = connected_components(sp.csr_matrix(hp), directed=False)
+        n_comp, label = connected_components(hp)
         sizes = np.bincount(label, minlength=n_comp)
         s = int(sizes.max())
         self.blk_size, self.n_blk = s, int(n_comp)
