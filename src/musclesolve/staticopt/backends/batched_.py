@@ -239,6 +239,7 @@ class _Structure:
         self.sum_col = _summing(col, np.arange(n), nv)
         by_row = np.lexsort((col, row))
         self.sum_row = _summing(row[by_row], by_row, ne)
+        self.sum_row_members = by_row
         # pairs (a, b) of Hessian entries of one column with row[a] ≥ row[b] (a = b included)
         in_h = np.flatnonzero(hz[order][row, col])  # the entries that enter the Hessian
         hcol = col[in_h]
@@ -263,6 +264,8 @@ class _Structure:
         k = np.arange(max(int(per_row.max(initial=0)), 1))
         self.h_pad = np.where(k < per_row[:, None], start[:, None] + k, h_ent.size)
         self.sum_pair = _summing(tgt[o], np.arange(o.size), ne * ne)
+        self.pair_tgt = tgt[o]
+        self._store_in_summing_order()
         self.diag = np.arange(ne) * (ne + 1)
         # symbolic Cholesky of the Hessian pattern in the internal order
         lpat = hpat[np.ix_(order, order)] | np.eye(ne, dtype=bool)
@@ -280,6 +283,30 @@ class _Structure:
                 blk = (r_sel, k_sel)
             self.chol.append((k_sel, r_sel, blk, ks.size > 0, rs.size > 0))
         self._blocks(hpat[np.ix_(order, order)])
+
+    def _store_in_summing_order(self) -> None:
+        """Renumber A's entries in the order ``sum_col`` gathers them (and the Hessian pairs in
+        the order of ``sum_pair``), so that Aᵀλ and A D Aᵀ sum their terms without a gather:
+        the same terms added in the same order (bit for bit the same results), a copy less."""
+        ent = self.sum_col.gather
+        if ent is not None:
+            inv = np.empty_like(ent)
+            inv[ent] = np.arange(ent.size)
+            col_sorted = self.col  # still in the old numbering: sorted by column
+            self.sum_col = _summing(col_sorted, inv, self.sum_col.shape[0])
+            by_row = self.sum_row_members
+            self.sum_row = _summing(self.row[by_row], inv[by_row], self.ne)
+            self.row, self.col, self.src_row = self.row[ent], self.col[ent], self.src_row[ent]
+            self.pair_a, self.pair_b = inv[self.pair_a], inv[self.pair_b]
+            self.h_ent = inv[self.h_ent]
+        pairs = self.sum_pair.gather
+        if pairs is not None:
+            inv = np.empty_like(pairs)
+            inv[pairs] = np.arange(pairs.size)
+            self.sum_pair = _summing(self.pair_tgt, inv, self.sum_pair.shape[0])
+            self.pair_a, self.pair_b = self.pair_a[pairs], self.pair_b[pairs]
+            self.pair_col = self.pair_col[pairs]
+        del self.sum_row_members, self.pair_tgt
 
     def _blocks(self, hp: np.ndarray) -> None:
         """The Hessian's independent blocks (connected components of its pattern, e.g. the
