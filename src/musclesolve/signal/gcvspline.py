@@ -20,8 +20,12 @@ unless round-off in a residual that is already ~1e-16 of the data stops it one h
 fitted values then differ by ~1e-15 relative).
 
 This is an independent numpy implementation written from the algorithm of GCVSPL (BASIS, PREP,
-SPLC, BANDET, BANSOL, TRINV, SPLDER; Woltring 1986, as translated in Simbody's ``gcvspl.cpp``);
-the evaluation (:meth:`GCVSpline.__call__`) is vectorised over evaluation points and columns.
+SPLC, BANDET, BANSOL, TRINV, SPLDER; Woltring 1986, as translated in Simbody's ``gcvspl.cpp``).
+BASIS and PREP run for all knots at once (numpy over the knots, each element computed with
+GCVSPL's operations in GCVSPL's order, so bitwise what the Fortran loops give), the system is
+solved for all columns at once, and the evaluation (:meth:`GCVSpline.__call__`) is vectorised
+over evaluation points and columns. The search for p (modes 2, 4, and 3 with val > 0) still
+runs BANDET, BANSOL and TRINV as element loops; OpenSim's splines (mode 3, val = 0) skip it.
 
 Reference: H. J. Woltring (1986), "A FORTRAN package for generalized, cross-validatory spline
 smoothing and differentiation", Advances in Engineering Software 8(2):104–113.
@@ -88,139 +92,118 @@ class GCVSpline:
         return _splder(derivative, self.half_order, self.x, self.coefficients, t)
 
 
-def _basis(m: int, x: list[float]) -> tuple[list[list[float]], float]:
-    """Woltring's BASIS: the band B[l][j], j = −(m−1)…(m−1), of the basis at the knots, and bl."""
-    n = len(x) - 1  # x is 1-based: x[0] unused
+def _basis(m: int, x: npt.ArrayLike) -> tuple[FloatArray, float]:
+    """Woltring's BASIS: the band B[l, j + m − 1], j = −(m−1)…(m−1), of the basis at the knots,
+    and bl = Σ|B| / n.
+
+    ``x`` is 1-based (x[0] unused), as in GCVSPL; B has rows 0…n + 1, rows 0 and n + 1 zero.
+    BASIS runs, for each knot l, recurrences over i = 3…2m on the vector q(1−m…m), each step
+    replacing q(ir) by a function of the old q(ir) and q(ir + 1); here every knot takes its
+    step at once (numpy over l), each lane with the case (three loops of BASIS) and the knot
+    index j that its own loop bounds give at that step. The operations and their order per
+    element are BASIS's, so the result is bitwise the loop's; bl is summed in the loop's order
+    (``np.cumsum``, sequential).
+    """
+    xa = np.asarray(x, dtype=np.float64)
+    n = xa.size - 1
     off = m - 1
-    B = [[0.0] * (2 * m - 1) for _ in range(n + 2)]
+    B = np.zeros((n + 2, 2 * m - 1))
     if m == 1:
-        for i in range(1, n + 1):
-            B[i][off] = 1.0
+        B[1 : n + 1, off] = 1.0
         return B, 1.0
-    mm1, mp1, m2 = m - 1, m + 1, 2 * m
-    qoff = m - 1  # q(1−m : m) stored at q[j + qoff]
-    for l in range(1, n + 1):
-        q = [0.0] * (2 * m)
-        q[mm1 + qoff] = 1.0
-        if l != 1 and l != n:
-            q[mm1 + qoff] = 1.0 / (x[l + 1] - x[l - 1])
-        arg = x[l]
-        for i in range(3, m2 + 1):
-            ir = mp1 - i
-            v = q[ir + qoff]
-            if l < i:
-                for j in range(l + 1, i + 1):
-                    u = v
-                    v = q[ir + 1 + qoff]
-                    q[ir + qoff] = u + (x[j] - arg) * v
-                    ir += 1
-            j1 = max(l - i + 1, 1)
-            j2 = min(l - 1, n - i)
-            if j1 <= j2:
-                if i < m2:
-                    for j in range(j1, j2 + 1):
-                        y = x[i + j]
-                        u = v
-                        v = q[ir + 1 + qoff]
-                        q[ir + qoff] = u + (v - u) * (y - arg) / (y - x[j])
-                        ir += 1
-                else:
-                    for j in range(j1, j2 + 1):
-                        u = v
-                        v = q[ir + 1 + qoff]
-                        q[ir + qoff] = (arg - x[j]) * u + (x[i + j] - arg) * v
-                        ir += 1
-            nmip1 = n - i + 1
-            if nmip1 < l:
-                for j in range(nmip1, l):
-                    u = v
-                    v = q[ir + 1 + qoff]
-                    q[ir + qoff] = (arg - x[j]) * u + v
-                    ir += 1
-        for j in range(-mm1, mm1 + 1):
-            B[l][j + off] = q[j + qoff]
-    for i in range(1, mm1 + 1):
-        for k in range(i, mm1 + 1):
-            B[i][-k + off] = 0.0
-            B[n + 1 - i][k + off] = 0.0
-    bl = sum(abs(B[i][k]) for i in range(1, n + 1) for k in range(2 * m - 1)) / n
+    m2 = 2 * m
+    lv = np.arange(1, n + 1)
+    arg = xa[1:]
+
+    def knot(j: npt.NDArray[np.int64]) -> FloatArray:
+        return xa[np.clip(j, 1, n)]  # lanes whose j is out of range are not selected
+
+    q = np.zeros((n, m2))  # q(1−m…m) at columns 0…2m−1
+    q[:, m2 - 2] = 1.0
+    q[1 : n - 1, m2 - 2] = 1.0 / (xa[3 : n + 1] - xa[1 : n - 1])
+    for i in range(3, m2 + 1):
+        a = np.maximum(i - lv, 0)  # 1st loop (l < i): j = l + 1 … i
+        j1 = np.maximum(lv - i + 1, 1)
+        j2 = np.minimum(lv - 1, n - i)
+        b = np.maximum(j2 - j1 + 1, 0)  # 2nd loop: j = j1 … j2
+        nmip1 = n - i + 1
+        c = np.maximum(lv - nmip1, 0)  # 3rd loop (n − i + 1 < l): j = n − i + 1 … l − 1
+        if np.any(a + b + c > i - 1):  # the steps stay inside q(1−m…m)
+            raise AssertionError("BASIS: more steps than q holds")
+        old = q.copy()
+        for s in range(i - 1):  # step s writes q(ir), ir = m + 1 − i + s (column 2m − i + s)
+            col = m2 - i + s
+            u = old[:, col]
+            v = old[:, col + 1]
+            in_a = s < a
+            in_b = ~in_a & (s < a + b)
+            in_c = ~in_a & ~in_b & (s < a + b + c)
+            ja = lv + 1 + s
+            jb = j1 + s - a
+            jc = nmip1 + s - a - b
+            new_a = u + (knot(ja) - arg) * v
+            if i < m2:
+                y = knot(i + jb)
+                den = np.where(in_b, y - knot(jb), 1.0)
+                new_b = u + (v - u) * (y - arg) / den
+            else:
+                new_b = (arg - knot(jb)) * u + (knot(i + jb) - arg) * v
+            new_c = (arg - knot(jc)) * u + v
+            q[:, col] = np.where(in_a, new_a, np.where(in_b, new_b, np.where(in_c, new_c, u)))
+    B[1 : n + 1] = q[:, : m2 - 1]
+    for i in range(1, m):
+        for k in range(i, m):
+            B[i, -k + off] = 0.0
+            B[n + 1 - i, k + off] = 0.0
+    bl = float(np.cumsum(np.abs(B[1 : n + 1]).reshape(-1))[-1]) / n
     return B, bl
 
 
-def _prep(m: int, x: list[float], w: list[float]) -> tuple[list[list[float]], float]:
-    """Woltring's PREP: the band WE[i][k], k = −m…m, of the penalty matrix, and el."""
-    n = len(x) - 1
-    m2, mp1, m2m1, m2p1 = 2 * m, m + 1, 2 * m - 1, 2 * m + 1
-    nm = n - m
-    we = [0.0] * (m2p1 * n + 1)  # 1-based flat storage of WE(−m:m, n)
+def _prep(m: int, x: npt.ArrayLike, w: npt.ArrayLike) -> tuple[FloatArray, float]:
+    """Woltring's PREP: the band WE[i, k + m], k = −m…m, of the penalty matrix, and el.
+
+    ``x`` and ``w`` are 1-based (element 0 unused); WE has rows 0…n + 1, rows 0 and n + 1
+    zero. PREP's column j holds, for the knots l = max(1, j − m) … min(n, j + m) of its
+    window, f_j / Π_{i ≠ l} (x_l − x_i) (divided in increasing i, as PREP), stored at
+    WE[l, j − l + m]; f_j = f₁·(x_{j+m} − x_{j−m}) inside, f₁ for j ≤ m, ±f₁ alternating
+    for j > n − m, f₁ = (−1)^m·(2m − 1)!/… as PREP. All columns at once (numpy over j), the
+    same operations in the same order per element: bitwise PREP's loop; el summed in the
+    loop's order (``np.cumsum``).
+    """
+    xa = np.asarray(x, dtype=np.float64)
+    wa = np.asarray(w, dtype=np.float64)
+    n = xa.size - 1
+    m2p1 = 2 * m + 1
+    mp1, nm = m + 1, n - m
     f1 = -1.0
     if m != 1:
         for i in range(2, m + 1):
             f1 = -f1 * i
-        for i in range(mp1, m2m1 + 1):
+        for i in range(mp1, 2 * m):
             f1 *= i
-    i1, i2, jm = 1, m, mp1
-    for j in range(1, n + 1):
-        inc = m2p1
-        if j > nm:
-            f1 = -f1
-            f = f1
-        elif j < mp1:
-            inc = 1
-            f = f1
-        else:
-            f = f1 * (x[j + m] - x[j - m])
-        if j > mp1:
-            i1 += 1
-        if i2 < n:
-            i2 += 1
-        jj = jm
-        ff = f
-        y = x[i1]
-        i1p1 = i1 + 1
-        for i in range(i1p1, i2 + 1):
-            ff /= y - x[i]
-        we[jj] = ff
-        jj += m2
-        i2m1 = i2 - 1
-        if i1p1 <= i2m1:
-            for l in range(i1p1, i2m1 + 1):
-                ff = f
-                y = x[l]
-                for i in range(i1, l):
-                    ff /= y - x[i]
-                for i in range(l + 1, i2 + 1):
-                    ff /= y - x[i]
-                we[jj] = ff
-                jj += m2
-        ff = f
-        y = x[i2]
-        for i in range(i1, i2m1 + 1):
-            ff /= y - x[i]
-        we[jj] = ff
-        jj += m2
-        jm += inc
-    kl = 1
-    n2m = m2p1 * n + 1
-    for i in range(1, m + 1):
-        ku = kl + m - i
-        for k in range(kl, ku + 1):
-            we[k] = 0.0
-            we[n2m - k] = 0.0
-        kl += m2p1
-    jj = 0
-    el = 0.0
-    for i in range(1, n + 1):
-        wi = w[i]
-        for _ in range(m2p1):
-            jj += 1
-            we[jj] /= wi
-            el += abs(we[jj])
-    el /= n
-    WE = [[0.0] * m2p1 for _ in range(n + 2)]
-    for i in range(1, n + 1):
-        for k in range(m2p1):
-            WE[i][k] = we[(i - 1) * m2p1 + k + 1]
+    jv = np.arange(1, n + 1)
+    inner = (jv >= mp1) & (jv <= nm)
+    inner_f = f1 * (xa[np.clip(jv + m, 1, n)] - xa[np.clip(jv - m, 1, n)])
+    tail_f = np.where((jv - nm) % 2 == 1, -f1, f1)  # f₁ negated at every j > n − m
+    f = np.where(jv > nm, tail_f, np.where(inner, inner_f, f1))
+    i1 = np.maximum(jv - m, 1)
+    i2 = np.minimum(jv + m, n)
+    p = np.arange(m2p1)
+    lw = i1[:, None] + p  # (n, 2m+1): the window's knots l
+    valid = lw <= i2[:, None]
+    xl = xa[np.minimum(lw, n)]
+    ff = np.repeat(f[:, None], m2p1, axis=1)
+    for r in range(m2p1):
+        ir = i1 + r
+        ok = valid & (ir <= i2)[:, None] & (p != r)
+        ff /= np.where(ok, xl - xa[np.minimum(ir, n)][:, None], 1.0)
+    WE = np.zeros((n + 2, m2p1))
+    WE[lw[valid], (jv[:, None] - lw + m)[valid]] = ff[valid]
+    for i in range(1, m + 1):  # entries outside the matrix (never written: already zero)
+        WE[i, : m - i + 1] = 0.0
+        WE[n + 1 - i, m + i :] = 0.0
+    WE[1 : n + 1] /= wa[1 : n + 1, None]
+    el = float(np.cumsum(np.abs(WE[1 : n + 1]).reshape(-1))[-1]) / n
     return WE, el
 
 
@@ -267,8 +250,9 @@ def _bansol(E: list[list[float]], y: FloatArray, m: int, n: int) -> FloatArray:
     return c
 
 
-def _trinv(WE: list[list[float]], E: list[list[float]], m: int, n: int) -> float:
+def _trinv(WE_band: FloatArray, E: list[list[float]], m: int, n: int) -> float:
     """Woltring's TRINV: trace(WE · E⁻¹) from the central 2m+1 bands of E⁻¹ (E factored)."""
+    WE: list[list[float]] = WE_band.tolist()
     E[n][m] = 1.0 / E[n][m]
     for i in range(n - 1, 0, -1):
         mi = min(m, n - i)
@@ -297,26 +281,28 @@ def _trinv(WE: list[list[float]], E: list[list[float]], m: int, n: int) -> float
     return dd
 
 
-def _system(
-    B: list[list[float]], WE: list[list[float]], m: int, n: int, dp: float
-) -> list[list[float]]:
-    """B + dp·WE in band storage (E[i][k + m])."""
-    E = [[0.0] * (2 * m + 1) for _ in range(n + 2)]
-    for i in range(1, n + 1):
-        for l in range(-min(m, i - 1), min(m, n - i) + 1):
-            if abs(l) == m:
-                E[i][l + m] = dp * WE[i][l + m]
-            else:
-                E[i][l + m] = B[i][l + m - 1] + dp * WE[i][l + m]
+def _band(B: FloatArray, WE: FloatArray, m: int, n: int, dp: float) -> FloatArray:
+    """B + dp·WE in band storage, (n + 2, 2m + 1): row i, column k + m holds element (i, i + k)
+    of the matrix (1-based rows; rows 0 and n + 1 and the entries outside the matrix zero)."""
+    E = np.zeros((n + 2, 2 * m + 1))
+    E[1 : n + 1] = dp * WE[1 : n + 1]
+    E[1 : n + 1, 1:-1] += B[1 : n + 1]
+    i = np.arange(1, n + 1)[:, None] + np.arange(-m, m + 1)
+    E[1 : n + 1][(i < 1) | (i > n)] = 0.0
     return E
 
 
-def _residual_ms(
-    B: list[list[float]], c: FloatArray, y: FloatArray, w: FloatArray, m: int
-) -> float:
+def _system(B: FloatArray, WE: FloatArray, m: int, n: int, dp: float) -> list[list[float]]:
+    """:func:`_band` as lists (E[i][k + m]), for the element-wise loops of :func:`_bandet`,
+    :func:`_bansol` and :func:`_trinv`."""
+    E: list[list[float]] = _band(B, WE, m, n, dp).tolist()
+    return E
+
+
+def _residual_ms(B: FloatArray, c: FloatArray, y: FloatArray, w: FloatArray, m: int) -> float:
     """Mean squared weighted residual Σ w_i (Σ_l B_il c_{i+l} − y_i)² / (n·k)."""
     n = y.shape[0]
-    Bm = np.asarray(B[1 : n + 1], dtype=np.float64)  # (n, 2m−1)
+    Bm = B[1 : n + 1]  # (n, 2m−1)
     fit = np.zeros_like(y)
     for j, l in enumerate(range(-(m - 1), m)):
         lo, hi = max(0, -l), min(n, n - l)
@@ -326,8 +312,8 @@ def _residual_ms(
 
 
 def _splc(
-    B: list[list[float]],
-    WE: list[list[float]],
+    B: FloatArray,
+    WE: FloatArray,
     el: float,
     y: FloatArray,
     w: FloatArray,
@@ -364,8 +350,8 @@ def _splc(
 
 
 def _search(
-    B: list[list[float]],
-    WE: list[list[float]],
+    B: FloatArray,
+    WE: FloatArray,
     el: float,
     y: FloatArray,
     w: FloatArray,
@@ -496,9 +482,9 @@ def gcvspl(
     w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
     if w.size != n or np.any(w <= 0):
         raise InputError("gcvspl: weights must be n positive numbers")
-    xl = [0.0, *xa.tolist()]
+    xl = np.concatenate([[0.0], xa])  # 1-based, as GCVSPL
     B, bl = _basis(m, xl)
-    WE, el = _prep(m, xl, [0.0, *w.tolist()])
+    WE, el = _prep(m, xl, np.concatenate([[0.0], w]))
     el /= bl
     k = ya.shape[1]
     if (mode == 3 and val == 0.0) or mode == 1:
@@ -521,13 +507,9 @@ def gcvspl(
     return GCVSpline(xa, np.stack(cols, axis=1), m, np.asarray(ps))
 
 
-def _solve(
-    B: list[list[float]], WE: list[list[float]], m: int, n: int, dp: float, y: FloatArray
-) -> FloatArray:
+def _solve(B: FloatArray, WE: FloatArray, m: int, n: int, dp: float, y: FloatArray) -> FloatArray:
     """Solve (B + dp·WE) c = y for all columns at once (:func:`_band_solve`)."""
-    E = dp * np.asarray(WE[1 : n + 1], dtype=np.float64)  # (n, 2m+1): element (i, i + l)
-    E[:, 1:-1] += np.asarray(B[1 : n + 1], dtype=np.float64)  # as _system: B + dp·WE
-    return _band_solve(E, m, y)
+    return _band_solve(_band(B, WE, m, n, dp)[1 : n + 1], m, y)
 
 
 #: rows per diagonal block of :func:`_band_solve` (measured on the trials' fits, n = 421–5091,
@@ -589,19 +571,77 @@ def _splder(ider: int, m: int, x: FloatArray, c: FloatArray, t_in: npt.ArrayLike
     """GCVSPL's SPLDER, vectorised over evaluation points (rows) and columns.
 
     Divided differences of the coefficients for the derivative, then de Boor's recurrence on the
-    knots x, where knots beyond either end are at ±infinity (the natural-spline limit).
+    knots x, where knots beyond either end are at ±infinity (the natural-spline limit). Points
+    whose recurrence reaches no knot beyond the ends (2m − 1 ≤ l ≤ n − 2m + 1, l the number of
+    knots ≤ t) take :func:`_splder_interior`, the others :func:`_splder_general`; both do
+    SPLDER's operations in its order, so every point gets the same bits either way.
     """
     t = np.asarray(t_in, dtype=np.float64).reshape(-1)
+    kcols = c.shape[1]
+    if ider < 0:
+        raise InputError(f"spline derivative order must be ≥ 0, got {ider}")
+    if 2 * m - ider < 1:
+        return np.zeros((t.size, kcols))
+    # l: number of knots ≤ t (GCVSPL's SEARCH: x[l] ≤ t < x[l+1], 0 before x_1, n from x_n on).
+    lv = np.searchsorted(x, t, side="right")
+    inner = (lv >= 2 * m - 1) & (lv <= x.size - 2 * m + 1)
+    if not np.any(inner):
+        return _splder_general(ider, m, x, c, t, lv)
+    if np.all(inner):
+        return _splder_interior(ider, m, x, c, t, lv)
+    z = np.empty((t.size, kcols))
+    z[inner] = _splder_interior(ider, m, x, c, t[inner], lv[inner])
+    z[~inner] = _splder_general(ider, m, x, c, t[~inner], lv[~inner])
+    return z
+
+
+def _splder_interior(
+    ider: int, m: int, x: FloatArray, c: FloatArray, t: FloatArray, lv: npt.NDArray[np.intp]
+) -> FloatArray:
+    """SPLDER at points with 2m − 1 ≤ l ≤ n − 2m + 1 (``lv``: knots ≤ t): every knot its
+    recurrences use is a data abscissa, so no lane needs the cases at the ends; (2m + 1, T, k)
+    layout, updated in place in the order that reads each value before it is overwritten."""
+    m2 = 2 * m
+    k = m2 - ider
+    q = np.empty((m2 + 1, t.size, c.shape[1]))
+    # q[j] for j = 1..2m holds coefficient c[l + j − m] (1-based) = c[lv + j − m − 1].
+    q[1:] = c[lv[None, :] + np.arange(1 - m - 1, m2 - m)[:, None]]
+    buf = np.empty(q.shape[1:])
+    for i in range(1, ider + 1):
+        mi = m2 - i
+        for jm in range(m2, i, -1):  # downwards: q[jm − 1] still holds the previous order
+            jv = lv + jm - m2  # knot index j (1-based): x[j + mi] − x[j]
+            den = x[jv + mi - 1] - x[jv - 1]
+            np.subtract(q[jm], q[jm - 1], out=q[jm])
+            np.divide(q[jm], den[:, None], out=q[jm])
+    if ider > 0:
+        q[1 : k + 1] = q[1 + ider : k + 1 + ider].copy()
+    for i in range(1, k):
+        ki = k - i
+        for r in range(k - i):  # ir = k, k−1, …, i+1 reads q[ir − 1] before it is updated
+            ir = k - r
+            jv = lv - r
+            lo = x[jv - 1]
+            hi = x[jv + ki - 1]
+            # q[ir] ← a + (hi − t)·(b − a)/(hi − lo), a = q[ir], b = q[ir − 1]
+            np.subtract(q[ir - 1], q[ir], out=buf)
+            np.multiply((hi - t)[:, None], buf, out=buf)
+            np.divide(buf, (hi - lo)[:, None], out=buf)
+            np.add(q[ir], buf, out=q[ir])
+    z = q[k]
+    if ider > 0:
+        z = z * float(math.prod(range(k, m2)))
+    return np.asarray(z, dtype=np.float64)
+
+
+def _splder_general(
+    ider: int, m: int, x: FloatArray, c: FloatArray, t: FloatArray, lv: npt.NDArray[np.intp]
+) -> FloatArray:
+    """SPLDER at any points (``lv``: knots ≤ t), knots beyond either end at ±infinity."""
     n = x.size
     kcols = c.shape[1]
     m2 = 2 * m
     k = m2 - ider
-    if ider < 0:
-        raise InputError(f"spline derivative order must be ≥ 0, got {ider}")
-    if k < 1:
-        return np.zeros((t.size, kcols))
-    # l: number of knots ≤ t (GCVSPL's SEARCH: x[l] ≤ t < x[l+1], 0 before x_1, n from x_n on).
-    lv = np.searchsorted(x, t, side="right")
     T = t.size
     x1 = np.concatenate([[np.nan], x])  # 1-based
     cpad = np.concatenate([np.zeros((m2 + 1, kcols)), c, np.zeros((m2 + 1, kcols))])

@@ -201,18 +201,22 @@ def lowpass_iir(data: npt.ArrayLike, dt: float, cutoff: float) -> FloatArray:
     b3 = (wa - 1) * (wa2 - wa + 1) / denom
 
     def one_pass(s: FloatArray) -> FloatArray:
+        # Signal.cpp's sum, left to right: ((((a0·s_i + a1·s_(i−1)) + a2·s_(i−2)) + a3·s_(i−3))
+        # − b1·f_(i−1)) − b2·f_(i−2)) − b3·f_(i−3). Its first four terms (the inputs) for all i
+        # at once, then the recursion row by row in the same order: bitwise Signal.cpp's.
         f = np.empty_like(s)
         f[:3] = s[:3]
-        for i in range(3, n):  # same operation order as Signal.cpp (bitwise reproducible)
-            f[i] = (
-                a0 * s[i]
-                + a1 * s[i - 1]
-                + a2 * s[i - 2]
-                + a3 * s[i - 3]
-                - b1 * f[i - 1]
-                - b2 * f[i - 2]
-                - b3 * f[i - 3]
-            )
+        g = a0 * s[3:] + a1 * s[2:-1] + a2 * s[1:-2] + a3 * s[:-3]
+        rows = list(f)  # row views
+        tmp = np.empty(s.shape[1:])
+        for i in range(3, n):
+            fi = rows[i]
+            np.multiply(rows[i - 1], b1, out=tmp)
+            np.subtract(g[i - 3], tmp, out=fi)
+            np.multiply(rows[i - 2], b2, out=tmp)
+            np.subtract(fi, tmp, out=fi)
+            np.multiply(rows[i - 3], b3, out=tmp)
+            np.subtract(fi, tmp, out=fi)
         return f
 
     y = one_pass(x)[::-1].copy()
