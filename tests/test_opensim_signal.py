@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -36,6 +38,46 @@ def test_lowpass_iir_passes_dc_and_warns_above_nyquist():
     assert np.allclose(lowpass_iir(x, 0.01, 6.0), 3.0, atol=1e-12)
     with pytest.warns(MuscleSolveWarning, match="0.49"):
         lowpass_iir(x, 0.01, 80.0)
+
+
+def _lowpass_iir_loop(x: np.ndarray, dt: float, fc: float) -> np.ndarray:
+    """Signal::LowpassIIR as the per-sample loop musclesolve used before (the reference for the
+    vectorised input terms): the coefficients and the sum in Signal.cpp's order."""
+    wa = math.tan(2.0 * math.pi * fc * dt / 2.0)  # as lowpass_iir: wc = 2π·fc, tan(wc·dt/2)
+    wa2, wa3 = wa * wa, wa * wa * wa
+    d = (wa + 1) * (wa * wa + wa + 1.0)
+    a0, a1, a2, a3 = wa3 / d, 3 * wa3 / d, 3 * wa3 / d, wa3 / d
+    b1 = (3 * wa3 + 2 * wa2 - 2 * wa - 3) / d
+    b2 = (3 * wa3 - 2 * wa2 - 2 * wa + 3) / d
+    b3 = (wa - 1) * (wa2 - wa + 1) / d
+
+    def one_pass(s: np.ndarray) -> np.ndarray:
+        f = np.empty_like(s)
+        f[:3] = s[:3]
+        for i in range(3, s.shape[0]):
+            f[i] = (
+                a0 * s[i]
+                + a1 * s[i - 1]
+                + a2 * s[i - 2]
+                + a3 * s[i - 3]
+                - b1 * f[i - 1]
+                - b2 * f[i - 2]
+                - b3 * f[i - 3]
+            )
+        return f
+
+    return one_pass(one_pass(x)[::-1].copy())[::-1].copy()
+
+
+@pytest.mark.parametrize("n", [4, 5, 7, 300])
+@pytest.mark.parametrize("k", [1, 39])
+def test_lowpass_iir_is_bitwise_the_per_sample_loop(n, k):
+    # Same operations in Signal.cpp's order (the input terms at once, the recursion per row):
+    # exactly the loop's bits, so OpenSim's filtered coordinates are reproduced as before.
+    rng = np.random.default_rng(n + k)
+    x = np.cumsum(rng.standard_normal((n, k)), axis=0)
+    for dt, fc in ((0.01, 6.0), (0.001, 15.0), (1 / 120, 6.0)):
+        assert np.array_equal(lowpass_iir(x, dt, fc), _lowpass_iir_loop(x, dt, fc))
 
 
 def test_time_window_follows_find_index_and_rejects_outside():
