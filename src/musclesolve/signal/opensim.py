@@ -200,23 +200,22 @@ def lowpass_iir(data: npt.ArrayLike, dt: float, cutoff: float) -> FloatArray:
     b2 = (3 * wa3 - 2 * wa2 - 2 * wa + 3) / denom
     b3 = (wa - 1) * (wa2 - wa + 1) / denom
 
+    b_rev = np.array([[b3], [b2], [b1]])
+
     def one_pass(s: FloatArray) -> FloatArray:
         # Signal.cpp's sum, left to right: ((((a0·s_i + a1·s_(i−1)) + a2·s_(i−2)) + a3·s_(i−3))
         # − b1·f_(i−1)) − b2·f_(i−2)) − b3·f_(i−3). Its first four terms (the inputs) for all i
-        # at once, then the recursion row by row in the same order: bitwise Signal.cpp's.
+        # at once; then per row i the three products in one call and the three subtractions,
+        # in that order, as one subtract.reduce over [g_i, b1·f_(i−1), b2·f_(i−2), b3·f_(i−3)]
+        # (a reduction other than addition folds left to right): bitwise Signal.cpp's.
         f = np.empty_like(s)
         f[:3] = s[:3]
-        g = a0 * s[3:] + a1 * s[2:-1] + a2 * s[1:-2] + a3 * s[:-3]
-        rows = list(f)  # row views
-        tmp = np.empty(s.shape[1:])
+        terms = np.empty((n, 4, *s.shape[1:]))  # row i: g_i, then the products, b1 first
+        terms[3:, 0] = a0 * s[3:] + a1 * s[2:-1] + a2 * s[1:-2] + a3 * s[:-3]
         for i in range(3, n):
-            fi = rows[i]
-            np.multiply(rows[i - 1], b1, out=tmp)
-            np.subtract(g[i - 3], tmp, out=fi)
-            np.multiply(rows[i - 2], b2, out=tmp)
-            np.subtract(fi, tmp, out=fi)
-            np.multiply(rows[i - 3], b3, out=tmp)
-            np.subtract(fi, tmp, out=fi)
+            t = terms[i]
+            np.multiply(f[i - 3 : i], b_rev, out=t[3:0:-1])  # b3·f_(i−3), b2·f_(i−2), b1·f_(i−1)
+            np.subtract.reduce(t, axis=0, out=f[i])
         return f
 
     y = one_pass(x)[::-1].copy()
