@@ -93,6 +93,32 @@ def test_bad_files_name_what_is_wrong(tmp_path):
         read_storage(s_missing).column("b")
 
 
+def test_data_rows_parsed_at_once_keep_line_numbers_and_the_first_error(tmp_path):
+    # The rows are converted in one pass over all tokens (Python's float, as line by line);
+    # blank lines are skipped without shifting the line numbers, and a bad file still names
+    # its first bad line, whichever kind of fault comes first.
+    f = tmp_path / "rows.sto"
+    f.write_text("x\nendheader\ntime\ta\n\n0\t1e-3\n  \n0.1\t-2.5\n0.2\tnan\n")
+    st = read_storage(f)
+    assert np.array_equal(st.time, [0.0, 0.1, 0.2])
+    assert st.data[0, 0] == float("1e-3") and st.data[1, 0] == -2.5 and np.isnan(st.data[2, 0])
+    f.write_text("x\nendheader\ntime\ta\n0\t1\n0.1\tabc\n0.2\t1\t2\n")
+    with pytest.raises(InputError, match=r"line 5: a value is not a number: '0\.1\\tabc'"):
+        read_storage(f)
+    f.write_text("x\nendheader\ntime\ta\n0\t1\n\n0.1\t1\t2\n0.2\tabc\n")
+    with pytest.raises(InputError, match="line 6: 3 values, expected 2"):
+        read_storage(f)
+    f.write_text("x\nendheader\ntime\ta\n0\t1\n0.2\t2\n\n0.1\t2\n")
+    with pytest.raises(
+        InputError,
+        match=r"line 7: time stamps must increase; t = 0\.1 s follows t = 0\.2 s \(line 5\)",
+    ):
+        read_storage(f)
+    f.write_text("x\nendheader\ntime\ta\n\n  \n")
+    with pytest.raises(InputError, match="no data rows"):
+        read_storage(f)
+
+
 def test_write_is_atomic_on_shape_error(tmp_path):
     with pytest.raises(InputError):
         write_storage(tmp_path / "y.sto", [0, 1], ["a"], np.zeros((3, 1)))

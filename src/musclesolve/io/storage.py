@@ -25,6 +25,7 @@ AnalyzeTool (static optimisation, joint reaction) read coordinates and external-
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import math
 import os
@@ -153,25 +154,7 @@ def read_storage(path: str | os.PathLike[str]) -> Storage:
     if not labels or labels[0].lower() != "time":
         raise InputError(f"{p}, line {k + 1}: the first column must be 'time', found {labels[:1]}")
     n_cols = len(labels)
-    rows: list[list[float]] = []
-    row_lines: list[int] = []  # the file line (1-based) of each row
-    for j in range(k + 1, len(lines)):
-        s = lines[j].strip()
-        if not s:
-            continue
-        parts = s.split()
-        if len(parts) != n_cols:
-            raise InputError(
-                f"{p}, line {j + 1}: {len(parts)} values, expected {n_cols} (one per column label)"
-            )
-        try:
-            rows.append([float(x) for x in parts])
-        except ValueError:
-            raise InputError(f"{p}, line {j + 1}: a value is not a number: {s[:80]!r}") from None
-        row_lines.append(j + 1)
-    if not rows:
-        raise InputError(f"{p}: no data rows")
-    arr = np.asarray(rows, dtype=np.float64)
+    arr, row_lines = _data_rows(p, lines, k + 1, n_cols)
     time = arr[:, 0].copy()
     if np.any(~np.isfinite(time)):
         raise InputError(f"{p}: the time column has non-finite values")
@@ -208,6 +191,40 @@ def read_storage(path: str | os.PathLike[str]) -> Storage:
         header=header,
         path=p,
     )
+
+
+def _data_rows(
+    p: Path, lines: list[str], start: int, n_cols: int
+) -> tuple[npt.NDArray[np.float64], list[int]]:
+    """The numbers of the data lines ``lines[start:]`` (blank lines skipped) as an (n, n_cols)
+    array, and the file line (1-based) of each row.
+
+    Every value is Python's ``float`` of its token, converted in one pass over all tokens; a
+    line with the wrong number of values or a value that is not a number is then looked for
+    line by line, so that the error names the first such line.
+    """
+    rows = [(start + 1 + j, q) for j, line in enumerate(lines[start:]) if (q := line.split())]
+    if all(len(q) == n_cols for _, q in rows):
+        if not rows:
+            raise InputError(f"{p}: no data rows")
+        tokens = itertools.chain.from_iterable(q for _, q in rows)
+        try:
+            values = np.fromiter(map(float, tokens), dtype=np.float64, count=len(rows) * n_cols)
+        except ValueError:
+            pass
+        else:
+            return values.reshape(-1, n_cols), [r for r, _ in rows]
+    for r, q in rows:  # the first bad line, named as before
+        if len(q) != n_cols:
+            raise InputError(
+                f"{p}, line {r}: {len(q)} values, expected {n_cols} (one per column label)"
+            )
+        try:
+            [float(x) for x in q]
+        except ValueError:
+            s = lines[r - 1].strip()
+            raise InputError(f"{p}, line {r}: a value is not a number: {s[:80]!r}") from None
+    raise AssertionError("unreachable: a bad line was found above")  # pragma: no cover
 
 
 def _leading_int(text: str) -> int:
