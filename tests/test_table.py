@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from musclesolve.errors import InputError
 from musclesolve.io.table_files import csv_text, write_csv, write_parquet
 from musclesolve.table import Table, as_table, hstack
 from tests.conftest import shared_path
@@ -123,11 +124,11 @@ def test_repeated_labels_select_rename_stack_rows():
     np.testing.assert_array_equal(s.rows(s.column("q") > 3).index, [1.0])
     with pytest.raises(KeyError, match="no column 'z'; columns: p, q, p"):
         s.column("z")
-    with pytest.raises(ValueError, match="3 rows beside 2"):
+    with pytest.raises(InputError, match="3 rows beside 2"):
         hstack([a, Table.from_matrix([0, 1, 2], None, ["z"], np.zeros((3, 1)))])
-    with pytest.raises(ValueError, match="column 'p' has shape"):
+    with pytest.raises(InputError, match="column 'p' has shape"):
         Table(np.zeros(2), None, ("p",), (np.zeros(3),))
-    with pytest.raises(ValueError, match="distinct column labels"):
+    with pytest.raises(InputError, match="distinct column labels"):
         write_parquet(s, io.BytesIO())
 
 

@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from musclesolve.errors import InputError
+
 __all__ = ["Table", "as_table", "hstack"]
 
 
@@ -25,7 +27,7 @@ def _column(values: Any, n: int, label: str) -> np.ndarray:
     if a.dtype.kind == "U":  # numpy strings: objects, as pandas stores them
         a = a.astype(object)
     if a.shape != (n,):
-        raise ValueError(f"column {label!r} has shape {a.shape}, the index has {n} rows")
+        raise InputError(f"column {label!r} has shape {a.shape}, the index has {n} rows")
     return a
 
 
@@ -65,9 +67,9 @@ class Table:
         v = np.asarray(values, dtype=np.float64)
         idx = np.asarray(index)
         if v.ndim != 2 or v.shape[1] != len(columns):
-            raise ValueError(f"values of shape {v.shape} for {len(columns)} columns")
+            raise InputError(f"values of shape {v.shape} for {len(columns)} columns")
         if v.shape[0] != idx.shape[0]:
-            raise ValueError(f"values have {v.shape[0]} rows, the index {idx.shape[0]}")
+            raise InputError(f"values have {v.shape[0]} rows, the index {idx.shape[0]}")
         return cls(idx, index_name, tuple(columns), tuple(v[:, j] for j in range(v.shape[1])))
 
     @classmethod
@@ -161,11 +163,11 @@ def as_table(obj: Any) -> Table:
 def hstack(tables: Sequence[Table]) -> Table:
     """The columns of ``tables`` side by side, on the first one's index (all as many rows)."""
     if not tables:
-        raise ValueError("hstack of no tables")
+        raise InputError("hstack of no tables")
     first = tables[0]
     for t in tables[1:]:
         if t.n_rows != first.n_rows:
-            raise ValueError(f"hstack: {t.n_rows} rows beside {first.n_rows}")
+            raise InputError(f"hstack: {t.n_rows} rows beside {first.n_rows}")
     cols = tuple(c for t in tables for c in t.columns)
     data = tuple(d for t in tables for d in t.data)
     return Table(first.index, first.index_name, cols, data)

@@ -159,7 +159,7 @@ def arrow_table(table: Table) -> Any:
     ``pyarrow.Table.from_pandas(table.to_pandas())`` gives)."""
     pa = require_pyarrow()
     if len(set(table.columns)) != len(table.columns):
-        raise ValueError(f"Parquet needs distinct column labels: {table.columns}")
+        raise InputError(f"Parquet needs distinct column labels: {table.columns}")
     arrays, fields, metas = [], [], []
     for label, values in zip(table.columns, table.data, strict=True):
         arr, meta = _arrow_and_meta(pa, values, label, label)
