@@ -22,6 +22,7 @@ This is an independent implementation of the same mathematics, vectorised over m
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Sequence
@@ -173,9 +174,12 @@ _N_TEST = 17  # validation points per piece, equispaced in f ∈ [0, 1]
 _VALUE_TOL = 16.0 * float(np.finfo(float).eps)  # of the curve's largest |y|
 
 
+@functools.cache
 def _shifted_chebyshev() -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Chebyshev nodes on [0, 1], the matrix from node values to Chebyshev coefficients and the
-    matrix from those to power coefficients in f.
+    matrix from those to power coefficients in f (computed on the first call, when a table is
+    built: a run whose tables come from the on-disk cache never needs them, nor
+    :mod:`numpy.polynomial`).
 
     The two products are kept apart: for a smooth function on a small cell the Chebyshev
     coefficients c_k decay fast, so the large entries of T_k(2f − 1) (8192 for k = 7) multiply
@@ -195,10 +199,9 @@ def _shifted_chebyshev() -> tuple[NDArray[np.float64], NDArray[np.float64], NDAr
         series = np.polynomial.chebyshev.Chebyshev.basis(k, domain=[0.0, 1.0])
         coef = series.convert(kind=np.polynomial.Polynomial, domain=[-1.0, 1.0]).coef
         cheb_to_pow[: coef.size, k] = coef
+    for a in (nodes, to_cheb, cheb_to_pow):
+        a.setflags(write=False)  # shared by every call (cached)
     return np.asarray(nodes, dtype=np.float64), np.asarray(to_cheb, dtype=np.float64), cheb_to_pow
-
-
-_NODES, _TO_CHEB, _CHEB_TO_POW = _shifted_chebyshev()
 
 
 def _poly(c: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -286,17 +289,18 @@ def _build_table(curve: BezierSegments, n_cells: int) -> tuple[_CurveTable | Non
     sec = np.stack([sec_left, sec_left + has], axis=1).ravel()  # (2G,) left, right pieces
     cell = np.repeat(np.arange(n_cells), 2)  # domain cell index from 0
     x_start = xp[sec, 0, None]
+    nodes, to_cheb, cheb_to_pow = _shifted_chebyshev()
     f_test = np.linspace(0.0, 1.0, _N_TEST)
-    f_all = np.concatenate([_NODES, f_test])
+    f_all = np.concatenate([nodes, f_test])
     # x − x_start formed without the rounding of x itself: (x_low − x_start) + h·(k + f).
     dx = (curve.x_low - x_start) + h * (cell[:, None] + f_all)
     y, ok = _section_values((xp - xp[:, :1])[sec], yp[sec], dx)
-    pieces = (y[:, : _NODES.size] @ _TO_CHEB.T) @ _CHEB_TO_POW.T  # powers of f
+    pieces = (y[:, : nodes.size] @ to_cheb.T) @ cheb_to_pow.T  # powers of f
     approx = _poly(pieces[:, None, :], f_test)
     scale = max(np.max(np.abs(yp)), np.finfo(float).tiny)
     if not np.all(ok):
         return None, np.inf
-    err = float(np.max(np.abs(approx - y[:, _NODES.size :]))) / (_VALUE_TOL * scale)
+    err = float(np.max(np.abs(approx - y[:, nodes.size :]))) / (_VALUE_TOL * scale)
     if not err <= 1.0:
         return None, err
     rows = np.zeros((2 * (n_cells + 2), _DEGREE + 1))
