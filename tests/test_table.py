@@ -226,3 +226,20 @@ def test_a_command_line_id_or_jr_run_imports_no_pandas(setup, sto, tmp_path):
     assert last.startswith("RC 0 PANDAS False"), last
     written = [p.name for p in out.iterdir()]
     assert any(sto in n and n.endswith(".sto") for n in written), written
+
+
+def test_distribution_version_is_importlib_metadata_s():
+    """The version strings written into the Parquet metadata (pandas') and the report
+    (musclesolve's), read without importing importlib.metadata, are
+    importlib.metadata.version's; None when it finds none."""
+    import importlib.metadata
+
+    from musclesolve.io._metadata import distribution_version
+
+    for name in ("pandas", "numpy", "musclesolve", "pyarrow", "pandas-stubs", "Pandas", "no-x"):
+        try:
+            want: str | None = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            want = None
+        assert distribution_version(name) == want, name
+    assert distribution_version("no-such-distribution-x") is None

@@ -15,14 +15,11 @@ import logging
 import os
 import re
 import shutil
-import socket
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
-
-import numpy as np
 
 from musclesolve.errors import InputError
 from musclesolve.io.atomic import default_file_mode
@@ -117,8 +114,18 @@ def check_formats(formats: Iterable[str], supported: Iterable[str], task: str) -
     return fmts
 
 
+def _host_name() -> str:
+    """This machine's host name: ``uname``'s node name, which is what ``gethostname`` returns
+    on POSIX (:mod:`socket`, 6–8 ms to import, is not needed for it)."""
+    if hasattr(os, "uname"):
+        return os.uname().nodename
+    import socket
+
+    return socket.gethostname()
+
+
 def _stage_tag() -> str:
-    host = re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname())[:40] or "host"
+    host = re.sub(r"[^A-Za-z0-9]", "_", _host_name())[:40] or "host"
     return f"{_STAGE_PREFIX}{host}-{os.getpid()}-"
 
 
@@ -200,6 +207,8 @@ def staged_output(folder: str | os.PathLike[str]) -> Iterator[StagedOutput]:
 def write_storage_table(path: Path, table: Table | pd.DataFrame, name: str) -> None:
     """A time-indexed table (a :class:`~musclesolve.table.Table` or a DataFrame) as an OpenSim
     storage file (the columns' labels as they are)."""
+    import numpy as np
+
     from musclesolve.io.storage import write_storage
     from musclesolve.table import as_table
 
@@ -294,11 +303,11 @@ def _write_report(
     if src and src != "none" and Path(src).is_file():
         with contextlib.suppress(OSError, UnicodeDecodeError):
             setup_text = Path(src).read_text(encoding="utf-8")
-    try:
-        from importlib.metadata import version
+    from musclesolve.io._metadata import distribution_version
 
-        ver = version("musclesolve")
-    except Exception:  # not installed as a distribution
+    try:
+        ver = distribution_version("musclesolve") or ""  # "": not installed as a distribution
+    except Exception:  # unreadable metadata: the report says no version
         ver = ""
     path.write_text(
         report_html(

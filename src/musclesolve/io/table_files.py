@@ -77,11 +77,10 @@ def require_pyarrow(what: str = "Parquet output") -> Any:
 @functools.lru_cache(maxsize=1)
 def _pandas_major_version() -> tuple[str, int]:
     """The installed pandas' version (read from its metadata: pandas is not imported)."""
-    from importlib.metadata import PackageNotFoundError, version
+    from musclesolve.io._metadata import distribution_version
 
-    try:
-        v = version("pandas")
-    except PackageNotFoundError:  # pragma: no cover - pandas is a dependency
+    v = distribution_version("pandas")
+    if v is None:  # pragma: no cover - pandas is a dependency
         return "3.0.0", 3
     return v, int(v.split(".")[0])
 
