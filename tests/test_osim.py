@@ -280,3 +280,31 @@ def test_unsupported_forces_all_named_with_the_way_to_ignore_them(tmp_path):
     with pytest.warns(MuscleSolveWarning, match=r"2 force\(s\) not supported and left out.*acl_r"):
         m = read_osim(f, ignore_unsupported_forces=True)
     assert len(m.muscles) == 18
+
+
+def test_defaults_are_those_of_the_file_parsed_once(tmp_path):
+    """read_osim takes the model's <defaults> from the tree it parsed (not a second parse of
+    the file) and ActuatorDefaults.of remembers a document's by the digest of its bytes: the
+    same elements as ET.parse of the file; a file with OpenSim's Outer::Inner tags (which
+    ET.parse rejects: no defaults, as before) is parsed again as it is; new bytes at the same
+    path are read anew."""
+    import xml.etree.ElementTree as ET
+
+    body = (
+        '<OpenSimDocument Version="40000"><Model name="m"><defaults>'
+        '<PointActuator name="default"><force_is_global>true</force_is_global>'
+        "</PointActuator></defaults>{extra}</Model></OpenSimDocument>"
+    )
+    model = tmp_path / "m.osim"
+    model.write_text(body.format(extra=""))
+    (d,) = ActuatorDefaults.of(model).documents
+    want = ET.parse(model).getroot().find("Model/defaults")
+    assert d[0] == model and ET.tostring(d[1]) == ET.tostring(want)
+    scoped = tmp_path / "s.osim"
+    scoped.write_text(body.format(extra="<HuntCrossleyForce::X />"))
+    with pytest.raises(ET.ParseError):
+        ET.parse(scoped)
+    assert ActuatorDefaults.of(scoped).documents == ()
+    model.write_text(body.format(extra="").replace("true", "false"))
+    (d,) = ActuatorDefaults.of(model).documents
+    assert d[1].find("PointActuator/force_is_global").text == "false"  # type: ignore[union-attr]

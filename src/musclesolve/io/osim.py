@@ -33,10 +33,14 @@ file and the supported list; unsupported forces are all named in one error, and
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import io
 import logging
 import math
 import warnings
 import xml.etree.ElementTree as ET
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -134,10 +138,16 @@ class _Doc:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        from musclesolve.io.xmlsetup import parse_xml
+        from musclesolve.io.xmlsetup import parse_xml_data, xml_bytes
 
-        self.root = parse_xml(path, "model file")
-        self.parent = {c: p for p in self.root.iter() for c in p}
+        #: the file's bytes (as read: before the ``Outer::Inner`` tags are renamed)
+        self.data = xml_bytes(path, "model file")
+        self.root = parse_xml_data(self.data, path, "model file")
+
+    @functools.cached_property
+    def parent(self) -> dict[ET.Element, ET.Element]:
+        """Each element's parent (built on the first error message: only they need it)."""
+        return {c: p for p in self.root.iter() for c in p}
 
     def where(self, el: ET.Element) -> str:
         parts = []
@@ -291,7 +301,7 @@ class _Reader:
         self.joints: list[Joint] = []
         self.coords: list[Coordinate] = []
         self.ground = "ground"
-        self.defaults = ActuatorDefaults.of(path)
+        self.defaults = ActuatorDefaults.of_document(path, self.doc.data, root)
         self.component_force_names: tuple[str, ...] = ()
 
     def objects(self, set_tag: str, parent: ET.Element | None = None) -> list[ET.Element]:
@@ -1138,14 +1148,21 @@ class ActuatorDefaults:
             if p is None or not Path(p).exists():
                 continue
             try:
-                root = ET.parse(p).getroot()
-            except (ET.ParseError, OSError):
+                data = Path(p).read_bytes()
+            except OSError:
                 continue  # the document's own reader names the problem
-            top = root[0] if root.tag == "OpenSimDocument" and len(root) else root
-            d = top.find("defaults")
+            d = _defaults_element(data)
             if d is not None:
                 docs.append((Path(p), d))
         return cls(tuple(docs))
+
+    @classmethod
+    def of_document(cls, path: Path, data: bytes, root: ET.Element) -> ActuatorDefaults:
+        """:meth:`of` ``path``, whose bytes ``data`` the caller has parsed into ``root``
+        (:func:`~musclesolve.io.xmlsetup.parse_xml_data`): its ``<defaults>`` taken from
+        ``root`` instead of parsing the file again, when that is the same tree."""
+        d = _defaults_element(data, root)
+        return cls(() if d is None else ((Path(path), d),))
 
     def then(self, other: ActuatorDefaults) -> ActuatorDefaults:
         """These defaults followed by ``other``'s (which win where both set a property)."""
@@ -1158,6 +1175,42 @@ class ActuatorDefaults:
                 if el.find(prop) is not None:
                     return el
         return None
+
+
+#: content digest of a document → its ``<defaults>`` element (None: none, or not XML), for
+#: the documents of the process's last few runs (a trial reads its model file's defaults
+#: twice: for the model's actuators and for the force-set file's)
+_DEFAULTS_OF: OrderedDict[bytes, ET.Element | None] = OrderedDict()
+_DEFAULTS_OF_SIZE = 8
+
+
+def _defaults_element(data: bytes, parsed: ET.Element | None = None) -> ET.Element | None:
+    """The ``<defaults>`` element of the document ``data`` as ``ET.parse`` of its file reads
+    it (none when it is not well-formed XML: its own reader says so), remembered by the
+    bytes' digest (the elements are only read).
+
+    ``parsed``: the root :func:`~musclesolve.io.xmlsetup.parse_xml_data` made of ``data``,
+    the same tree unless it renamed ``Outer::Inner`` tags (then ``data`` is parsed here)."""
+    from musclesolve.io.xmlsetup import has_scoped_tags
+
+    key = hashlib.blake2b(data, digest_size=16).digest()
+    if key in _DEFAULTS_OF:
+        _DEFAULTS_OF.move_to_end(key)
+        return _DEFAULTS_OF[key]
+    root = parsed if parsed is not None and not has_scoped_tags(data) else None
+    if root is None:
+        try:
+            root = ET.parse(io.BytesIO(data)).getroot()
+        except ET.ParseError:
+            root = None
+    d = None
+    if root is not None:
+        top = root[0] if root.tag == "OpenSimDocument" and len(root) else root
+        d = top.find("defaults")
+    _DEFAULTS_OF[key] = d
+    while len(_DEFAULTS_OF) > _DEFAULTS_OF_SIZE:
+        _DEFAULTS_OF.popitem(last=False)
+    return d
 
 
 def _read_actuator(doc: _Doc, f: ET.Element, defaults: ActuatorDefaults) -> Actuator:

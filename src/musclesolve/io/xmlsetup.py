@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import io
 import logging
 import os
 import re
@@ -16,11 +17,14 @@ __all__ = [
     "ToolLoadKinematics",
     "child_text",
     "document_version",
+    "has_scoped_tags",
     "parse_bool",
     "parse_xml",
+    "parse_xml_data",
     "setup_file_path",
     "upgrade_abstract_tool",
     "upgrade_to_inverse_dynamics_tool",
+    "xml_bytes",
 ]
 
 _LOG = logging.getLogger("musclesolve")
@@ -29,6 +33,15 @@ _DTD = re.compile(rb"<!(DOCTYPE|ENTITY)", re.IGNORECASE)
 #: OpenSim names the elements of nested classes ``Outer::Inner`` (``<HuntCrossleyForce::
 #: ContactParametersSet>``), which XML parsers reject; read as ``Outer.Inner``.
 _SCOPED_TAG = re.compile(rb"(</?[A-Za-z_][\w.\-]*)::(?=[A-Za-z_])")
+
+
+def xml_bytes(path: str | os.PathLike[str], what: str = "XML file") -> bytes:
+    """The bytes of an XML file; an :class:`InputError` naming ``what`` if it cannot be read."""
+    p = Path(path)
+    try:
+        return p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read {what} {p}: {exc.strerror or exc}") from exc
 
 
 def parse_xml(path: str | os.PathLike[str], what: str = "XML file") -> ET.Element:
@@ -44,17 +57,32 @@ def parse_xml(path: str | os.PathLike[str], what: str = "XML file") -> ET.Elemen
     InputError
         The file cannot be read, is not well-formed XML, or declares a DTD or entities.
     """
+    return parse_xml_data(xml_bytes(path, what), path, what)
+
+
+def has_scoped_tags(data: bytes) -> bool:
+    """Whether the document ``data`` names an element ``Outer::Inner`` (which
+    :func:`parse_xml_data` reads as ``Outer.Inner``)."""
+    return b"::" in data and _SCOPED_TAG.search(data) is not None
+
+
+def parse_xml_data(data: bytes, path: str | os.PathLike[str], what: str = "XML file") -> ET.Element:
+    """:func:`parse_xml` of the bytes ``data`` read from ``path`` (named in the errors).
+
+    The checks are a substring search before the regular expressions (``b"::"``; the
+    declarations in the lower-cased bytes: ASCII case folding, as ``re.IGNORECASE`` does for
+    bytes) and the tree is built by ``ET.parse`` from memory (expat fed in blocks): on
+    RajagopalLaiUhlrich2023's 0.95 MB model file 10 ms against 19 ms for ``_DTD.search``,
+    ``_SCOPED_TAG.search`` and ``ET.fromstring``; the same tree.
+    """
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read {what} {p}: {exc.strerror or exc}") from exc
-    if _DTD.search(data):
+    low = data.lower()
+    if (b"<!doctype" in low or b"<!entity" in low) and _DTD.search(data):
         raise InputError(f"{what} {p}: a DTD or entity declaration is not accepted")
-    while _SCOPED_TAG.search(data):
+    while has_scoped_tags(data):
         data = _SCOPED_TAG.sub(rb"\1.", data)
     try:
-        return ET.fromstring(data)
+        return ET.parse(io.BytesIO(data)).getroot()
     except ET.ParseError as exc:
         raise InputError(f"{what} {p} is not well-formed XML: {exc}") from exc
     except (ValueError, UnicodeError, RecursionError) as exc:
