@@ -292,3 +292,22 @@ def test_crowded_rows_name_their_strongest_muscles(demo_results, monkeypatch):
         ("trunk extensors", "right", (0,)), ("trunk extensors", "left", (1,)),
         ("trunk flexors", "right", (2,)),
     ]  # fmt: skip
+
+
+def test_figures_encoded_beside_the_drawing_are_the_figure_pngs(demo_results):
+    """figure_pngs encodes each figure in a thread while the next is drawn (PngEncoder): the
+    same bytes as figure_png, which encodes in the caller's thread, for every figure and in
+    the same order; an image the encoder cannot take raises its error from get()."""
+    from musclesolve.io.figures import PngEncoder
+    from musclesolve.report import figures as F
+
+    pngs = F.figure_pngs(demo_results)
+    assert list(pngs) == F.figure_names(demo_results)
+    for name, data in pngs.items():
+        assert data == F.figure_png(demo_results, name), name
+    enc = PngEncoder(dpi=F.DPI)
+    enc.add("bad", np.zeros((2, 3, 3), dtype=np.uint8))  # RGB, not RGBA
+    with pytest.raises(ValueError, match="RGBA"):
+        enc.get("bad")
+    with pytest.raises(ValueError, match="already"):
+        enc.add("bad", np.zeros((2, 3, 4), dtype=np.uint8))

@@ -38,6 +38,7 @@ import sys
 import threading
 import traceback
 import warnings
+from collections.abc import Iterator
 from typing import Any, BinaryIO
 
 from musclesolve.errors import MuscleSolveError, MuscleSolveWarning
@@ -76,23 +77,33 @@ class RunPngs:
     joint_loading: dict[str, bytes]
 
 
-def _jobs(results: Any) -> list[tuple[str, Any]]:
-    """(figure name, function drawing it → {name: PNG bytes}) for every figure of a run."""
-    from musclesolve.report.figures import figure_names, figure_png
+def _drawing(results: Any, out: dict[str, dict[str, bytes]]) -> Iterator[str]:
+    """Draw every figure of a run of ``results`` into ``out`` (``"figures"`` and
+    :data:`JOINT_LOADING`: name → PNG bytes), yielding each figure's name before it is drawn
+    and before its PNG is awaited (what an error raised at the next step is about).
+
+    The trial's figures are rasterised one after the other and each is encoded as PNG in a
+    thread while the next is drawn (:func:`musclesolve.report.figures.png_encoder`: the same
+    bytes as :func:`~musclesolve.report.figures.figure_png`), then the joint-loading ones."""
+    from musclesolve.report.figures import figure_names, figure_rgba, png_encoder
     from musclesolve.report.joint_loading import joint_loading_pngs
 
-    jobs: list[tuple[str, Any]] = [
-        (n, lambda n=n: {n: figure_png(results, n)}) for n in figure_names(results)
-    ]
-    jobs.append((JOINT_LOADING, lambda: joint_loading_pngs(results)))
-    return jobs
+    encoder = png_encoder()
+    for name in figure_names(results):
+        yield name
+        encoder.add(name, figure_rgba(results, name))
+    yield JOINT_LOADING
+    out[JOINT_LOADING].update(joint_loading_pngs(results))
+    for name in encoder.names:
+        yield name
+        out["figures"][name] = encoder.get(name)
 
 
 def run_pngs(results: Any) -> RunPngs:
     """Every figure of a run of ``results``, drawn in this process."""
     out: dict[str, dict[str, bytes]] = {"figures": {}, JOINT_LOADING: {}}
-    for name, draw in _jobs(results):
-        out[JOINT_LOADING if name == JOINT_LOADING else "figures"].update(draw())
+    for _ in _drawing(results, out):
+        pass
     return RunPngs(out["figures"], out[JOINT_LOADING])
 
 
@@ -298,8 +309,8 @@ def _draw(results: Any) -> tuple[Any, ...]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            for figure, draw in _jobs(results):
-                out[JOINT_LOADING if figure == JOINT_LOADING else "figures"].update(draw())
+            for name in _drawing(results, out):
+                figure = name  # what an error raised now is about
         except Exception as exc:
             tb = traceback.format_exc()
             try:

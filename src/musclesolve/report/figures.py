@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from musclesolve.io.figures import rgba_png_bytes, write_pngs
+from musclesolve.io.figures import PngEncoder, rgba_png_bytes, write_pngs
 from musclesolve.report.groups import muscle_groups, sign_convention, stem
 from musclesolve.report.panels import Drawing, Grid, Panel, Series, nice_ticks
 from musclesolve.signal.events import side_of
@@ -55,7 +55,9 @@ __all__ = [
     "figure_names",
     "figure_png",
     "figure_pngs",
+    "figure_rgba",
     "make_figures",
+    "png_encoder",
     "write_figures",
     "x_axis",
 ]
@@ -495,25 +497,42 @@ def figure_names(results: TrialResults) -> list[str]:
     return [name for name, _ in _figures_of(results)]
 
 
-def figure_png(results: TrialResults, name: str, *, x_axis: str = "auto") -> bytes:
-    """The figure ``name`` of :data:`FIGURES` of ``results`` rendered as PNG (``x_axis`` as
-    :func:`make_figures`): the pixels of ``savefig`` of its :class:`matplotlib.figure.Figure`,
-    rasterised without one (:func:`musclesolve.report.panels.rasterize`) and encoded by
-    :func:`musclesolve.io.figures.rgba_png_bytes`."""
+def figure_rgba(results: TrialResults, name: str, *, x_axis: str = "auto") -> np.ndarray:
+    """The pixels (rows top to bottom, RGBA, uint8) of the figure ``name`` of :data:`FIGURES`
+    of ``results`` (``x_axis`` as :func:`make_figures`): those of ``savefig`` of its
+    :class:`matplotlib.figure.Figure`, rasterised without one
+    (:func:`musclesolve.report.panels.rasterize`)."""
     import matplotlib
 
     token = _x_mode(x_axis)
     try:
         with matplotlib.rc_context(_RC):
-            rgba = DRAWINGS[name](results).rgba()
-            return rgba_png_bytes(rgba, dpi=DPI, compress_level=1)
+            return DRAWINGS[name](results).rgba()
     finally:
         _X_MODE.reset(token)
 
 
+def figure_png(results: TrialResults, name: str, *, x_axis: str = "auto") -> bytes:
+    """The figure ``name`` of :data:`FIGURES` of ``results`` rendered as PNG (``x_axis`` as
+    :func:`make_figures`): :func:`figure_rgba` encoded by
+    :func:`musclesolve.io.figures.rgba_png_bytes`."""
+    return rgba_png_bytes(figure_rgba(results, name, x_axis=x_axis), dpi=DPI, compress_level=1)
+
+
+def png_encoder() -> PngEncoder:
+    """A :class:`~musclesolve.io.figures.PngEncoder` writing the PNG files of
+    :func:`figure_png` from :func:`figure_rgba`'s pixels (each figure encoded in a thread
+    while the next is drawn)."""
+    return PngEncoder(dpi=DPI, compress_level=1)
+
+
 def figure_pngs(results: TrialResults, *, x_axis: str = "auto") -> dict[str, bytes]:
-    """The figures of ``results`` rendered as PNG, by name (``x_axis`` as :func:`make_figures`)."""
-    return {name: figure_png(results, name, x_axis=x_axis) for name in figure_names(results)}
+    """The figures of ``results`` rendered as PNG, by name (``x_axis`` as :func:`make_figures`;
+    the bytes of :func:`figure_png`, each figure encoded while the next is drawn)."""
+    encoder = png_encoder()
+    for name in figure_names(results):
+        encoder.add(name, figure_rgba(results, name, x_axis=x_axis))
+    return {name: encoder.get(name) for name in encoder.names}
 
 
 def write_figures(
