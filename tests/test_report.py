@@ -311,3 +311,23 @@ def test_figures_encoded_beside_the_drawing_are_the_figure_pngs(demo_results):
         enc.get("bad")
     with pytest.raises(ValueError, match="already"):
         enc.add("bad", np.zeros((2, 3, 4), dtype=np.uint8))
+
+
+def test_a_report_prepared_while_the_figures_are_drawn_is_the_report(demo_results):
+    """With a figure process, write_results renders the report while the child draws, with
+    placeholders for the figures (io.results._PreparedReport): the same HTML as rendering it
+    with the figures (the minute of its date line aside); None (rendered anew) when the
+    figures are not the expected ones or joint-loading figures came too."""
+    from musclesolve.io import results as R
+    from musclesolve.report import figures as F
+
+    def undated(text):
+        return re.sub(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", "(date)", text)
+
+    pngs = F.figure_pngs(demo_results)
+    names = F.figure_names(demo_results)
+    prepared = R._PreparedReport(demo_results, names)
+    text = prepared.text(pngs, {})
+    assert text is not None and undated(text) == undated(R._report_text(demo_results, pngs, {}))
+    assert prepared.text(dict(reversed(pngs.items())), {}) is None
+    assert prepared.text(pngs, {"emg": pngs[names[0]]}) is None

@@ -293,9 +293,12 @@ def write_task_outputs(
         return stage.commit()
 
 
-def _write_report(
-    results: TrialResults, path: Path, pngs: dict[str, bytes], joint_loading: dict[str, bytes]
-) -> None:
+def _report_text(
+    results: TrialResults, pngs: Mapping[str, bytes], joint_loading: Mapping[str, bytes]
+) -> str:
+    """The trial report's HTML (:func:`musclesolve.report.html.report_html`) with these
+    figures, the setup file's text and the package's version."""
+    from musclesolve.io._metadata import distribution_version
     from musclesolve.report.html import report_html
 
     setup_text = None
@@ -303,22 +306,68 @@ def _write_report(
     if src and src != "none" and Path(src).is_file():
         with contextlib.suppress(OSError, UnicodeDecodeError):
             setup_text = Path(src).read_text(encoding="utf-8")
-    from musclesolve.io._metadata import distribution_version
-
     try:
         ver = distribution_version("musclesolve") or ""  # "": not installed as a distribution
     except Exception:  # unreadable metadata: the report says no version
         ver = ""
-    path.write_text(
-        report_html(
-            results,
-            figures=pngs,
-            setup_text=setup_text,
-            version=ver,
-            joint_loading_figures=joint_loading,
-        ),
-        encoding="utf-8",
+    return report_html(
+        results,
+        figures=pngs,
+        setup_text=setup_text,
+        version=ver,
+        joint_loading_figures=joint_loading,
     )
+
+
+class _PreparedReport:
+    """The report rendered while the figure process draws (it is on the run's critical path
+    once the figures arrive: 17–30 ms for gait2392 and rlu-run), with a placeholder for each
+    figure whose base64 text :meth:`text` replaces by the figure's.
+
+    ``report_html`` uses a figure's bytes only there (``data:image/png;base64,…``), so the
+    text is the one rendered with the figures, provided they are the ones expected: the
+    trial's figures in order (``names``) and no joint-loading figure (else :meth:`text`
+    returns None and the report is rendered as before; so too when rendering here raised:
+    the error is raised by that rendering, after the figures' own)."""
+
+    def __init__(self, results: TrialResults, names: Sequence[str]) -> None:
+        import base64
+
+        token = os.urandom(12)
+        holders = {n: b"\x89musclesolve figure " + token + b"%04d" % i for i, n in enumerate(names)}
+        self._names = list(names)
+        self._b64 = base64.b64encode
+        self._holders = {n: base64.b64encode(h).decode("ascii") for n, h in holders.items()}
+        self._text: str | None
+        try:
+            self._text = _report_text(results, holders, {})
+        except Exception:
+            self._text = None
+
+    def text(self, pngs: Mapping[str, bytes], joint_loading: Mapping[str, bytes]) -> str | None:
+        """The report's HTML with ``pngs``, or None when it cannot be made from the prepared
+        text."""
+        text = self._text
+        if text is None or joint_loading or list(pngs) != self._names:
+            return None
+        for name, holder in self._holders.items():
+            if text.count(holder) != 1:
+                return None
+            text = text.replace(holder, self._b64(pngs[name]).decode("ascii"))
+        return text
+
+
+def _write_report(
+    results: TrialResults,
+    path: Path,
+    pngs: dict[str, bytes],
+    joint_loading: dict[str, bytes],
+    prepared: _PreparedReport | None = None,
+) -> None:
+    text = prepared.text(pngs, joint_loading) if prepared is not None else None
+    if text is None:
+        text = _report_text(results, pngs, joint_loading)
+    path.write_text(text, encoding="utf-8")
 
 
 def write_results(
@@ -387,8 +436,11 @@ def write_results(
             write_summary(stage, name, results.summary_text())
         if drawing:
             from musclesolve.report.figure_process import run_pngs
-            from musclesolve.report.figures import write_figures
+            from musclesolve.report.figures import figure_names, write_figures
 
+            prepared = None
+            if pending is not None and "report" in fmts:  # while the child draws
+                prepared = _PreparedReport(results, figure_names(results))
             t0 = time.perf_counter()
             drawn = pending.result() if pending is not None else run_pngs(results)
             if "figures" in fmts:
@@ -407,6 +459,7 @@ def write_results(
                     stage.path(f"{name}_report.html"),
                     drawn.figures,
                     drawn.joint_loading,
+                    prepared,
                 )
                 log.info("trial %s: report %.2f s", name, time.perf_counter() - t0)
         return stage.commit()
