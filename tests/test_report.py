@@ -292,3 +292,42 @@ def test_crowded_rows_name_their_strongest_muscles(demo_results, monkeypatch):
         ("trunk extensors", "right", (0,)), ("trunk extensors", "left", (1,)),
         ("trunk flexors", "right", (2,)),
     ]  # fmt: skip
+
+
+def test_figures_encoded_beside_the_drawing_are_the_figure_pngs(demo_results):
+    """figure_pngs encodes each figure in a thread while the next is drawn (PngEncoder): the
+    same bytes as figure_png, which encodes in the caller's thread, for every figure and in
+    the same order; an image the encoder cannot take raises its error from get()."""
+    from musclesolve.io.figures import PngEncoder
+    from musclesolve.report import figures as F
+
+    pngs = F.figure_pngs(demo_results)
+    assert list(pngs) == F.figure_names(demo_results)
+    for name, data in pngs.items():
+        assert data == F.figure_png(demo_results, name), name
+    enc = PngEncoder(dpi=F.DPI)
+    enc.add("bad", np.zeros((2, 3, 3), dtype=np.uint8))  # RGB, not RGBA
+    with pytest.raises(ValueError, match="RGBA"):
+        enc.get("bad")
+    with pytest.raises(ValueError, match="already"):
+        enc.add("bad", np.zeros((2, 3, 4), dtype=np.uint8))
+
+
+def test_a_report_prepared_while_the_figures_are_drawn_is_the_report(demo_results):
+    """With a figure process, write_results renders the report while the child draws, with
+    placeholders for the figures (io.results._PreparedReport): the same HTML as rendering it
+    with the figures (the minute of its date line aside); None (rendered anew) when the
+    figures are not the expected ones or joint-loading figures came too."""
+    from musclesolve.io import results as R
+    from musclesolve.report import figures as F
+
+    def undated(text):
+        return re.sub(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", "(date)", text)
+
+    pngs = F.figure_pngs(demo_results)
+    names = F.figure_names(demo_results)
+    prepared = R._PreparedReport(demo_results, names)
+    text = prepared.text(pngs, {})
+    assert text is not None and undated(text) == undated(R._report_text(demo_results, pngs, {}))
+    assert prepared.text(dict(reversed(pngs.items())), {}) is None
+    assert prepared.text(pngs, {"emg": pngs[names[0]]}) is None
