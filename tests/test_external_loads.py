@@ -92,3 +92,15 @@ def test_bad_input(tmp_path):
     nodata.write_text(text.replace("<datafile>grf.mot", "<datafile>missing.mot"))
     with pytest.raises(InputError, match="not found"):
         read_external_loads(nodata)
+
+
+def test_median_of_the_sample_spacing_is_numpys():
+    # io.external_loads._median replaces np.median (whose NaN check imports numpy.ma in a
+    # fresh run): the same value for odd and even sizes, NaN when a NaN is present.
+    from musclesolve.io.external_loads import _median
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 4, 11, 1000, 1001):
+        x = rng.random(n)
+        assert _median(x) == np.median(x)
+    assert np.isnan(_median(np.array([0.1, np.nan, 0.2])))

@@ -407,7 +407,7 @@ def sample_external_loads(
     t = np.asarray(data.time, dtype=np.float64)
     # OpenSim's splines extrapolate silently; allow half a sample beyond the ends (the tools'
     # padding and re-sampling shift the kinematics' time stamps by ~1e-6 s), refuse more.
-    tol = 0.5 * float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    tol = 0.5 * _median(np.diff(t)) if t.size > 1 else 0.0
     if not extrapolate and tq.size and (tq.min() < t[0] - tol or tq.max() > t[-1] + tol):
         raise InputError(
             f"external loads data {data.path} span {t[0]}–{t[-1]} s but are needed on "
@@ -461,3 +461,13 @@ def external_loads_datafile(path: str | os.PathLike[str]) -> Path | None:
         return None
     d = Path(text)
     return d if d.is_absolute() else (p.parent / d).resolve()
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array, the same value, without its NaN check (which
+    imports ``numpy.ma``, ~10 ms of a fresh run); NaN when ``x`` has any."""
+    if np.isnan(x).any():
+        return float("nan")
+    d = np.sort(x)
+    n = d.size
+    return float(d[n // 2]) if n % 2 else float((d[n // 2 - 1] + d[n // 2]) / 2.0)
