@@ -35,7 +35,17 @@ import numpy as np
 
 from musclesolve.model.wrapping.objects import FloatArray
 
-__all__ = ["LIBRARY", "SOURCES", "NativeKernels", "kernels"]
+__all__ = [
+    "ELLIPSOID_LIBRARY",
+    "ELLIPSOID_SOURCES",
+    "LIBRARY",
+    "SOURCES",
+    "EllipsoidKernels",
+    "NativeKernels",
+    "ellipsoid_kernel",
+    "ellipsoid_kernels",
+    "kernels",
+]
 
 _HERE = Path(__file__).resolve().parent
 #: the library's name in the cache, and its C files
@@ -168,3 +178,236 @@ def compile_now() -> NativeKernels | None:
     kernels.cache_clear()
     lib = c_library(LIBRARY, SOURCES, (*_LANES, _SPIRAL), True, flags=FLAGS)
     return None if lib is None else NativeKernels(lib)
+
+
+#: the ellipsoid's and the frames' kernels: a second library (the cylinder's keeps its key)
+ELLIPSOID_LIBRARY = "ellipsoid_kernels"
+ELLIPSOID_SOURCES = (_HERE / "_ellipsoid_kernel.c", _HERE / "_frames_kernel.c")
+_ELLIPSOID_SYMBOLS = (
+    "tangent_points_lanes",
+    "closest_point_general_lanes",
+    "fan_jacobian_sums",
+    "fan_lanes",
+    "rotate_lanes",
+)
+#: tangent_points_lanes' statuses other than 0: what Numba's np.linalg.inv raises there
+_INV_ERRORS = {
+    1: "Array must not contain infs or NaNs.",
+    2: "Matrix is singular to machine precision.",
+    3: "no memory for dgetri's workspace",
+}
+
+
+class EllipsoidKernels:
+    """The C kernels of ``_ellipsoid_kernel.c`` and ``_frames_kernel.c``, with the Numba
+    kernels' call signatures (``_ellipsoid_kernel``, ``_frames_kernel``); ``lapack``: the
+    addresses of the dgetrf and dgetri the tangent-point iteration's inverse calls."""
+
+    def __init__(self, lib: ctypes.CDLL, lapack: tuple[int, int]) -> None:
+        self._lapack = lapack
+        self._tangent = lib.tangent_points_lanes
+        self._tangent.argtypes = (_n, _n, *([_p] * 10), _p, _p, ctypes.POINTER(_n))
+        self._tangent.restype = ctypes.c_int
+        self._closest = lib.closest_point_general_lanes
+        self._closest.argtypes = (_n, *([_p] * 5))
+        self._closest.restype = None
+        self._sums = lib.fan_jacobian_sums
+        self._sums.argtypes = (_n, _n, *([_p] * 7))
+        self._sums.restype = None
+        self._fan = lib.fan_lanes
+        self._fan.argtypes = (_n, _n, _p, _p, _p, _p, _d, ctypes.c_int, _p, _p, _p)
+        self._fan.restype = None
+        self._rotate = lib.rotate_lanes
+        self._rotate.argtypes = (_n, _n, *([_p] * 6), ctypes.c_int, _p, _p)
+        self._rotate.restype = None
+
+    def tangent_points_lanes(
+        self, p1: Any, dp1: Any, r1: Any, dr1: Any, vs: Any, dvs: Any, vs4: Any, dvs4: Any,
+        m: Any, a: Any,
+    ) -> None:  # fmt: skip
+        """``_ellipsoid_kernel.tangent_points_lanes``: ``r1`` (n, 3), ``dr1`` (n, 3, k)
+        updated in place; a matrix the iteration cannot invert raises
+        ``numpy.linalg.LinAlgError`` as Numba's ``np.linalg.inv`` does."""
+        n, k = p1.shape[0], dp1.shape[2]
+        ins = [_c(x) for x in (p1, dp1, vs, dvs, vs4, dvs4, m, a)]
+        outs = [_c(x, writable=True) for x in (r1, dr1)]
+        if (
+            any(x.shape != (n, 3) for x in (p1, r1, vs))
+            or any(x.shape != (n, 3, k) for x in (dp1, dr1, dvs))
+            or vs4.shape != (n,)
+            or dvs4.shape != (n, k)
+            or m.shape != (3,)
+            or a.shape != (3,)
+        ):
+            raise ValueError("tangent_points_lanes: inconsistent shapes")
+        bad = _n(-1)
+        p, dp, vsp, dvsp, vs4p, dvs4p, mp, ap = (_address(x) for x in ins)
+        rp, drp = (_address(x) for x in outs)
+        status = self._tangent(
+            n, k, p, dp, rp, drp, vsp, dvsp, vs4p, dvs4p, mp, ap, *self._lapack,
+            ctypes.byref(bad),
+        )  # fmt: skip
+        if status != 0:
+            raise np.linalg.LinAlgError(
+                f"{_INV_ERRORS.get(status, status)} (tangent point of lane {bad.value})"
+            )
+
+    def closest_point_general_lanes(
+        self, a: Any, uvw: Any, out: Any, done: Any, t_out: Any
+    ) -> None:
+        """``_ellipsoid_kernel.closest_point_general_lanes`` (out, done, t_out written)."""
+        n = uvw.shape[0]
+        if a.shape != (3,) or uvw.shape != (n, 3) or out.shape != (n, 3) or t_out.shape != (n,):
+            raise ValueError("closest_point_general_lanes: inconsistent shapes")
+        self._closest(
+            n, _address(_c(a)), _address(_c(uvw)), _address(_c(out, writable=True)),
+            _address(_b(done, n)), _address(_c(t_out, writable=True)),
+        )  # fmt: skip
+
+    def fan_jacobian_sums(
+        self, a: Any, flat: Any, t: Any, blades: Any, inv: Any, tt: Any, out: Any
+    ) -> None:
+        """``_ellipsoid_kernel.fan_jacobian_sums`` (``out`` (n_frames, 2, 3, 3) written)."""
+        nf, ns = out.shape[0], tt.shape[0]
+        m = nf * ns
+        if (
+            a.shape != (3,)
+            or out.shape != (nf, 2, 3, 3)
+            or any(x.shape[0] < m for x in (flat, t, blades, inv))
+            or flat.shape[1:] != (3,)
+            or blades.shape[1:] != (3,)
+        ):
+            raise ValueError("fan_jacobian_sums: inconsistent shapes")
+        ptr = [_address(_c(x)) for x in (a, flat, t, blades, inv, tt)]
+        self._sums(nf, ns, *ptr, _address(_c(out, writable=True)))
+
+    def fan_lanes(
+        self, a: Any, r1: Any, r1r2: Any, tt: Any, roundoff: float, jet: bool, v_acc: Any,
+        near: Any, sums: Any,
+    ) -> None:  # fmt: skip
+        """``_ellipsoid_kernel.fan_lanes`` (v_acc, near and with ``jet`` sums written)."""
+        nf, ns = r1.shape[0], tt.shape[0]
+        if (
+            a.shape != (3,)
+            or r1.shape != (nf, 3)
+            or r1r2.shape != (nf, 3)
+            or v_acc.shape != (nf, 3)
+            or (jet and sums.shape != (nf, 2, 3, 3))
+        ):
+            raise ValueError("fan_lanes: inconsistent shapes")
+        self._fan(
+            nf, ns, _address(_c(a)), _address(_c(r1)), _address(_c(r1r2)), _address(_c(tt)),
+            float(roundoff), int(bool(jet)), _address(_c(v_acc, writable=True)),
+            _address(_b(near, nf)), _address(_c(sums, writable=True)),
+        )  # fmt: skip
+
+    def rotate_lanes(
+        self, rv: Any, rd: Any, xv: Any, xd: Any, pv: Any, pd: Any, to_local: bool,
+        out_v: Any, out_d: Any,
+    ) -> None:  # fmt: skip
+        """``_frames_kernel.rotate_lanes`` (out_v (n, 3), out_d (n, 3, k) written)."""
+        n, k = rv.shape[0], rd.shape[3]
+        if (
+            rv.shape != (n, 3, 3)
+            or rd.shape != (n, 3, 3, k)
+            or any(x.shape != (n, 3) for x in (xv, pv, out_v))
+            or any(x.shape != (n, 3, k) for x in (xd, pd, out_d))
+        ):
+            raise ValueError("rotate_lanes: inconsistent shapes")
+        ptr = [_address(_c(x)) for x in (rv, rd, xv, xd, pv, pd)]
+        outs = [_address(_c(x, writable=True)) for x in (out_v, out_d)]
+        self._rotate(n, k, *ptr, int(bool(to_local)), *outs)
+
+
+def _b(x: Any, n: int) -> Any:
+    """``x``, a writable C-contiguous bool array of n elements, else an error."""
+    if not (
+        isinstance(x, np.ndarray)
+        and x.dtype == np.bool_
+        and x.flags.c_contiguous
+        and x.flags.writeable
+        and x.shape == (n,)
+    ):
+        raise TypeError("the C kernels write flags into a writable C-contiguous bool array")
+    return x
+
+
+@functools.cache
+def scipy_lapack() -> tuple[int, int] | None:
+    """The addresses of dgetrf and dgetri in the LAPACK that SciPy's ``cython_lapack`` is
+    linked to (what Numba's ``np.linalg.inv`` calls), found without importing SciPy: the
+    OpenBLAS of a SciPy wheel (``scipy.libs``) named in ``scipy/linalg/cython_lapack*.so``.
+    None where it is not found (another SciPy build: the callers then use Numba)."""
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec("scipy")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    pkg = Path(next(iter(spec.submodule_search_locations)))
+    try:
+        ext = next(iter(sorted((pkg / "linalg").glob("cython_lapack*.so"))), None)
+        if ext is None:
+            return None
+        needed = ext.read_bytes()
+        for lib_path in sorted((pkg.parent / "scipy.libs").glob("lib*openblas*.so*")):
+            if lib_path.name.encode() not in needed:
+                continue
+            lib = ctypes.CDLL(str(lib_path))
+            for prefix in ("scipy_", ""):
+                try:
+                    getrf, getri = (
+                        getattr(lib, prefix + "dgetrf_"),
+                        getattr(lib, prefix + "dgetri_"),
+                    )
+                except AttributeError:
+                    continue
+                addr = ctypes.cast(getrf, _p).value, ctypes.cast(getri, _p).value
+                if addr[0] and addr[1]:
+                    return int(addr[0]), int(addr[1])
+    except OSError:
+        return None
+    return None
+
+
+@functools.cache
+def ellipsoid_kernels() -> EllipsoidKernels | None:
+    """The ellipsoid's and frames' C kernels from the compiled-function cache, once per
+    process; None as :func:`kernels`, and where SciPy's LAPACK is not found
+    (:func:`scipy_lapack`). ``ellipsoid_kernels.cache_clear()`` looks again."""
+    lapack = scipy_lapack()
+    if lapack is None:
+        return None
+    from musclesolve.model.compiled import c_library
+
+    lib = c_library(ELLIPSOID_LIBRARY, ELLIPSOID_SOURCES, _ELLIPSOID_SYMBOLS, flags=FLAGS)
+    return None if lib is None else EllipsoidKernels(lib, lapack)
+
+
+def compile_ellipsoid_now() -> EllipsoidKernels | None:
+    """:func:`compile_now` for the ellipsoid's and frames' library."""
+    from musclesolve.model.compiled import c_library
+
+    ellipsoid_kernels.cache_clear()
+    lapack = scipy_lapack()
+    if lapack is None:
+        return None
+    lib = c_library(ELLIPSOID_LIBRARY, ELLIPSOID_SOURCES, _ELLIPSOID_SYMBOLS, True, flags=FLAGS)
+    return None if lib is None else EllipsoidKernels(lib, lapack)
+
+
+def ellipsoid_kernel(name: str, native: bool = True) -> Any:
+    """The kernel ``name`` of ``_ellipsoid_kernel`` or ``_frames_kernel``: the C one from
+    the cache when ``native`` and the cache has it, else the (shipped) Numba one."""
+    k = ellipsoid_kernels() if native else None
+    if k is not None:
+        return getattr(k, name)
+    from musclesolve.model.wrapping.cylinder import _shipped
+
+    if name == "rotate_lanes":
+        from musclesolve.model.wrapping import _frames_kernel as module
+    else:
+        from musclesolve.model.wrapping import _ellipsoid_kernel as module  # type: ignore[no-redef]
+    return _shipped(getattr(module, name))

@@ -156,12 +156,9 @@ def _closest_point_general_t(
 ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
     """The Newton iteration of findClosestPoint on values; also returns the final t."""
     if _COMPILED:
-        from musclesolve.model.wrapping._ellipsoid_kernel import closest_point_general_lanes
-        from musclesolve.model.wrapping.cylinder import _shipped
-
         n = len(uvw)
         out_c, done_c, t_c = np.empty((n, 3)), np.empty(n, dtype=bool), np.empty(n)
-        _shipped(closest_point_general_lanes)(
+        _kernel("closest_point_general_lanes")(
             np.ascontiguousarray(a, dtype=np.float64),
             np.ascontiguousarray(uvw, dtype=np.float64),
             out_c,
@@ -381,6 +378,18 @@ _COMPILED = True
 #: With :data:`_COMPILED`: the hybrid method's fan in one compiled pass (:func:`_fan_compiled`);
 #: False: its numpy steps around the closest-point kernel (the same numbers; for the tests).
 _FAN_COMPILED = True
+#: With :data:`_COMPILED`: the kernels as C from the compiled-function cache when it has them
+#: (:func:`._native.ellipsoid_kernels`: the same operations, the same bits, no Numba import);
+#: else, or False (for the tests), the Numba kernels.
+_NATIVE = True
+
+
+def _kernel(name: str) -> Any:
+    """The compiled kernel ``name`` of :mod:`._ellipsoid_kernel`: C from the cache, else
+    (or without :data:`_NATIVE`) Numba's."""
+    from musclesolve.model.wrapping._native import ellipsoid_kernel
+
+    return ellipsoid_kernel(name, _NATIVE)
 
 
 def _tangent_points_compiled(
@@ -388,20 +397,18 @@ def _tangent_points_compiled(
 ) -> Any:
     """The lanes of :func:`_calc_tangent_points` in the compiled kernel (values, and the
     derivatives along k directions when k is given)."""
-    from musclesolve.model.wrapping._ellipsoid_kernel import tangent_points_lanes
-    from musclesolve.model.wrapping.cylinder import _shipped
-
     n = len(value(r1))
     kk = 0 if k is None else k
 
     def split(x: Any, shape: tuple[int, ...]) -> tuple[FloatArray, FloatArray]:
+        # writable C-contiguous copies (the kernels' one signature; r1's are written)
         if isinstance(x, Jet):
-            return np.array(x.v, dtype=np.float64), np.array(x.d, dtype=np.float64)
-        return np.array(x, dtype=np.float64), np.zeros((*shape, kk))
+            return np.array(x.v, np.float64, order="C"), np.array(x.d, np.float64, order="C")
+        return np.array(x, np.float64, order="C"), np.zeros((*shape, kk))
 
     (rv, rd), (pv, pd), (wv, wd) = (split(x, (n, 3)) for x in (r1, p1, vs))
     w4v, w4d = split(vs4, (n,))
-    _shipped(tangent_points_lanes)(
+    _kernel("tangent_points_lanes")(
         pv, pd, rv, rd, wv, wd, w4v, w4d, np.array(m, dtype=np.float64), np.array(a, np.float64)
     )
     return rv if k is None else Jet(rv, rd)
@@ -914,14 +921,11 @@ def _fan_sum_jet(
     :func:`~musclesolve.model.wrapping._ellipsoid_kernel.fan_jacobian_sums`) instead of a
     (samples, 3, k) jet per step. The one-frame method (:func:`_ellipsoid_one`) keeps the
     jets; the tests compare the two."""
-    from musclesolve.model.wrapping._ellipsoid_kernel import fan_jacobian_sums
-    from musclesolve.model.wrapping.cylinder import _shipped
-
     nf = total.shape[0]
     with np.errstate(all="ignore"):
         inv = np.where(pos[:, 0], 1.0 / np.where(pos[:, 0], nb[:, 0], 1.0), 0.0)
     sums = np.empty((nf, 2, 3, 3))
-    _shipped(fan_jacobian_sums)(
+    _kernel("fan_jacobian_sums")(
         np.ascontiguousarray(a, dtype=np.float64),
         np.ascontiguousarray(flat),
         np.ascontiguousarray(t),
@@ -952,14 +956,11 @@ def _fan_compiled(
     samples, their closest points, blades and sequential sum, and with ``jet`` the two
     Jacobian sums of :func:`_fan_sum_jet`), the same numbers as the numpy steps it replaces;
     marks in ``redo[fi]`` the frames with a sample near an axis."""
-    from musclesolve.model.wrapping._ellipsoid_kernel import fan_lanes
-    from musclesolve.model.wrapping.cylinder import _shipped
-
     nf = len(fi)
     v_acc = np.empty((nf, 3))
     near = np.empty(nf, dtype=bool)
     sums = np.empty((nf, 2, 3, 3) if jet else (0, 2, 3, 3))
-    _shipped(fan_lanes)(
+    _kernel("fan_lanes")(
         np.ascontiguousarray(a, dtype=np.float64),
         np.ascontiguousarray(value(r1), dtype=np.float64),
         np.ascontiguousarray(value(r1r2), dtype=np.float64),

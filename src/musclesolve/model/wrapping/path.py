@@ -133,6 +133,10 @@ def _to_ground(obj: WrapObject, rot: Any, pos: Any, x: Any) -> Any:
 #: Move jets between frames in the compiled kernel (:mod:`._frames_kernel`); False: with
 #: the jets' numpy operations (the same numbers; for the tests).
 _COMPILED_FRAMES = True
+#: With :data:`_COMPILED_FRAMES`: the kernel as C from the compiled-function cache when it
+#: has it (:mod:`._native`: the same bits, no Numba import); else, or False (for the tests),
+#: Numba's.
+_NATIVE_FRAMES = True
 
 
 def _all_jets(rot: Any, pos: Any, x: Any) -> bool:
@@ -154,8 +158,7 @@ def _all_jets(rot: Any, pos: Any, x: Any) -> bool:
 def _rotate_compiled(rot: Jet, pos: Jet, x: Jet, *, to_local: bool) -> Jet:
     """``R x + p`` (``to_local`` False) or ``Rᵀ (x − p)`` of jets in the compiled kernel, as
     the jets' own operations compute them (:func:`._frames_kernel.rotate_lanes`)."""
-    from musclesolve.model.wrapping._frames_kernel import rotate_lanes
-    from musclesolve.model.wrapping.cylinder import _shipped
+    from musclesolve.model.wrapping._native import ellipsoid_kernel
 
     n, k = len(x.v), x.d.shape[-1]
     out_v, out_d = np.empty((n, 3)), np.empty((n, 3, k))
@@ -163,7 +166,7 @@ def _rotate_compiled(rot: Jet, pos: Jet, x: Jet, *, to_local: bool) -> Jet:
     def c(a: Any) -> Any:
         return np.ascontiguousarray(a, dtype=np.float64)
 
-    _shipped(rotate_lanes)(
+    ellipsoid_kernel("rotate_lanes", _NATIVE_FRAMES)(
         c(rot.v), c(rot.d), c(x.v), c(x.d), c(pos.v), c(pos.d), bool(to_local), out_v, out_d
     )
     return Jet(out_v, out_d)
