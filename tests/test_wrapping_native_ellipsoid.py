@@ -301,3 +301,63 @@ def test_fresh_process_with_the_library_in_the_cache_imports_no_numba_nor_scipy(
     _equal(got["gradient"], ref.length_gradient, "length gradient")
     _equal(got["r1"], ref.r1, "r1")
     _equal(got["g"], g.d, "frames")
+
+
+_ARM26 = """
+import sys
+import numpy as np
+from musclesolve.io.osim import read_osim
+from musclesolve.model import PathGeometry
+from musclesolve.model.wrapping import ellipsoid, path
+native = sys.argv[3] == "c"
+ellipsoid._NATIVE = path._NATIVE_FRAMES = native
+model = read_osim(sys.argv[2] + "/model.osim")
+names = list(model.coordinate_names)
+out = {}
+for f in ("q", "u"):
+    with open(sys.argv[2] + f"/state_{f}.csv") as fh:
+        head = fh.readline().strip().split(",")
+    data = np.loadtxt(sys.argv[2] + f"/state_{f}.csv", delimiter=",", skiprows=1)
+    out[f] = data[::4, [head.index(n) for n in names]]
+res = {}
+for method in ("exact", "opensim"):
+    geo = PathGeometry(model, moment_arm_method=method)
+    for name, x in zip(("length", "speed", "arms"), geo.evaluate(out["q"], out["u"])):
+        res[f"{method}_{name}"] = x
+np.savez(sys.argv[1], **res)
+print(sorted(m for m in sys.modules if m.split(".")[0] in ("numba", "scipy")))
+"""
+
+
+def test_arm26_fresh_process_imports_no_numba_nor_scipy_and_gets_numbas_bits(
+    native_cache, tmp_path, shared
+):
+    """A warm arm26 geometry evaluation (lengths, speeds, moment arms by both methods) in a new
+    process with both wrapping libraries in the cache (the cylinder's compiled here) imports
+    neither Numba nor SciPy, and its results equal those of a process with the ellipsoid's
+    and frames' Numba kernels bit for bit (that one imports numba: the probe sees it)."""
+    from musclesolve.model.wrapping import _native as N
+
+    assert N.compile_now() is not None  # the cylinder's library, into the test's cache
+    ref = shared("reference", "opensim-4.6", "arm26")
+    env = dict(os.environ, MUSCLESOLVE_CACHE_DIR=str(native_cache["folder"]))
+    env["MUSCLESOLVE_BACKGROUND_COMPILE"] = "0"
+    got, mods = {}, {}
+    for kind in ("c", "numba"):
+        out = tmp_path / f"{kind}.npz"
+        res = subprocess.run(
+            [sys.executable, "-c", _ARM26, str(out), str(ref), kind],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env=env,
+        )
+        assert res.returncode == 0, res.stderr
+        mods[kind] = res.stdout.strip()
+        got[kind] = dict(np.load(out))
+    assert mods["c"] == "[]"
+    assert "'numba'" in mods["numba"]
+    assert sorted(got["c"]) == sorted(got["numba"]) and len(got["c"]) == 6
+    for name in got["c"]:
+        _equal(got["c"][name], got["numba"][name], name)
+    assert np.ptp(got["c"]["exact_arms"]) > 0.01  # guard: moment arms vary over the motion

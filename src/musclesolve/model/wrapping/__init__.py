@@ -63,11 +63,12 @@ cylinder's closed form and its Jacobian, generated from CasADi's instructions by
 hybrid method's whole fan: samples, closest points, blades, their sum and its derivative sums)
 and ``_frames_kernel`` (jets moved between a wrap body's frame and ground); the package's
 build compiles them into
-the package (``setup.py``, :mod:`musclesolve.staticopt._precompiled`). The two cylinder
-kernels also exist as C (``_cylinder_lanes_kernel.c``, generated beside the Numba code;
-``_cylinder_kernel.c``), compiled into the compiled-function cache and called through ctypes
-when it has them (``_native``): the same bits, and no Numba import in a run whose wrapping
-is all cylinders.
+the package (``setup.py``, :mod:`musclesolve.staticopt._precompiled`). They all also exist
+as C (``_cylinder_lanes_kernel.c``, generated beside the Numba code; ``_cylinder_kernel.c``,
+``_ellipsoid_kernel.c``, ``_frames_kernel.c``, the Numba kernels' statements), compiled into
+the compiled-function cache (two libraries: the cylinder's, the ellipsoid's and frames') and
+called through ctypes when it has them (``_native``): the same bits, and no Numba import in a
+warm run.
 
 Derivatives: the single-wrap cylinder and the sphere are smooth closed-form functions of the two
 points where the wrap is active and are available as CasADi expressions, so moment arms can be

@@ -8,7 +8,9 @@ tangent plane ``n(r)·x + d = 0`` through r and through the path point p — wit
 lane by lane in machine code: the same steps, stopping tests and iteration counts, and the
 forward-mode derivatives of every step along k directions (the iteration unrolled, as the
 numpy jets do: d(M⁻¹) = −M⁻¹ dM M⁻¹). Numba compiles it on first use and caches it on disk
-(the package's build compiles it in advance, ``setup.py``).
+(the package's build compiles it in advance, ``setup.py``). The same statements in C
+(``_ellipsoid_kernel.c``) run instead when the compiled-function cache has them
+(``_native``): edit the two together.
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@
 same products and sums in the same order (the rotation's rows or columns summed first to
 last), in one pass instead of a dozen numpy operations on (n, 3, 3, k) arrays. Numba compiles
 it on first use and caches it on disk (the package's build compiles it in advance,
-``setup.py``).
+``setup.py``). The same statements in C (``_frames_kernel.c``) run instead
+when the compiled-function cache has them (``_native``): edit the two together.
 """
 
 from __future__ import annotations
