@@ -2,7 +2,8 @@
 ctypes) against the same kernels in Numba, side by side in one run.
 
 1. One geometry evaluation (lengths, lengthening speeds, every moment arm, all frames) of
-   arm26 (an ellipsoid and cylinders) with each moment-arm method, alternating the two kernel
+   arm26 (an ellipsoid and cylinders) and rlu-run (cylinders: only the frames' kernel
+   changes) with each moment-arm method, alternating the two kernel
    sets, best of ``--repeat``; the outputs must be bit-identical (checked, printed). The
    cylinder's kernels are C in both (``cylinder._NATIVE``), only the ellipsoid's and the
    frames' change.
@@ -96,8 +97,9 @@ def main(repeat: int) -> None:
     print(f"load {os.getloadavg()[0]:.2f} (1 min)")
     print("one geometry evaluation [ms], best of", repeat, "alternating")
     print(f"{'case':8} {'method':7} {'frames':>6} {'Numba':>10} {'C':>10} {'Numba / C':>10}")
-    for method in ("exact", "opensim"):
-        _geometry("arm26", method, repeat)
+    for case in ("arm26", "rlu-run"):  # rlu-run: cylinders only, the frames' kernel
+        for method in ("exact", "opensim"):
+            _geometry(case, method, repeat)
     print("fresh process: imports and model read + first arm26 evaluation [s], best of 3")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     best: dict[str, list[float]] = {"numba": [np.inf, np.inf], "c": [np.inf, np.inf]}

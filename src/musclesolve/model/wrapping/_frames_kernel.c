@@ -5,10 +5,12 @@
    (tests/test_wrapping_native_ellipsoid.py). Edit the two together. */
 
 /* rv (n, 3, 3), rd (n, 3, 3, k), xv, pv, out_v (n, 3), xd, pd, out_d (n, 3, k):
-   to_local 0: out = R x + p; to_local 1: out = R^T (x - p); derivatives by the product rule */
-void rotate_lanes(long n, long k, const double *rv, const double *rd, const double *xv,
-                  const double *xd, const double *pv, const double *pd, int to_local,
-                  double *out_v, double *out_d) {
+   to_local 0: out = R x + p; to_local 1: out = R^T (x - p); derivatives by the product rule.
+   Inlined with a constant to_local (rotate_lanes), so that each direction's loops are
+   compiled without its tests (measured: 150 -> 121 us for 2000 lanes, k = 13; Numba 152) */
+static inline __attribute__((always_inline)) void rotate_impl(
+    long n, long k, const double *rv, const double *rd, const double *xv, const double *xd,
+    const double *pv, const double *pd, const int to_local, double *out_v, double *out_d) {
     for (long ln = 0; ln < n; ln++) {
         const double *R = rv + 9 * ln, *dR = rd + 9 * k * ln;
         const double *x = xv + 3 * ln, *dx = xd + 3 * k * ln;
@@ -49,4 +51,13 @@ void rotate_lanes(long n, long k, const double *rv, const double *rd, const doub
             }
         }
     }
+}
+
+void rotate_lanes(long n, long k, const double *rv, const double *rd, const double *xv,
+                  const double *xd, const double *pv, const double *pd, int to_local,
+                  double *out_v, double *out_d) {
+    if (to_local)
+        rotate_impl(n, k, rv, rd, xv, xd, pv, pd, 1, out_v, out_d);
+    else
+        rotate_impl(n, k, rv, rd, xv, xd, pv, pd, 0, out_v, out_d);
 }

@@ -315,18 +315,49 @@ class EllipsoidKernels:
         self, rv: Any, rd: Any, xv: Any, xd: Any, pv: Any, pd: Any, to_local: bool,
         out_v: Any, out_d: Any,
     ) -> None:  # fmt: skip
-        """``_frames_kernel.rotate_lanes`` (out_v (n, 3), out_d (n, 3, k) written)."""
-        n, k = rv.shape[0], rd.shape[3]
+        """``_frames_kernel.rotate_lanes`` (out_v (n, 3), out_d (n, 3, k) written). The
+        hottest call (rlu-run: 96 per geometry evaluation), so its checks are written out
+        (~3 µs for the call with them)."""
+        n, k = rv.shape[0], rd.shape[-1]
+        s3, s3k = (n, 3), (n, 3, k)
         if (
             rv.shape != (n, 3, 3)
             or rd.shape != (n, 3, 3, k)
-            or any(x.shape != (n, 3) for x in (xv, pv, out_v))
-            or any(x.shape != (n, 3, k) for x in (xd, pd, out_d))
+            or xv.shape != s3
+            or pv.shape != s3
+            or out_v.shape != s3
+            or xd.shape != s3k
+            or pd.shape != s3k
+            or out_d.shape != s3k
         ):
             raise ValueError("rotate_lanes: inconsistent shapes")
-        ptr = [_address(_c(x)) for x in (rv, rd, xv, xd, pv, pd)]
-        outs = [_address(_c(x, writable=True)) for x in (out_v, out_d)]
-        self._rotate(n, k, *ptr, int(bool(to_local)), *outs)
+        self._rotate(
+            n, k, _in(rv), _in(rd), _in(xv), _in(xd), _in(pv), _in(pd), 1 if to_local else 0,
+            _out(out_v), _out(out_d),
+        )  # fmt: skip
+
+
+def _in(x: Any) -> int:
+    """The address of ``x``, a C-contiguous float64 array (:func:`_c`, :func:`_address`)."""
+    if type(x) is not np.ndarray or x.dtype != _F8 or not x.flags.c_contiguous:
+        raise TypeError("the C kernels take C-contiguous float64 arrays")
+    if x.size == 0:
+        return 0
+    if x.flags.writeable:
+        return ctypes.addressof(ctypes.c_char.from_buffer(x))  # type: ignore[arg-type]
+    return int(x.ctypes.data)
+
+
+def _out(x: Any) -> int:
+    """The address of ``x``, a writable C-contiguous float64 array."""
+    if type(x) is not np.ndarray or x.dtype != _F8 or not x.flags.c_contiguous:
+        raise TypeError("the C kernels take C-contiguous float64 arrays")
+    if not x.flags.writeable:
+        raise TypeError("the C kernels write into a read-only array")
+    return 0 if x.size == 0 else ctypes.addressof(ctypes.c_char.from_buffer(x))  # type: ignore[arg-type]
+
+
+_F8 = np.dtype(np.float64)
 
 
 def _b(x: Any, n: int) -> Any:
