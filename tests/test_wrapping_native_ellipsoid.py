@@ -361,3 +361,15 @@ def test_arm26_fresh_process_imports_no_numba_nor_scipy_and_gets_numbas_bits(
     for name in got["c"]:
         _equal(got["c"][name], got["numba"][name], name)
     assert np.ptp(got["c"]["exact_arms"]) > 0.01  # guard: moment arms vary over the motion
+
+
+@pytest.mark.parametrize("name", ["_ellipsoid_kernel", "_frames_kernel"])
+def test_the_c_ports_name_the_numba_source_they_port(name):
+    """The C is a hand port of the Numba kernels, not generated: its header names the sha256
+    of the Python module it ports, so that an edit of the Numba kernels fails here until the
+    C is edited with them (and the stamp updated)."""
+    import hashlib
+
+    folder = Path(_native.__file__).parent
+    digest = hashlib.sha256((folder / f"{name}.py").read_bytes()).hexdigest()[:16]
+    assert f"Ported from {name}.py of sha256 {digest} " in (folder / f"{name}.c").read_text()

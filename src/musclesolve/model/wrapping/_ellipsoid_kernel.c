@@ -8,7 +8,9 @@
    dgetrf then dgetri (the workspace queried first) on the matrix in column order, the
    library's functions passed in by the caller (the LAPACK Numba calls, that of SciPy), with
    Numba's checks: a matrix with a NaN or an infinity, or singular, stops the kernel with a
-   status (Numba raises LinAlgError there). */
+   status (Numba raises LinAlgError there).
+   Ported from _ellipsoid_kernel.py of sha256 9c7c07ff73e06821 (its first 16 hex digits; a test
+   compares them: update it with the port). */
 
 #include <math.h>
 #include <stdlib.h>

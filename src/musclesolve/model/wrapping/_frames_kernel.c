@@ -2,7 +2,9 @@
    _frames_kernel.py statement for statement (the same floating-point operations in the same
    order), for the compiled-function cache (model/wrapping/_native.py). Compiled with
    -ffp-contract=off, so that the results equal the Numba kernel's bit for bit
-   (tests/test_wrapping_native_ellipsoid.py). Edit the two together. */
+   (tests/test_wrapping_native_ellipsoid.py). Edit the two together.
+   Ported from _frames_kernel.py of sha256 280773354e6e61c8 (its first 16 hex digits; a test
+   compares them: update it with the port). */
 
 /* rv (n, 3, 3), rd (n, 3, 3, k), xv, pv, out_v (n, 3), xd, pd, out_d (n, 3, k):
    to_local 0: out = R x + p; to_local 1: out = R^T (x - p); derivatives by the product rule.
