@@ -17,7 +17,7 @@ both see the same machine load; the ratio is printed.
 SO setup (default outputs, into a temporary folder), as fresh processes side by side in one
 run, ``--repeats`` times in turn: the command line as it is (``figure_process="auto"``: the
 figures drawn by a child process started with the run,
-:mod:`musclesolve.report.figure_process`, when a core is idle), the same with the child always
+:mod:`musclesolve.report.figure_process`, on two or more CPUs), the same with the child always
 (``True``) and never (``False``, as before), and the same run without the formats "figures"
 and "report". Each process is ``musclesolve.cli.main(["run", …])``; the formats are set by
 wrapping the setup reader (an OpenSim setup XML has no formats of its own) and the drawing by
@@ -27,7 +27,8 @@ and the CPU time of the run's process and of it and its children (the figure pro
 background compile is started (``MUSCLESOLVE_BACKGROUND_COMPILE=0`` unless set).
 
 Run: ``python benchmarks/figures.py [--cases g10 g2392 rlu-run] [--repeats 3] [--against main]``
-or ``python benchmarks/figures.py --cli [--cases …] [--repeats 5]``
+or ``python benchmarks/figures.py --cli [--cases …] [--repeats 5] [--busy N]`` (``--busy``: N
+processes spinning beside the timed runs, a loaded machine).
 """
 
 from __future__ import annotations
@@ -161,8 +162,9 @@ sys.exit(cli.main(["-q", "run", sys.argv[3], "-o", sys.argv[4]]))
 """
 
 
-def cli_times(cases: list[str], repeats: int) -> int:
-    """The ``--cli`` mode (module docstring)."""
+def cli_times(cases: list[str], repeats: int, busy: int = 0) -> int:
+    """The ``--cli`` mode (module docstring); ``busy`` processes spin on the cores while the
+    timed runs go (a loaded machine, the same for every variant)."""
     import shutil
     import statistics
     import tempfile
@@ -177,10 +179,16 @@ def cli_times(cases: list[str], repeats: int) -> int:
     files: dict[tuple[str, str], int] = {}
     print(f"load average at start {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     tmp = Path(tempfile.mkdtemp(prefix="ms_figs_cli_"))
+    spinners: list[subprocess.Popen[bytes]] = []
     try:
         for case in cases:  # one untimed run per case: Numba's and CasADi's caches filled
             setup = REFERENCE / case / "setup_so_physiology_true.xml"
             _cli_run(env, setup, tmp / "warm", None, False)
+        spinners += [
+            subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(busy)
+        ]
+        if busy:
+            print(f"{busy} busy loop(s) started beside the timed runs")
         for _ in range(repeats):
             for case in cases:
                 setup = REFERENCE / case / "setup_so_physiology_true.xml"
@@ -211,6 +219,9 @@ def cli_times(cases: list[str], repeats: int) -> int:
             print("  (added: the median's difference to the run without figures and report [s]; "
                   "the budget of issue #18 is 1 s)")  # fmt: skip
     finally:
+        for sp in spinners:
+            sp.kill()
+            sp.wait()
         shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
@@ -243,9 +254,12 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--against", default=None, help="a git revision to time side by side")
     ap.add_argument("--cli", action="store_true", help="time whole `musclesolve run` processes")
+    ap.add_argument(
+        "--busy", type=int, default=0, help="with --cli: processes spinning beside the runs"
+    )
     args = ap.parse_args()
     if args.cli:
-        return cli_times(args.cases, args.repeats)
+        return cli_times(args.cases, args.repeats, args.busy)
     os.environ.setdefault("MPLBACKEND", "Agg")
     import logging
 

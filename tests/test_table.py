@@ -187,11 +187,11 @@ def test_the_public_frames_are_pandas_frames_of_the_same_tables(g10_results):
 def _cli_in_a_fresh_process(setup: Path, out: Path) -> str:
     """Run ``musclesolve run setup -o out`` in a new interpreter; its last line says the exit
     code and whether pandas and pyarrow were imported. The figures are drawn in the process
-    (core_idle patched to False): the path that reads the most tables."""
+    (child_can_help patched to False): the path that reads the most tables."""
     code = (
         "import sys\n"
         "import musclesolve.report.figure_process as fp\n"
-        "fp.core_idle = lambda: False\n"
+        "fp.child_can_help = lambda: False\n"
         "from musclesolve.cli import main\n"
         f"rc = main(['run', {str(setup)!r}, '-o', {str(out)!r}])\n"
         "print('RC', rc, 'PANDAS', 'pandas' in sys.modules, 'PYARROW', 'pyarrow' in sys.modules)\n"

@@ -148,7 +148,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         setup = dataclasses.replace(setup, strict=True)
     if args.ignore_unsupported_forces:
         setup = dataclasses.replace(setup, ignore_unsupported_forces=True)
-    # a single trial in a new process: when a core is idle, the figures are drawn by a child
+    # a single trial in a new process: on two or more CPUs the figures are drawn by a child
     # process that starts matplotlib while the trial is computed
     # (musclesolve.report.figure_process)
     result = run(setup, output_dir=args.output, figure_process="auto")

@@ -19,12 +19,11 @@ figure's name in front; a child that cannot start, dies or answers nonsense give
 parent instead. Warnings raised while drawing in the child are raised again in the parent.
 
 Used by :func:`musclesolve.trial.run.run` with ``figure_process=True``, or ``"auto"`` (the
-command line: only when a core is idle, :func:`core_idle`), when the formats include figures
-or the report; a run without them starts no child.
+command line: when the process may use two or more CPUs, :func:`child_can_help`), when the
+formats include figures or the report; a run without them starts no child.
 
-Measured (``benchmarks/figures.py --cli``, README): the child takes the figures off the run's
-own CPU time (0.6–0.8 s less), but it costs 0.6–1 s more CPU in all (its own imports of numpy,
-pandas and matplotlib); with every core busy the run is slower with it, hence ``"auto"``.
+Measured (``benchmarks/figure_child.py``, README): with the child a fresh run is faster at
+every load tried on the 2-core machine, idle to four busy loops (see :func:`child_can_help`).
 """
 
 from __future__ import annotations
@@ -48,7 +47,7 @@ __all__ = [
     "FigureProcessError",
     "PendingFigures",
     "RunPngs",
-    "core_idle",
+    "child_can_help",
     "run_pngs",
 ]
 
@@ -246,25 +245,24 @@ class FigureProcess:
         self.close()
 
 
-def core_idle() -> bool:
-    """Whether a core is free for the figure process: the 1-minute load average is below the
-    number of cores less one (this process's own).
+def child_can_help() -> bool:
+    """Whether the figure process can take the figures off the run: this process may run on
+    two or more CPUs (``os.sched_getaffinity``, else ``os.cpu_count``).
 
-    Measured (``benchmarks/figures.py --cli``, README): the child costs 0.6–1 s more CPU
-    than drawing in the process (its own imports of numpy, pandas and matplotlib), so on a
-    machine whose cores are all busy it makes the run slower, not faster."""
+    Measured (``benchmarks/figure_child.py``: fresh runs with the child and without it,
+    alternating, g10 / g2392 / rlu-run, 2 cores): faster with the child at every load tried —
+    idle, one core busy, both busy, and four busy loops on the two cores (medians 0.78 vs
+    1.04 s … 3.4 vs 4.7 s). Since the trial no longer imports pandas, the child's own imports
+    (matplotlib's, ~0.2 s) overlap the trial even on a busy machine, where its two processes
+    also get a larger share of the cores. (Before, with pandas in both processes, the child
+    was slower on a busy machine, and the rule was "the load average below the cores less
+    one".) On one CPU it cannot overlap anything: the figures are drawn in this process."""
     try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):  # not on this platform: no way to tell
-        return False
-    idle = load < (os.cpu_count() or 1) - 1
-    log.debug(
-        "figures: load average %.1f on %s cores: %s",
-        load,
-        os.cpu_count(),
-        "a child process draws them" if idle else "drawn in this process",
-    )
-    return idle
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on this platform
+        n = os.cpu_count() or 1
+    log.debug("figures: %d CPUs: %s", n, "a child process draws them" if n >= 2 else "drawn here")
+    return n >= 2
 
 
 def _warn(message: str) -> None:

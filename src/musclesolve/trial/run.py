@@ -197,8 +197,8 @@ def run(
         ``True``: draw the figures (when the formats include figures or the report) in a
         child process started now, which imports matplotlib and warms it up while the trial
         is computed (:mod:`musclesolve.report.figure_process`; the same PNG bytes); ``"auto"``
-        (the command line): so when a core is idle
-        (:func:`~musclesolve.report.figure_process.core_idle`), else in this process;
+        (the command line): so when the process may use two or more CPUs
+        (:func:`~musclesolve.report.figure_process.child_can_help`), else in this process;
         ``False``: in this process.
 
     Returns
@@ -227,9 +227,9 @@ def run(
     child = None
     if folder is not None and figure_process and s.task == "static_optimization":
         if {"figures", "report"} & set(writable_formats(s)):
-            from musclesolve.report.figure_process import FigureProcess, core_idle
+            from musclesolve.report.figure_process import FigureProcess, child_can_help
 
-            if figure_process is True or core_idle():
+            if figure_process is True or child_can_help():
                 child = FigureProcess.start()  # before the trial's heavy imports
     try:
         result = compute(s)
