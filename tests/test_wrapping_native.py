@@ -22,6 +22,7 @@ import pytest
 from musclesolve.model import compiled
 from musclesolve.model import wrapping as W
 from musclesolve.model.wrapping import _jet, _native, cylinder
+from tests.native_cache import equal_bits, library_cache
 
 pytestmark = pytest.mark.skipif(not compiled.compiler_available(), reason="needs a C compiler")
 
@@ -49,43 +50,14 @@ def _segments(seed: int, n: int, k: int) -> tuple[_jet.Jet, _jet.Jet]:
     return _jet.Jet(p, rng.normal(size=(n, 3, k))), _jet.Jet(s, rng.normal(size=(n, 3, k)))
 
 
-def _equal(a, b, what: str) -> None:
-    """Equal bits (NaN where the other has NaN)."""
-    assert (a is None) == (b is None), what
-    if a is not None:
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=what)
+_equal = equal_bits
 
 
 @pytest.fixture(scope="module")
 def native_cache(tmp_path_factory):
-    """A compiled-function cache holding the library, reached the way a user's first run
-    reaches it: a miss (None, its compile handed to the background), then the background
-    job, run here as the background process runs it. Yields what the miss returned and the
-    job's kind, the cache folder and the kernels."""
-    folder = tmp_path_factory.mktemp("native-cache")
-    mp = pytest.MonkeyPatch()
-    mp.setenv("MUSCLESOLVE_CACHE_DIR", str(folder))
-    mp.setenv("MUSCLESOLVE_BACKGROUND_COMPILE", "1")
-    mp.delenv("MUSCLESOLVE_CACHE", raising=False)
-    mp.delenv("MUSCLESOLVE_COMPILE", raising=False)
-    mp.setattr(compiled, "_pending", {})
-    mp.setattr(compiled, "_handed", set())
-    mp.setattr(compiled, "_atexit_registered", True)  # no compile at pytest's exit
-    _native.kernels.cache_clear()
-    miss = _native.kernels()
-    pending = [type(job[0]).__name__ for job in compiled._pending.values()]
-    jobs = compiled.start_background_compiles(start=False)
-    code = "import sys; from musclesolve.model.compiled import _run_jobs; _run_jobs(sys.argv[1:])"
-    res = subprocess.run(
-        [sys.executable, "-c", code, *map(str, jobs)], capture_output=True, text=True, timeout=600
-    )
-    assert res.returncode == 0, res.stderr
-    _native.kernels.cache_clear()
-    kernels = _native.kernels()
-    assert kernels is not None, res.stderr
-    yield {"miss": miss, "pending": pending, "folder": folder, "kernels": kernels}
-    _native.kernels.cache_clear()
-    mp.undo()
+    """The library in a cache of its own, reached as a first run reaches it
+    (:func:`tests.native_cache.library_cache`)."""
+    yield from library_cache(tmp_path_factory, _native.kernels, "native-cache")
 
 
 def test_a_miss_uses_numba_and_compiles_the_library_in_the_background(native_cache):
