@@ -18,6 +18,9 @@ PKG = Path(musclesolve.__file__).resolve().parent
 EXCEPTIONS = {
     "model/compiled.py": "cache of CasADi functions compiled to C (compiled code, not data)",
     "staticopt/_precompiled.py": "Numba's cache of compiled kernels (compiled code, not data)",
+    "model/wrapping/_native.py": "reads SciPy's LAPACK extension module for the name of the "
+    "OpenBLAS it links, whose dgetrf/dgetri the ellipsoid's C kernel calls (compiled code, "
+    "not data)",
     "report/figure_process.py": "pickles messages over its child process's stdin/stdout pipes "
     "(inter-process messages; it opens no file)",
 }
