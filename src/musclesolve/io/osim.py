@@ -38,6 +38,7 @@ import hashlib
 import io
 import logging
 import math
+import threading
 import warnings
 import xml.etree.ElementTree as ET
 from collections import OrderedDict
@@ -1182,6 +1183,7 @@ class ActuatorDefaults:
 #: twice: for the model's actuators and for the force-set file's)
 _DEFAULTS_OF: OrderedDict[bytes, ET.Element | None] = OrderedDict()
 _DEFAULTS_OF_SIZE = 8
+_DEFAULTS_LOCK = threading.Lock()  # trials may run on threads (batch on Dask)
 
 
 def _defaults_element(data: bytes, parsed: ET.Element | None = None) -> ET.Element | None:
@@ -1194,9 +1196,10 @@ def _defaults_element(data: bytes, parsed: ET.Element | None = None) -> ET.Eleme
     from musclesolve.io.xmlsetup import has_scoped_tags
 
     key = hashlib.blake2b(data, digest_size=16).digest()
-    if key in _DEFAULTS_OF:
-        _DEFAULTS_OF.move_to_end(key)
-        return _DEFAULTS_OF[key]
+    with _DEFAULTS_LOCK:
+        if key in _DEFAULTS_OF:
+            _DEFAULTS_OF.move_to_end(key)
+            return _DEFAULTS_OF[key]
     root = parsed if parsed is not None and not has_scoped_tags(data) else None
     if root is None:
         try:
@@ -1207,9 +1210,10 @@ def _defaults_element(data: bytes, parsed: ET.Element | None = None) -> ET.Eleme
     if root is not None:
         top = root[0] if root.tag == "OpenSimDocument" and len(root) else root
         d = top.find("defaults")
-    _DEFAULTS_OF[key] = d
-    while len(_DEFAULTS_OF) > _DEFAULTS_OF_SIZE:
-        _DEFAULTS_OF.popitem(last=False)
+    with _DEFAULTS_LOCK:
+        _DEFAULTS_OF[key] = d
+        while len(_DEFAULTS_OF) > _DEFAULTS_OF_SIZE:
+            _DEFAULTS_OF.popitem(last=False)
     return d
 
 
