@@ -22,8 +22,9 @@ Used by :func:`musclesolve.trial.run.run` with ``figure_process=True``, or ``"au
 command line: when the process may use two or more CPUs, :func:`child_can_help`), when the
 formats include figures or the report; a run without them starts no child.
 
-Measured (``benchmarks/figure_child.py``, README): with the child a fresh run is faster at
-every load tried on the 2-core machine, idle to four busy loops (see :func:`child_can_help`).
+Measured (``benchmarks/figures.py --cli [--busy N]``, README): with the child a fresh run is
+faster at every load tried on the 2-core machine, idle to four busy loops (see
+:func:`child_can_help`).
 """
 
 from __future__ import annotations
@@ -249,14 +250,16 @@ def child_can_help() -> bool:
     """Whether the figure process can take the figures off the run: this process may run on
     two or more CPUs (``os.sched_getaffinity``, else ``os.cpu_count``).
 
-    Measured (``benchmarks/figure_child.py``: fresh runs with the child and without it,
-    alternating, g10 / g2392 / rlu-run, 2 cores): faster with the child at every load tried —
-    idle, one core busy, both busy, and four busy loops on the two cores (medians 0.78 vs
-    1.04 s … 3.4 vs 4.7 s). Since the trial no longer imports pandas, the child's own imports
-    (matplotlib's, ~0.2 s) overlap the trial even on a busy machine, where its two processes
-    also get a larger share of the cores. (Before, with pandas in both processes, the child
-    was slower on a busy machine, and the rule was "the load average below the cores less
-    one".) On one CPU it cannot overlap anything: the figures are drawn in this process."""
+    Measured (``benchmarks/figures.py --cli [--busy N]``: fresh runs with the child, in the
+    process and without figures, alternating, 2 cores): faster with the child at every load
+    tried — what the figures and report add, medians: idle +0.19 / +0.62 / +0.58 s (g10 / g2392
+    / rlu-run) against +0.58 / +0.76 / +0.80 s in the process; two busy loops +0.37 / +0.53 s
+    against +0.87 / +0.91 s (g10 / g2392); four busy loops, g2392 +0.84 against +1.73 s. Since
+    the trial no longer imports pandas, the child's own imports (matplotlib's, ~0.2 s) overlap
+    the trial even on a busy machine, where its two processes also get a larger share of the
+    cores. (Before, with pandas in both processes, the child was slower on a busy machine, and
+    the rule was "the load average below the cores less one".) On one CPU it cannot overlap
+    anything: the figures are drawn in this process."""
     try:
         n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # not on this platform
