@@ -1,4 +1,4 @@
-"""Shared by the tests of the wrapping kernels' C libraries (tests/test_wrapping_native*.py)."""
+"""Shared by the wrapping kernels' tests (test_wrapping_kernels.py, test_wrapping_native*.py)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from musclesolve.model import compiled
+from musclesolve.model import wrapping as W
+from musclesolve.model.wrapping import _jet
 
 
 def library_cache(
@@ -52,3 +54,22 @@ def equal_bits(a: Any, b: Any, what: str) -> None:
     assert (a is None) == (b is None), what
     if a is not None:
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=what)
+
+
+def frames_case() -> tuple[Any, Any, Any, Any]:
+    """A wrap body's frame change to test the frames kernel on: (rotation, origin, points) as
+    jets (50 lanes, 3 directions, seeded) and an ellipsoid with an offset, rotated frame."""
+    rng = np.random.default_rng(4)
+    n, k = 50, 3
+    q, _ = np.linalg.qr(rng.normal(size=(n, 3, 3)))
+    rot = _jet.Jet(q, rng.normal(size=(n, 3, 3, k)))
+    pos = _jet.Jet(rng.normal(size=(n, 3)), rng.normal(size=(n, 3, k)))
+    x = _jet.Jet(rng.normal(size=(n, 3)), rng.normal(size=(n, 3, k)))
+    obj = W.WrapEllipsoid(
+        name="e",
+        body="b",
+        dimensions=(0.03, 0.02, 0.025),
+        xyz_body_rotation=(0.3, -0.2, 1.1),
+        translation=(0.01, -0.02, 0.005),
+    )
+    return rot, pos, x, obj

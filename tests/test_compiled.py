@@ -47,6 +47,19 @@ def cache(tmp_path, monkeypatch):
     return tmp_path / "cache"
 
 
+def _other_probe_library(cache) -> bytes:
+    """The bytes of a library named like :func:`_fn`'s ("probe", the same input shapes) made
+    from another function: what a stale fingerprint would find under its key."""
+    x = ca.SX.sym("x", 3)
+    y = ca.SX.sym("y", 2, 2)
+    sparse = ca.SX(3, 2)
+    sparse[0, 1] = x[2]
+    sparse[2, 0] = x[0]
+    other = ca.Function("probe", [x, y], [ca.vertcat(x * 2, y[0, 1]), sparse, y * 3])
+    compiled.compile_function(other, directory=cache / "other")
+    return next((cache / "other").glob("probe-*.so")).read_bytes()
+
+
 def _inputs(nf: int = 7):
     rng = np.random.default_rng(3)
     return rng.normal(size=(nf, 3)), rng.normal(size=(nf, 2, 2))
@@ -239,14 +252,7 @@ def test_auto_ignores_a_corrupt_or_stale_library_and_compiles_it_again(
     elif damage == "garbage":
         bad = b"\x7fELF not a library"
     else:  # a library under this key made from another function (a stale fingerprint)
-        x = ca.SX.sym("x", 3)
-        y = ca.SX.sym("y", 2, 2)
-        sparse = ca.SX(3, 2)
-        sparse[0, 1] = x[2]
-        sparse[2, 0] = x[0]
-        other = ca.Function("probe", [x, y], [ca.vertcat(x * 2, y[0, 1]), sparse, y * 3])
-        compiled.compile_function(other, directory=cache / "other")
-        bad = next((cache / "other").glob("probe-*.so")).read_bytes()
+        bad = _other_probe_library(cache)
     lib.with_suffix(".tmp").write_bytes(bad)
     lib.with_suffix(".tmp").replace(lib)
     compiled._loaded.clear()
@@ -525,14 +531,7 @@ def test_a_damaged_described_library_is_ignored_and_compiled_again(
     elif damage == "garbage":
         bad = b"\x7fELF not a library"
     else:
-        x = ca.SX.sym("x", 3)
-        y = ca.SX.sym("y", 2, 2)
-        sparse = ca.SX(3, 2)
-        sparse[0, 1] = x[2]
-        sparse[2, 0] = x[0]
-        other = ca.Function("probe", [x, y], [ca.vertcat(x * 2, y[0, 1]), sparse, y * 3])
-        compiled.compile_function(other, directory=cache / "other")
-        bad = next((cache / "other").glob("probe-*.so")).read_bytes()
+        bad = _other_probe_library(cache)
     lib.with_suffix(".tmp").write_bytes(bad)
     lib.with_suffix(".tmp").replace(lib)
     meta["library_bytes"] = len(bad)  # (a damage of the same size: the checks are reached)

@@ -14,6 +14,7 @@ from musclesolve.errors import InputError
 from musclesolve.model import wrapping as W
 from musclesolve.model.wrapping import _cylinder_lanes_kernel as K
 from musclesolve.model.wrapping import _jet, cylinder, ellipsoid
+from tests.native_cache import frames_case
 
 QUADRANTS = ["all", "+x", "-x", "+y", "-y", "+z", "-z"]
 
@@ -257,19 +258,7 @@ def test_frames_kernel_matches_the_jets_to_the_bit(monkeypatch):
     and sums in the same order, so the same bits, values and derivatives."""
     from musclesolve.model.wrapping import path
 
-    rng = np.random.default_rng(4)
-    n, k = 50, 3
-    q, _ = np.linalg.qr(rng.normal(size=(n, 3, 3)))
-    rot = _jet.Jet(q, rng.normal(size=(n, 3, 3, k)))
-    pos = _jet.Jet(rng.normal(size=(n, 3)), rng.normal(size=(n, 3, k)))
-    x = _jet.Jet(rng.normal(size=(n, 3)), rng.normal(size=(n, 3, k)))
-    obj = W.WrapEllipsoid(
-        name="e",
-        body="b",
-        dimensions=(0.03, 0.02, 0.025),
-        xyz_body_rotation=(0.3, -0.2, 1.1),
-        translation=(0.01, -0.02, 0.005),
-    )
+    rot, pos, x, obj = frames_case()
     got = {}
     for compiled in (True, False):
         monkeypatch.setattr(path, "_COMPILED_FRAMES", compiled)

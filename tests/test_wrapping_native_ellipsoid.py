@@ -24,7 +24,7 @@ import pytest
 from musclesolve.model import compiled
 from musclesolve.model import wrapping as W
 from musclesolve.model.wrapping import _jet, _native, ellipsoid, path
-from tests.native_cache import equal_bits, library_cache
+from tests.native_cache import equal_bits, frames_case, library_cache
 
 pytestmark = [
     pytest.mark.skipif(not compiled.compiler_available(), reason="needs a C compiler"),
@@ -141,19 +141,7 @@ def test_closest_point_kernel_bit_for_bit(native_cache, monkeypatch):
 
 def test_frames_kernel_bit_for_bit(native_cache, monkeypatch):
     """Jets moved between a wrap body's frame and ground, C vs Numba, both directions."""
-    rng = np.random.default_rng(4)
-    n, k = 50, 3
-    q, _ = np.linalg.qr(rng.normal(size=(n, 3, 3)))
-    rot = _jet.Jet(q, rng.normal(size=(n, 3, 3, k)))
-    pos = _jet.Jet(rng.normal(size=(n, 3)), rng.normal(size=(n, 3, k)))
-    x = _jet.Jet(rng.normal(size=(n, 3)), rng.normal(size=(n, 3, k)))
-    obj = W.WrapEllipsoid(
-        name="e",
-        body="b",
-        dimensions=(0.03, 0.02, 0.025),
-        xyz_body_rotation=(0.3, -0.2, 1.1),
-        translation=(0.01, -0.02, 0.005),
-    )
+    rot, pos, x, obj = frames_case()
     calls = []
     real = _native.EllipsoidKernels.rotate_lanes
 
