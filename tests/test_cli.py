@@ -100,6 +100,41 @@ def test_python_dash_m_musclesolve_is_the_command_line():
     assert r.stderr.startswith("musclesolve: error:") and "no-such-setup.toml" in r.stderr
 
 
+_COMMAND = """
+import atexit, sys
+class TornDown:  # says when the interpreter's teardown frees it
+    def __del__(self):
+        print("torn down")
+kept = TornDown()
+atexit.register(lambda: print("exit functions ran"))
+from musclesolve.cli import main
+sys.exit(main())
+"""
+
+
+def test_the_command_ends_a_run_without_teardown_after_its_exit_functions(tmp_path):
+    """``musclesolve run`` as the command (``main()`` without argv) ends its process once the
+    outputs are written (cli._end_process): the exit functions run (atexit: the start of a
+    background compile), stdout, a pipe here and so block-buffered, is flushed whole, the
+    exit code is kept, and the interpreter's teardown (which frees ``kept``) is skipped; a
+    run through ``main(argv)`` returns (the other tests of this file)."""
+    setup = write_moments_trial(tmp_path, "t4", seed=3)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-c", _COMMAND, "run", str(setup), "-o", str(out)],
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == EXIT_OK, r.stderr[-2000:]
+    assert "Frames not optimal: 0" in r.stdout
+    assert r.stdout.rstrip().endswith("exit functions ran") and "torn down" not in r.stdout
+    assert (out / "t4_forces.csv").exists()
+    r = subprocess.run([sys.executable, "-c", _COMMAND, "run", str(tmp_path / "nope.toml")],
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == EXIT_BAD_INPUT and "nope.toml" in r.stderr
+    assert r.stdout.strip() == "exit functions ran"
+    # another command ends as Python ends
+    r = subprocess.run([sys.executable, "-c", _COMMAND], capture_output=True, text=True)
+    assert r.returncode == EXIT_BAD_INPUT and r.stdout.rstrip().endswith("torn down")
+
+
 def test_verbose_shows_musclesolve_stages_with_times_and_no_library_debug(tmp_path):
     """-vv: musclesolve's INFO (each stage's time) and DEBUG lines; matplotlib's and other
     libraries' debug output (findfont …) stays off."""

@@ -95,6 +95,71 @@ def test_a_child_that_dies_is_said_and_the_figures_drawn_here(demo_results):
     assert got == fp.run_pngs(demo_results)
 
 
+_SHARED = """
+import os, pickle, sys
+from musclesolve.report import figure_process as fp
+with open(sys.argv[1], "rb") as f:
+    results = pickle.load(f)
+if sys.argv[3] == "helper dies":
+    fp._helper = lambda *args: os._exit(3)
+part = fp._shared(results, fp.figure_jobs(results))
+with open(sys.argv[2], "wb") as f:
+    pickle.dump(part, f)
+"""
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="no os.fork here")
+@pytest.mark.parametrize("case", ["both draw", "helper dies"])
+def test_the_figure_process_and_its_fork_draw_the_bytes_of_one_process(
+    demo_results, tmp_path, case
+):
+    """The figure process shares the jobs with a fork of itself (fp._shared; run in a fresh
+    process, as the figure process is, whatever the CPUs of this machine): the same PNG bytes
+    in the same order as drawn in one process; a helper that dies is said and what it took is
+    drawn by the figure process."""
+    import os
+    import pickle
+    import subprocess
+    import sys
+
+    src, dst = tmp_path / "results.pickle", tmp_path / "part.pickle"
+    src.write_bytes(pickle.dumps(demo_results))
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    subprocess.run([sys.executable, "-c", _SHARED, str(src), str(dst), case], env=env,
+                   check=True, timeout=600)  # fmt: skip
+    part = pickle.loads(dst.read_bytes())
+    here = fp.run_pngs(demo_results)
+    assert part.error is None
+    assert list(part.pngs.figures) == list(here.figures) == fp.figure_jobs(demo_results)[:-1]
+    assert part.pngs == here
+    assert sorted(part.done) == sorted(fp.figure_jobs(demo_results))
+    said = [message for _, category, message in part.said if category is MuscleSolveWarning]
+    if case == "helper dies":
+        assert said == [
+            "the figure process's helper gave no figures (exit code 3): its figures drawn by "
+            "the figure process"
+        ]
+    else:
+        assert said == []
+
+
+def test_of_two_processes_drawing_the_error_of_the_earlier_figure_is_raised():
+    """fp._joined: the error that one process drawing the jobs in order would stop at (the
+    earlier job's), the figures in the order of the jobs, the joint-loading figures of the
+    process that drew them."""
+    jobs = ["a", "b", "c", fp.JOINT_LOADING]
+    one = fp._Part(["c", fp.JOINT_LOADING], fp.RunPngs({"c": b"C"}, {"k": b"K"}), [],
+                   ("c", ValueError("c"), "tb c"))  # fmt: skip
+    two = fp._Part(["a", "b"], fp.RunPngs({"b": b"B", "a": b"A"}, {}), [],
+                   ("b", ValueError("b"), "tb b"))  # fmt: skip
+    joined = fp._joined(jobs, one, two)
+    assert joined.error is not None and joined.error[0] == "b"
+    assert list(joined.pngs.figures) == ["a", "b", "c"]
+    assert joined.pngs.joint_loading == {"k": b"K"}
+    assert fp._joined(jobs, dataclasses.replace(one, error=None), two).error == two.error
+    assert fp._joined(jobs, two, dataclasses.replace(one, error=None)).error == two.error
+
+
 def test_a_run_writes_the_childs_pngs_and_one_without_figures_starts_none(
     demo_results, tmp_path, monkeypatch
 ):

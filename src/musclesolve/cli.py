@@ -12,6 +12,7 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from musclesolve.errors import InputError, ModelError, MuscleSolveError, SolverError
 
@@ -185,13 +186,47 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``musclesolve`` command; returns the exit code."""
+    """Entry point of the ``musclesolve`` command; returns the exit code.
+
+    Called as the command (``argv`` ``None``: the console script, ``python -m musclesolve``),
+    ``run`` ends the process once its outputs are written and said, without the interpreter's
+    teardown (:func:`_end_process`)."""
     parser = _parser()
     args = parser.parse_args(argv)
     _configure_logging(args.quiet, args.verbose)
     if args.command is None:
         parser.print_help()
         return EXIT_BAD_INPUT
+    code = _dispatch(args)
+    if argv is None and args.command == "run":
+        _end_process(code)
+    return code
+
+
+def _end_process(code: int) -> NoReturn:
+    """End this process with exit code ``code`` as ``sys.exit`` would, less the teardown:
+    the exit functions run (``atexit``: logging's flush, the start of a background compile,
+    :mod:`musclesolve.model.compiled`), the standard streams are flushed, and the process
+    ends (``os._exit``) without freeing its modules and objects one by one or joining idle
+    worker threads — some 0.08 s of a gait2392 ``musclesolve run`` of 0.8 s on the 2-core
+    machine of the benchmarks, spent after the last file was written. (The figure process
+    ends so too.)"""
+    import atexit
+    import os
+
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # closed, or a broken pipe: nothing more to say
+                pass
+        os._exit(code)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the command of ``args``; its exit code, errors said on one line."""
     handlers = {"run": _cmd_run, "demo": _cmd_demo, "batch": _cmd_batch, "bench": _cmd_bench}
     try:
         return handlers[args.command](args)

@@ -10,6 +10,8 @@ fork of a process running CasADi or Numba threads), in parallel with the parent'
 build and solve. The parent then sends the results (pickled through a pipe, by a thread, so
 that it never waits for the child), writes its tables while the child draws, and receives the
 PNG bytes: the same bytes as drawing in the process (the same functions, :func:`run_pngs`).
+The drawing is then the end of the run's critical path, so the child shares it with a fork of
+itself, on two cores at once (:func:`_shared`; POSIX, two or more CPUs).
 
 Failures are never silent: a figure that raises in the child raises
 :class:`FigureProcessError` in the parent, naming the figure and the child's error (its
@@ -38,8 +40,8 @@ import sys
 import threading
 import traceback
 import warnings
-from collections.abc import Iterator
-from typing import Any, BinaryIO
+from collections.abc import Iterable, Iterator
+from typing import Any, BinaryIO, NoReturn
 
 from musclesolve.errors import MuscleSolveError, MuscleSolveWarning
 
@@ -49,6 +51,7 @@ __all__ = [
     "PendingFigures",
     "RunPngs",
     "child_can_help",
+    "figure_jobs",
     "run_pngs",
 ]
 
@@ -77,23 +80,36 @@ class RunPngs:
     joint_loading: dict[str, bytes]
 
 
-def _drawing(results: Any, out: dict[str, dict[str, bytes]]) -> Iterator[str]:
-    """Draw every figure of a run of ``results`` into ``out`` (``"figures"`` and
-    :data:`JOINT_LOADING`: name → PNG bytes), yielding each figure's name before it is drawn
-    and before its PNG is awaited (what an error raised at the next step is about).
+def figure_jobs(results: Any) -> list[str]:
+    """The drawing of a run of ``results`` as jobs, in order: each figure that applies
+    (:func:`musclesolve.report.figures.figure_names`), then :data:`JOINT_LOADING` (the
+    joint-loading figures, drawn together)."""
+    from musclesolve.report.figures import figure_names
+
+    return [*figure_names(results), JOINT_LOADING]
+
+
+def _drawing(
+    results: Any, out: dict[str, dict[str, bytes]], jobs: Iterable[str] | None = None
+) -> Iterator[str]:
+    """Draw the ``jobs`` (default all of :func:`figure_jobs`, in order) of a run of
+    ``results`` into ``out`` (``"figures"`` and :data:`JOINT_LOADING`: name → PNG bytes),
+    yielding each job's name before it is drawn and each figure's name before its PNG is
+    awaited (what an error raised at the next step is about).
 
     The trial's figures are rasterised one after the other and each is encoded as PNG in a
     thread while the next is drawn (:func:`musclesolve.report.figures.png_encoder`: the same
-    bytes as :func:`~musclesolve.report.figures.figure_png`), then the joint-loading ones."""
-    from musclesolve.report.figures import figure_names, figure_rgba, png_encoder
+    bytes as :func:`~musclesolve.report.figures.figure_png`)."""
+    from musclesolve.report.figures import figure_rgba, png_encoder
     from musclesolve.report.joint_loading import joint_loading_pngs
 
     encoder = png_encoder()
-    for name in figure_names(results):
+    for name in figure_jobs(results) if jobs is None else jobs:
         yield name
-        encoder.add(name, figure_rgba(results, name))
-    yield JOINT_LOADING
-    out[JOINT_LOADING].update(joint_loading_pngs(results))
+        if name == JOINT_LOADING:
+            out[JOINT_LOADING].update(joint_loading_pngs(results))
+        else:
+            encoder.add(name, figure_rgba(results, name))
     for name in encoder.names:
         yield name
         out["figures"][name] = encoder.get(name)
@@ -160,6 +176,8 @@ class FigureProcess:
         env = dict(os.environ)
         # the child imports what this process can (a test's or a script's path included)
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+        # no BLAS threads: the child multiplies no matrices, and forks (_shared) single-threaded
+        env["OPENBLAS_NUM_THREADS"] = "1"
         try:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "musclesolve.report.figure_process"],
@@ -260,12 +278,17 @@ def child_can_help() -> bool:
     cores. (Before, with pandas in both processes, the child was slower on a busy machine, and
     the rule was "the load average below the cores less one".) On one CPU it cannot overlap
     anything: the figures are drawn in this process."""
-    try:
-        n = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not on this platform
-        n = os.cpu_count() or 1
+    n = _cpus()
     log.debug("figures: %d CPUs: %s", n, "a child process draws them" if n >= 2 else "drawn here")
     return n >= 2
+
+
+def _cpus() -> int:
+    """The CPUs this process may run on (``os.sched_getaffinity``, else ``os.cpu_count``)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on this platform
+        return os.cpu_count() or 1
 
 
 def _warn(message: str) -> None:
@@ -302,32 +325,160 @@ def _warm_up() -> None:
             rgba_png_bytes(rgba, dpi=F.DPI)
 
 
-def _draw(results: Any) -> tuple[Any, ...]:
-    """The reply to one request: ("ok", RunPngs, warnings) or ("error", figure, exception,
-    traceback text)."""
+@dataclasses.dataclass
+class _Part:
+    """What one process drew of a trial's jobs (:func:`figure_jobs`): the jobs done, their
+    PNG bytes, the warnings raised (job, category, message), or the error that stopped it
+    (figure, exception or ``None`` when it cannot be pickled, traceback text)."""
+
+    done: list[str]
+    pngs: RunPngs
+    said: list[tuple[str, type[Warning], str]]
+    error: tuple[str, BaseException | None, str] | None = None
+
+
+def _draw_jobs(results: Any, jobs: Iterable[str]) -> _Part:
+    """Draw ``jobs`` of ``results`` (:func:`_drawing`), catching the warnings and the error
+    (which ends the drawing), each attributed to the step it was raised in."""
     out: dict[str, dict[str, bytes]] = {"figures": {}, JOINT_LOADING: {}}
-    figure = "(setting up)"
+    steps: list[tuple[int, str]] = []  # (index of the step's first warning, its job)
+    done: list[str] = []
+    error = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            for name in _drawing(results, out):
-                figure = name  # what an error raised now is about
+            for name in _drawing(results, out, jobs):
+                steps.append((len(caught), name))  # what an error raised now is about
+                if name not in done:
+                    done.append(name)
         except Exception as exc:
-            tb = traceback.format_exc()
-            try:
-                pickle.dumps(exc)
-            except Exception:
-                exc = None  # type: ignore[assignment]
-            return ("error", figure, exc, tb)
+            error = (steps[-1][1] if steps else "(setting up)", _picklable(exc),
+                     traceback.format_exc())  # fmt: skip
     said = []
-    for w in caught:
-        category = w.category
+    for k, w in enumerate(caught):
+        job = next((name for first, name in reversed(steps) if first <= k), "(setting up)")
+        category = w.category if _picklable(w.category) is not None else UserWarning
+        said.append((job, category, str(w.message)))
+    return _Part(done, RunPngs(out["figures"], out[JOINT_LOADING]), said, error)
+
+
+def _picklable(obj: Any) -> Any:
+    """``obj`` if it can be sent to the parent, else ``None``."""
+    try:
+        pickle.dumps(obj)
+    except Exception:
+        return None
+    return obj
+
+
+def _draw(results: Any) -> tuple[Any, ...]:
+    """The reply to one request: ("ok", RunPngs, warnings) or ("error", figure, exception,
+    traceback text); the figures drawn by this process and a fork of it together when they
+    can be (:func:`_shared`), else by this process alone."""
+    try:
+        jobs = figure_jobs(results)
+    except Exception as exc:
+        return ("error", "(setting up)", _picklable(exc), traceback.format_exc())
+    part = _shared(results, jobs) if _can_share(jobs) else _draw_jobs(results, jobs)
+    if part.error is not None:
+        return ("error", *part.error)
+    order = {name: k for k, name in enumerate(["(setting up)", *jobs])}
+    said = sorted(part.said, key=lambda w: order.get(w[0], 0))  # in the order of the jobs
+    return ("ok", part.pngs, [(category, message) for _, category, message in said])
+
+
+def _can_share(jobs: list[str]) -> bool:
+    """Whether a fork of this process can draw some of ``jobs``: a POSIX system (``os.fork``)
+    and two or more CPUs for this process (:func:`_cpus`)."""
+    return hasattr(os, "fork") and 1 < len(jobs) < 256 and _cpus() >= 2
+
+
+def _shared(results: Any, jobs: list[str]) -> _Part:
+    """Draw ``jobs`` in this process and in a fork of it together (a "helper"), each taking
+    the next job when it is done with its last, and join what they drew.
+
+    Why: in a single run the figure process is the end of the run's critical path (the
+    parent has written its tables and waits for the PNG files); two processes on two cores
+    draw gait2392's four figures in the time of its two muscle figures. The fork shares the
+    warm-up (matplotlib imported, fonts loaded: :func:`_warm_up`) and the results, so the
+    helper starts at once; it is made before this process starts a thread (the PNG
+    encoders), and this process runs no other (``OPENBLAS_NUM_THREADS=1``,
+    :meth:`FigureProcess.start`). The jobs are the bytes 0 … n−1 in a pipe read one at a
+    time by either process (a read of one byte takes one job); the helper sends back its
+    :class:`_Part` pickled through a second pipe. The bytes are those of one process drawing
+    every job (each figure is drawn by the same functions from the same results).
+
+    A helper that cannot be made or that gives no reply is said (a warning sent to the
+    parent) and the jobs it took are drawn here."""
+    taken_r, taken_w = os.pipe()
+    os.write(taken_w, bytes(range(len(jobs))))
+    os.close(taken_w)  # every job is in the pipe: a read past the last one is the end
+    reply_r, reply_w = os.pipe()
+    try:
+        pid = os.fork()
+    except OSError as exc:
+        for fd in (taken_r, reply_r, reply_w):
+            os.close(fd)
+        part = _draw_jobs(results, jobs)
+        part.said.append(("(setting up)", MuscleSolveWarning,
+                          f"the figure process could not fork a helper ({exc}): all figures "
+                          "drawn by the figure process"))  # fmt: skip
+        return part
+    if pid == 0:  # the helper
+        os.close(reply_r)
+        _helper(results, jobs, taken_r, reply_w)
+    os.close(reply_w)
+    mine = _draw_jobs(results, _taken(taken_r, jobs))
+    with os.fdopen(reply_r, "rb") as f:
         try:
-            pickle.dumps(category)
-        except Exception:
-            category = UserWarning
-        said.append((category, str(w.message)))
-    return ("ok", RunPngs(out["figures"], out[JOINT_LOADING]), said)
+            theirs: _Part | None = pickle.load(f)
+        except Exception:  # EOF: the helper died
+            theirs = None
+    _, status = os.waitpid(pid, 0)
+    os.close(taken_r)
+    if theirs is None:  # draw what it took here (what this process did not draw)
+        missing = [name for name in jobs if name not in mine.done]
+        theirs = _draw_jobs(results, missing) if mine.error is None else _Part([], _NONE, [])
+        code = os.waitstatus_to_exitcode(status)
+        theirs.said.append(("(setting up)", MuscleSolveWarning,
+                            f"the figure process's helper gave no figures (exit code {code}): "
+                            "its figures drawn by the figure process"))  # fmt: skip
+    return _joined(jobs, mine, theirs)
+
+
+_NONE = RunPngs({}, {})
+
+
+def _taken(fd: int, jobs: list[str]) -> Iterator[str]:
+    """The jobs taken from the pipe ``fd``, one at a time, until it is empty."""
+    while index := os.read(fd, 1):
+        yield jobs[index[0]]
+
+
+def _helper(results: Any, jobs: list[str], taken: int, reply: int) -> NoReturn:
+    """The forked helper: draw the jobs it takes, send its :class:`_Part`, end (no
+    teardown: the process is a copy of the figure process, whose pipes it must not flush)."""
+    code = 1
+    try:
+        part = _draw_jobs(results, _taken(taken, jobs))
+        with os.fdopen(reply, "wb") as f:
+            pickle.dump(part, f, protocol=pickle.HIGHEST_PROTOCOL)
+        code = 0
+    finally:
+        os._exit(code)
+
+
+def _joined(jobs: list[str], a: _Part, b: _Part) -> _Part:
+    """The parts drawn by two processes as one: figures and joint-loading figures in the
+    order of ``jobs``, the warnings of both, and the error of the earlier job if any (the
+    one a single process drawing the jobs in order stops at)."""
+    order = {name: k for k, name in enumerate(jobs)}
+    errors = [p.error for p in (a, b) if p.error is not None]
+    error = min(errors, key=lambda e: order.get(e[0], -1)) if errors else None
+    figures = {**a.pngs.figures, **b.pngs.figures}
+    figures = {name: figures[name] for name in jobs if name in figures}
+    joint = a.pngs.joint_loading if JOINT_LOADING in a.done else b.pngs.joint_loading
+    return _Part([*a.done, *b.done], RunPngs(figures, dict(joint)), [*a.said, *b.said], error)
 
 
 def _child_main(inp: BinaryIO, out: BinaryIO) -> int:
