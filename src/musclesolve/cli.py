@@ -190,7 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Called as the command (``argv`` ``None``: the console script, ``python -m musclesolve``),
     ``run`` ends the process once its outputs are written and said, without the interpreter's
-    teardown (:func:`_end_process`)."""
+    teardown (:func:`_end_process`; not under a profiler or tracer, :func:`_observed`)."""
     parser = _parser()
     args = parser.parse_args(argv)
     _configure_logging(args.quiet, args.verbose)
@@ -198,9 +198,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_BAD_INPUT
     code = _dispatch(args)
-    if argv is None and args.command == "run":
+    if argv is None and args.command == "run" and not _observed():
         _end_process(code)
     return code
+
+
+def _observed() -> bool:
+    """Whether a profiler or tracer watches this process (``python -m cProfile``, coverage,
+    a debugger): it writes its results at the interpreter's exit, so the process ends as
+    Python ends."""
+    return sys.getprofile() is not None or sys.gettrace() is not None
 
 
 def _end_process(code: int) -> NoReturn:
