@@ -108,7 +108,9 @@ class TornDown:  # says when the interpreter's teardown frees it
 kept = TornDown()
 atexit.register(lambda: print("exit functions ran"))
 from musclesolve.cli import main
-sys.exit(main())
+code = main()
+print("main returned")
+sys.exit(code)
 """
 
 
@@ -124,15 +126,25 @@ def test_the_command_ends_a_run_without_teardown_after_its_exit_functions(tmp_pa
                        capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == EXIT_OK, r.stderr[-2000:]
     assert "Frames not optimal: 0" in r.stdout
-    assert r.stdout.rstrip().endswith("exit functions ran") and "torn down" not in r.stdout
+    assert r.stdout.rstrip().endswith("exit functions ran")
+    assert "main returned" not in r.stdout and "torn down" not in r.stdout
     assert (out / "t4_forces.csv").exists()
     r = subprocess.run([sys.executable, "-c", _COMMAND, "run", str(tmp_path / "nope.toml")],
                        capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == EXIT_BAD_INPUT and "nope.toml" in r.stderr
     assert r.stdout.strip() == "exit functions ran"
-    # another command ends as Python ends
+    # another command ends as Python ends, and so does a run under a profiler (which writes
+    # its results at the interpreter's exit: python -m cProfile)
     r = subprocess.run([sys.executable, "-c", _COMMAND], capture_output=True, text=True)
-    assert r.returncode == EXIT_BAD_INPUT and r.stdout.rstrip().endswith("torn down")
+    assert r.returncode == EXIT_BAD_INPUT
+    assert r.stdout.splitlines()[-3:] == ["main returned", "exit functions ran", "torn down"]
+    profiled = _COMMAND.replace(
+        "from musclesolve", "sys.setprofile(lambda *a: None)\nfrom musclesolve"
+    )
+    r = subprocess.run([sys.executable, "-c", profiled, "run", str(setup), "-o", str(out)],
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == EXIT_OK, r.stderr[-2000:]
+    assert r.stdout.rstrip().endswith("main returned\nexit functions ran")
 
 
 def test_verbose_shows_musclesolve_stages_with_times_and_no_library_debug(tmp_path):
