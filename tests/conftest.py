@@ -31,6 +31,13 @@ def _session_cache_dir(tmp_path_factory: pytest.TempPathFactory) -> None:
     """``MUSCLESOLVE_CACHE_DIR``: a folder of this session unless the environment names one."""
     if not os.environ.get("MUSCLESOLVE_CACHE_DIR"):
         os.environ["MUSCLESOLVE_CACHE_DIR"] = str(tmp_path_factory.mktemp("musclesolve-cache"))
+    # the tape interpreter (model/tape.py), compiled as a user's first run compiles it: the
+    # model-sized functions (Rajagopal's geometry and joint loading) then run on the tape in
+    # every test, as they do from a user's second run on, and are compared to OpenSim's
+    # references that way (no compiler: CasADi's virtual machine, as for a user)
+    from musclesolve.model import tape
+
+    tape.vm_library(True)
 
 
 def shared_path(*parts: str) -> Path:

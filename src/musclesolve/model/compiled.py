@@ -46,6 +46,12 @@ Three settings (``compile=`` where a class offers it, ``[model] compile`` in a s
   :class:`~musclesolve.errors.MuscleSolveError` with ``fallback=False``).
 - ``False``: CasADi's virtual machine, no cache.
 
+Model-sized functions (:data:`musclesolve.model.tape.MIN_INSTRUCTIONS` CasADi instructions or
+more: Rajagopal's geometry and joint-loading functions) are not compiled: they run on the tape
+interpreter (:mod:`musclesolve.model.tape`), faster than their compiled code and with the same
+results, their tapes kept in the cache (``<function name>-<key>.tape.npz``) and loaded as
+libraries are; only the interpreter itself is compiled (once, by :func:`c_library`).
+
 The same cache holds C kernels written by hand or generated (:func:`c_library`: the
 cylinder's wrapping kernels, :mod:`musclesolve.model.wrapping._native`), keyed by their
 source text, compiled with the same compiler, flags, lock and background process, and loaded
@@ -87,6 +93,7 @@ import numpy as np
 import numpy.typing as npt
 
 from musclesolve.errors import InputError, MuscleSolveError, MuscleSolveWarning
+from musclesolve.model import tape as _tape
 
 __all__ = [
     "CompileSetting",
@@ -554,6 +561,9 @@ def cached_library(
         return None
     folder = Path(directory).expanduser() if directory is not None else cache_dir()
     target = folder / f"{name}-{_fingerprint_key(name, cc, _opt_flags(flags), fingerprint)}.so"
+    if _tape.tape_enabled() and _tape_path(target).exists():
+        lib = _tape.vm_library(compile)
+        return None if lib is None else _cached_tape(_tape_path(target), lib)
     key = str(target)
     with _lock:
         if key in _loaded:
@@ -641,6 +651,11 @@ def compile_function(
         _warn_once(msg)
         return f
     target = _target(f, cc, opt, directory, fingerprint)
+    if _tape_wanted(f):
+        lib = _tape.vm_library(True)
+        fn = None if lib is None else _tape_function(f, target, lib)
+        if fn is not None:
+            return fn
     key = str(target)
     with _lock:
         if key in _loaded:
@@ -691,6 +706,13 @@ def cached_function(
         return f
     opt = _opt_flags(flags)
     target = _target(f, cc, opt, directory, fingerprint)
+    if _tape_wanted(f):
+        lib = _tape.vm_library("auto")
+        if lib is None:
+            return f  # (the interpreter is compiled in the background: the tape next time)
+        fn = _tape_function(f, target, lib)
+        if fn is not None:
+            return fn
     key = str(target)
     with _lock:
         if key in _loaded:
@@ -837,6 +859,90 @@ def _run_jobs(jobs: Sequence[str]) -> int:
             with _suppress_oserror():
                 job.unlink()
     return done
+
+
+# ------------------------------------------------------------------ tapes
+#
+# Functions of model size run on the tape interpreter (model/tape.py) instead of compiled code.
+# Their tape is kept as ``<cache>/<function name>-<key>.tape.npz`` (the key of the library the
+# function would otherwise have, so that :func:`cached_library` finds it without the function):
+# the instruction arrays and the function's description (:func:`_describe`), checked as a
+# library is (:func:`_matches`: names, sparsity, outputs at the probe point) when loaded.
+
+
+def _tape_path(target: Path) -> Path:
+    return target.with_name(target.stem + ".tape.npz")
+
+
+def _tape_wanted(f: ca.Function) -> bool:
+    return (
+        _tape.tape_enabled()
+        and f.class_name() == "SXFunction"
+        and f.n_instructions() >= _tape.MIN_INSTRUCTIONS
+    )
+
+
+def _cached_tape(path: Path, lib: ctypes.CDLL) -> ca.Function | None:
+    """The tape file ``path`` as a function (loaded once per process), or None: missing, or
+    unreadable or not fitting its description (said at INFO, deleted)."""
+    key = str(path)
+    with _lock:
+        if key in _loaded:
+            return _loaded[key]
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                t = _tape.Tape.from_arrays(d)
+                meta = json.loads(bytes(d["description"]).decode())
+            fn = _tape.TapeFunction(t, lib)
+            why = _matches(fn, meta)
+        except FileNotFoundError:
+            return None
+        except Exception as exc:  # a damaged file: zip, JSON, array or tape errors
+            why = f"{type(exc).__name__}: {str(exc).strip()[:300]}"
+        if why is not None:
+            log.info("tape %s ignored (%s); it will be made again", path, why)
+            with _suppress_oserror():
+                path.unlink()
+            return None
+        _loaded[key] = fn
+        return fn
+
+
+def _tape_function(f: ca.Function, target: Path, lib: ctypes.CDLL) -> ca.Function | None:
+    """``f`` on the tape: from the cache, else extracted now, checked against ``f`` at the
+    probe point and saved. None when ``f`` has an operation the interpreter lacks, or its tape
+    disagrees with it (said at INFO): the caller compiles it as before."""
+    path = _tape_path(target)
+    fn = _cached_tape(path, lib)
+    if fn is not None:
+        return fn
+    try:
+        t = _tape.tape_of(f)
+    except _tape.TapeError as exc:
+        log.debug("%s is compiled, not run on the tape (%s)", f.name(), exc)
+        return None
+    fn = _tape.TapeFunction(t, lib)
+    why = _agrees(f, fn)
+    if why is not None:
+        log.info("the tape of %s is not used (%s)", f.name(), why)
+        return None
+    try:
+        arrays = t.to_arrays()
+        arrays["description"] = np.frombuffer(json.dumps(_describe(f)).encode(), np.uint8)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, **arrays)  # type: ignore[arg-type]
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except (OSError, ValueError) as exc:
+        log.debug("tape %s not saved (%s)", path, exc)
+    with _lock:
+        _loaded[str(path)] = fn
+    return fn
 
 
 # ------------------------------------------------------------------ C kernels
@@ -1058,7 +1164,7 @@ def evaluate(
         raise ValueError(f"{f.name()}: {f.n_in()} inputs expected, got {len(inputs)}")
     buf: Any = None
     call: Any = None
-    if nf:
+    if nf and not isinstance(f, _tape.TapeFunction):
         m = f.map(nf) if cache is None else mapped(f, nf, cache)
         buf, call = m.buffer()
     args = []
@@ -1072,16 +1178,19 @@ def evaluate(
                 f"got an array of shape {a.shape}"
             )
         args.append(a)  # kept alive until the call returns
-        if nf:
+        if buf is not None:
             buf.set_arg(i, a.reshape(-1).data)
-    raw = []
-    for i in range(f.n_out()):
-        r = np.empty((nf, f.nnz_out(i)))
-        raw.append(r)
-        if nf:
-            buf.set_res(i, r.reshape(-1).data)
-    if nf:
-        call()
+    if isinstance(f, _tape.TapeFunction):
+        raw = f.run_frames(nf, [a.reshape(nf, f.nnz_in(i)) for i, a in enumerate(args)])
+    else:
+        raw = []
+        for i in range(f.n_out()):
+            r = np.empty((nf, f.nnz_out(i)))
+            raw.append(r)
+            if buf is not None:
+                buf.set_res(i, r.reshape(-1).data)
+        if call is not None:
+            call()
     out: list[npt.NDArray[np.float64]] = []
     for i, r in enumerate(raw):
         sp = f.sparsity_out(i)
