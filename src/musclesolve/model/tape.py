@@ -3,16 +3,18 @@
 A compiled function (:mod:`musclesolve.model.compiled`) is the function's straight-line code
 run once per frame. For a model-sized function that code is megabytes of machine code
 (Rajagopal's ``mtu_geometry``: 145 000 CasADi instructions, a 3.4 MB library), fetched from
-memory again at every frame, so that the compiled function runs far below the processor's
-speed, and compiling it takes gcc minutes and gigabytes of memory. A :class:`Tape` is the same
+memory again at every frame, with a data-dependent branch for each of its 21 000 ``if_else``,
+so that the compiled function runs far below the processor's speed; and compiling it takes gcc
+minutes and gigabytes of memory. A :class:`Tape` is the same
 function as data: one record per CasADi instruction (operation, argument registers, result
 register, constant), read by one small C interpreter (``_tape_vm.c``, compiled once per machine
 into the compiled-function cache) that applies each instruction to 32 frames before reading the
 next, so that the dispatch is paid once per 32 frames and each operation is a loop over lanes
-that the compiler vectorises. Measured on rlu-run's ``mtu_geometry`` over its 72 frames
-(2-core Xeon): 3.0 ms against 14.5–17 ms compiled and 32 ms in CasADi's virtual machine, with
-the outputs equal bit for bit (each operation is the one CasADi performs, in the same order, on
-doubles); on gait2392's (73 000 instructions) and smaller functions the two are within ±10 %.
+that the compiler vectorises (and CasADi's ``if_else`` is a blend, not a branch). Measured on
+rlu-run's ``mtu_geometry`` over its 72 frames (2-core Xeon, ``benchmarks/tape.py``): 3.0–4.2 ms
+against 14.5–18.5 ms compiled and 32–34 ms in CasADi's virtual machine, with the outputs equal
+bit for bit (each operation is the one CasADi performs, in the same order, on doubles). On
+smaller functions compiled code is as fast or faster (its code fits the processor's caches).
 
 Functions of :data:`MIN_INSTRUCTIONS` instructions or more take this path instead of a compile
 (:func:`musclesolve.model.compiled.cached_function`); their tape is extracted from the
@@ -48,11 +50,15 @@ __all__ = [
     "vm_library",
 ]
 
-#: SX functions with at least this many instructions run on the tape instead of compiled code:
-#: rlu-run's mtu_geometry (145 k) 3.0 vs 14.5 ms compiled over 72 frames; gait2392's (73 k)
-#: 1.3–1.5 vs 1.5 ms; gait10dof18musc's (8 k) 0.25 vs 0.26 ms (benchmarks/tape.py). Below
-#: about 50 k a compile takes seconds and its code fits the processor's caches: it stays.
-MIN_INSTRUCTIONS = 50_000
+#: SX functions with at least this many instructions run on the tape instead of compiled code
+#: (benchmarks/tape.py, over each trial's frames, 2-core Xeon): rlu-run's mtu_geometry (145 k,
+#: 21 k of them if_else, a data-dependent branch each in compiled code) 3.0–4.2 vs 14.5–18.5 ms
+#: compiled, whose compile takes 104 s and up to 8.7 GB; its mass_and_bias (127 k) 2.8–3.1 vs
+#: 3.9 ms (compile 21 s); its body_kinematics (131 k) 3.7–4.9 vs 2.5 ms (compile 13 s: the one
+#: loss, a millisecond per trial). Below: compiled code is as fast or up to 2× faster
+#: (gait2392's mtu_geometry, 73 k: 1.5–2.1 vs 2.0 ms; g10's functions 0.4–0.9× on the tape) and
+#: compiles in seconds.
+MIN_INSTRUCTIONS = 100_000
 #: frames per instruction of the two interpreters: 8 for short calls, 32 for trials
 LANES = (8, 32)
 VM_SOURCE = Path(__file__).with_name("_tape_vm.c")
