@@ -756,16 +756,56 @@ class PathGeometry:
         ua = self._q(u, "u")
         if ua.shape != qa.shape:
             raise InputError(f"u has shape {ua.shape}, q has {qa.shape}: they must match")
-        La, Va, Ra = _evaluate(self.geometry_function, qa.shape[0], qa, ua, cache=self._buffers)
+        f = self.geometry_function
+        if self._wrap_paths is not None and _overlap(f):
+            # the tape interpreter releases the interpreter lock: it runs on a second thread
+            # while this one computes the numerically wrapped paths (numpy and Python)
+            job = _side_thread().submit(_evaluate, f, qa.shape[0], qa, ua, cache=self._buffers)
+            Lw, G, Gv = self._wrapped_derivatives(qa)
+            La, Va, Ra = job.result()
+        else:
+            La, Va, Ra = _evaluate(f, qa.shape[0], qa, ua, cache=self._buffers)
+            if self._wrap_paths is not None:
+                Lw, G, Gv = self._wrapped_derivatives(qa)
         Ra = Ra.reshape(qa.shape[0], qa.shape[1], len(self.muscles))  # one muscle: a column
         if self._wrap_paths is not None:
-            Lw, G, Gv = self._wrapped_derivatives(qa)
             La[:, self._wrapped] = Lw
             Va[:, self._wrapped] = np.einsum("fjm,fj->fm", Gv, ua)
             Ra[:, :, self._wrapped] = -np.einsum(
                 "fjm,fji->fim", G, self.kinematics.coupling_matrix(qa)
             )
         return La, Va, Ra
+
+
+_side: Any = None
+
+
+def _side_thread() -> Any:
+    """One worker thread of the process (started at its first use), for :func:`_overlap`."""
+    global _side
+    if _side is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _side = ThreadPoolExecutor(max_workers=1, thread_name_prefix="musclesolve-geometry")
+    return _side
+
+
+def _overlap(f: ca.Function) -> bool:
+    """Whether the geometry function ``f`` runs beside the numeric wrapping: on the tape (its
+    C releases the interpreter lock; CasADi's own calls do not) and with two CPUs or more.
+    Measured on rlu-run (72 frames, 3–4 ms on the tape beside ~20 ms of numeric wrapping):
+    the geometry evaluation takes the wrapping's time alone."""
+    from musclesolve.model.tape import TapeFunction
+
+    if not isinstance(f, TapeFunction):
+        return False
+    import os
+
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return n >= 2
 
 
 def _jacobian_rows(L: Any, q: Any, reverse: set[int]) -> Any:
