@@ -227,3 +227,12 @@ def test_small_functions_are_still_compiled_and_tape_off_compiles_large_ones(cac
     monkeypatch.setenv("MUSCLESOLVE_TAPE", "0")
     assert compiled.cached_function(f, fingerprint="b") is f
     assert len(compiled._pending) == 2 and not list(cache.glob("*.tape.npz"))
+
+
+def test_compile_true_takes_the_tape_for_a_large_function_and_false_never(cache):
+    f = _sample_function()
+    g = compiled.compile_function(f, fingerprint="now")
+    assert isinstance(g, T.TapeFunction)
+    assert not list(cache.glob("sample-*.so"))  # nothing compiled but the interpreter
+    assert compiled.maybe_compile(f, False, fingerprint="now") is f
+    assert compiled.cached_library("sample", False, "now") is None  # (the tape is there)
