@@ -48,9 +48,10 @@ Three settings (``compile=`` where a class offers it, ``[model] compile`` in a s
 
 Model-sized functions (:data:`musclesolve.model.tape.MIN_INSTRUCTIONS` CasADi instructions or
 more: Rajagopal's geometry and joint-loading functions) are not compiled: they run on the tape
-interpreter (:mod:`musclesolve.model.tape`), faster than their compiled code and with the same
-results, their tapes kept in the cache (``<function name>-<key>.tape.npz``) and loaded as
-libraries are; only the interpreter itself is compiled (once, by :func:`c_library`).
+interpreter (:mod:`musclesolve.model.tape`; the geometry 4.4× faster than compiled, with the
+same results, and no compile of minutes), their tapes kept in the cache
+(``<function name>-<key>.tape.npz``) and loaded as libraries are; only the interpreter itself
+is compiled (once, by :func:`c_library`).
 
 The same cache holds C kernels written by hand or generated (:func:`c_library`: the
 cylinder's wrapping kernels, :mod:`musclesolve.model.wrapping._native`), keyed by their
@@ -71,6 +72,7 @@ import atexit
 import ctypes
 import dataclasses
 import hashlib
+import io
 import json
 import logging
 import os
@@ -346,6 +348,19 @@ def _suppress_oserror() -> Iterator[None]:
         pass
 
 
+def _write_atomically(path: Path, data: bytes) -> None:
+    """``data`` written to ``path`` through a temporary file in the same folder and a rename,
+    so that no reader ever sees it half-written (OSError on failure; nothing left behind)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
 def _build(f: ca.Function, target: Path, cc: str, flags: tuple[str, ...]) -> None:
     """Generate C for ``f``, compile it into ``target`` atomically."""
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -500,16 +515,7 @@ def _write_description(f: ca.Function, target: Path) -> None:
     try:
         meta = _describe(f)
         meta["library_bytes"] = target.stat().st_size
-        text = json.dumps(meta)
-        path = _description_path(target)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}-", suffix=".tmp", dir=target.parent)
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        _write_atomically(_description_path(target), json.dumps(meta).encode())
     except (OSError, RuntimeError, ValueError) as exc:
         log.debug("description of %s not written (%s)", target, exc)
 
@@ -770,11 +776,7 @@ def start_background_compiles(*, start: bool = True) -> list[Path]:
                 spec["c_names"], spec["c_texts"] = list(f.names), list(f.texts)
             else:
                 spec["function"] = f.serialize()
-            text = json.dumps(spec)
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}-", suffix=".tmp", dir=target.parent)
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, job)
+            _write_atomically(job, json.dumps(spec).encode())
             _handed.add(key)
         except (OSError, RuntimeError) as exc:
             log.debug("background compile of %s not started (%s)", target, exc)
@@ -929,15 +931,10 @@ def _tape_function(f: ca.Function, target: Path, lib: ctypes.CDLL) -> ca.Functio
     try:
         arrays = t.to_arrays()
         arrays["description"] = np.frombuffer(json.dumps(_describe(f)).encode(), np.uint8)
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)  # type: ignore[arg-type]
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **arrays)  # type: ignore[arg-type]
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        _write_atomically(path, buf.getvalue())
     except (OSError, ValueError) as exc:
         log.debug("tape %s not saved (%s)", path, exc)
     with _lock:
