@@ -108,7 +108,7 @@ with open(sys.argv[2], "wb") as f:
 """
 
 
-@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="no os.fork here")
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="Linux only")
 @pytest.mark.parametrize("case", ["both draw", "helper dies"])
 def test_the_figure_process_and_its_fork_draw_the_bytes_of_one_process(
     demo_results, tmp_path, case

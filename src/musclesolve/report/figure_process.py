@@ -11,7 +11,7 @@ build and solve. The parent then sends the results (pickled through a pipe, by a
 that it never waits for the child), writes its tables while the child draws, and receives the
 PNG bytes: the same bytes as drawing in the process (the same functions, :func:`run_pngs`).
 The drawing is then the end of the run's critical path, so the child shares it with a fork of
-itself, on two cores at once (:func:`_shared`; POSIX, two or more CPUs).
+itself, on two cores at once (:func:`_shared`; Linux, two or more CPUs).
 
 Failures are never silent: a figure that raises in the child raises
 :class:`FigureProcessError` in the parent, naming the figure and the child's error (its
@@ -388,9 +388,11 @@ def _draw(results: Any) -> tuple[Any, ...]:
 
 
 def _can_share(jobs: list[str]) -> bool:
-    """Whether a fork of this process can draw some of ``jobs``: a POSIX system (``os.fork``)
-    and two or more CPUs for this process (:func:`_cpus`)."""
-    return hasattr(os, "fork") and 1 < len(jobs) < 256 and _cpus() >= 2
+    """Whether a fork of this process can draw some of ``jobs``: Linux (``os.fork`` without
+    ``exec`` is unsafe on macOS once system frameworks are loaded — numpy may use
+    Accelerate — and absent on Windows) and two or more CPUs for this process
+    (:func:`_cpus`)."""
+    return sys.platform.startswith("linux") and 1 < len(jobs) < 256 and _cpus() >= 2
 
 
 def _shared(results: Any, jobs: list[str]) -> _Part:
