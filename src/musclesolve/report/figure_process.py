@@ -304,6 +304,7 @@ def _warm_up() -> None:
     FreeType, Agg and the PNG writer run once; no ``matplotlib.figure``)."""
     import numpy as np
 
+    import musclesolve.report.joint_loading  # (what drawing imports)
     import musclesolve.trial.results  # noqa: F401  (what unpickling the results imports)
     from musclesolve.io.figures import rgba_png_bytes
     from musclesolve.report import figures as F
