@@ -121,3 +121,21 @@ def test_rlu_exact_moment_arms_match_central_differences(rlu):
     fd = _ref("moment_arms_fd_m.csv")
     diff = _pair_errors(model, R - Ro, fd.assign(**{c: 0.0 for c in fd.columns[1:]}))
     assert max(diff.values()) > 1e-4
+
+
+def test_rlu_geometry_runs_on_the_tape_beside_the_numeric_wrapping(rlu, monkeypatch):
+    """The suite compiles the tape interpreter (conftest), as a user's first run does: the
+    geometry function (145 000 instructions) is then on the tape, evaluated on a second thread
+    while the numeric wrapping runs; the same numbers as one after the other, bit for bit."""
+    from musclesolve.model import paths
+    from musclesolve.model.tape import TapeFunction
+
+    _, q, u, exact, (L, V, R), _ = rlu
+    if not isinstance(exact.geometry_function, TapeFunction):
+        pytest.skip("no C compiler: the geometry runs in CasADi's virtual machine")
+    if not paths._overlap(exact.geometry_function):
+        pytest.skip("one CPU: the geometry is evaluated after the wrapping, not beside it")
+    monkeypatch.setattr(paths, "_overlap", lambda f: False)
+    L1, V1, R1 = exact.evaluate(q, u)
+    for a, b in ((L, L1), (V, V1), (R, R1)):
+        assert np.array_equal(a, b)
