@@ -19,9 +19,10 @@ run, ``--repeats`` times in turn: the command line as it is (``figure_process="a
 figures drawn by a child process started with the run,
 :mod:`musclesolve.report.figure_process`, on two or more CPUs), the same with the child always
 (``True``) and never (``False``, as before), and the same run without the formats "figures"
-and "report". Each process is ``musclesolve.cli.main(["run", …])``; the formats are set by
-wrapping the setup reader (an OpenSim setup XML has no formats of its own) and the drawing by
-wrapping ``run``, identically for every variant. Prints per case the median and best wall
+and "report". Each process is the command, ``musclesolve.cli.main()`` of ``musclesolve -q
+run …`` (its process ends without the interpreter's teardown, as the command's); the formats
+are set by wrapping the setup reader (an OpenSim setup XML has no formats of its own) and the
+drawing by wrapping ``run``, identically for every variant. Prints per case the median and best wall
 times, the medians' differences to the run without figures (the budget of issue #18: ≤ 1 s),
 and the CPU time of the run's process and of it and its children (the figure process). No
 background compile is started (``MUSCLESOLVE_BACKGROUND_COMPILE=0`` unless set).
@@ -158,7 +159,8 @@ if formats is not None:
     R.read_any_setup = lambda p: dataclasses.replace(
         read(p), output_formats=tuple(formats), output_formats_given=True)
 R.run = lambda *a, **k: run(*a, **{**k, "figure_process": child})
-sys.exit(cli.main(["-q", "run", sys.argv[3], "-o", sys.argv[4]]))
+sys.argv = ["musclesolve", "-q", "run", sys.argv[3], "-o", sys.argv[4]]
+sys.exit(cli.main())  # as the command: the run ends without the interpreter's teardown
 """
 
 
