@@ -22,10 +22,10 @@ figures drawn by a child process started with the run,
 and "report". Each process is the command, ``musclesolve.cli.main()`` of ``musclesolve -q
 run …`` (its process ends without the interpreter's teardown, as the command's); the formats
 are set by wrapping the setup reader (an OpenSim setup XML has no formats of its own) and the
-drawing by wrapping ``run``, identically for every variant. Prints per case the median and best wall
-times, the medians' differences to the run without figures (the budget of issue #18: ≤ 1 s),
-and the CPU time of the run's process and of it and its children (the figure process). No
-background compile is started (``MUSCLESOLVE_BACKGROUND_COMPILE=0`` unless set).
+drawing by wrapping ``run``, identically for every variant. Prints per case the median and
+best wall times, the medians' differences to the run without figures (the budget of issue
+#18: ≤ 1 s), and the CPU time of the run's process and of it and its children (the figure
+process). No background compile is started (``MUSCLESOLVE_BACKGROUND_COMPILE=0`` unless set).
 
 Run: ``python benchmarks/figures.py [--cases g10 g2392 rlu-run] [--repeats 3] [--against main]``
 or ``python benchmarks/figures.py --cli [--cases …] [--repeats 5] [--busy N]`` (``--busy``: N
