@@ -401,8 +401,12 @@ def _shared(results: Any, jobs: list[str]) -> _Part:
     the next job when it is done with its last, and join what they drew.
 
     Why: in a single run the figure process is the end of the run's critical path (the
-    parent has written its tables and waits for the PNG files); two processes on two cores
-    draw gait2392's four figures in the time of its two muscle figures. The fork shares the
+    parent writes its tables, then waits for the PNG files): drawn alone, gait2392's four
+    figures take 0.25–0.3 s of CPU, of which the muscle figures 0.19–0.22 s. Shared, the
+    parent waits 0.03–0.1 s instead of 0.13–0.17 s; the run is 0.01–0.04 s shorter (best of
+    7–12 fresh runs, 2 cores, load 1–1.5), not more: the parent's tables (0.1–0.13 s) run
+    beside the two drawing processes, the end of the run is CPU-bound on the two cores, and
+    each process renders the text it draws (+0.045 s of CPU in all). The fork shares the
     warm-up (matplotlib imported, fonts loaded: :func:`_warm_up`) and the results, so the
     helper starts at once; it is made before this process starts a thread (the PNG
     encoders), and this process runs no other (``OPENBLAS_NUM_THREADS=1``,
