@@ -11,6 +11,7 @@
 #define DBL_EPS_ 2.220446049250313e-16      /* SimTK::Eps in NormalizeOrZero */
 #define ROUNDOFF_ERROR_ 2e-13               /* SimmMacros.h ROUNDOFF_ERROR */
 #define THRESHOLD_ (0.1 * 3.141592653589793 / 180.0) /* TANGENCY_THRESHOLD [rad] */
+#define ACOS_MARGIN_ 1e-12                 /* see _cylinder_kernel._ACOS_MARGIN */
 
 /* Python's min(max(x, -1.0), 1.0): max keeps x unless -1.0 > x, min keeps it unless
    1.0 < it (NaN stays NaN) */
@@ -34,10 +35,15 @@ static int adjust(double ptx, double pty, double ptz, double rx, double ry, doub
     double bx = wx - rx, by = wy - ry, bz = wz - rz;
     n = sqrt(bx * bx + by * by + bz * bz);
     double rwz = n >= DBL_EPS_ ? bz / n : bz * 0.0;
-    double alpha = acos(clip1(prz));
-    double omega = acos(clip1(rwz));
     *z = rz;
-    if (fabs(alpha - omega) <= THRESHOLD_) return 0;
+    /* |acos a - acos b| >= |a - b| (|acos'| >= 1): a difference of the cosines beyond the
+       threshold (with a margin far above acos's rounding) slides without the angles */
+    double ca = clip1(prz), cb = clip1(rwz);
+    if (!(fabs(ca - cb) > THRESHOLD_ + ACOS_MARGIN_)) {
+        double alpha = acos(ca);
+        double omega = acos(cb);
+        if (fabs(alpha - omega) <= THRESHOLD_) return 0;
+    }
     double p1az = rz + (ptz - rz);
     double w1az = rz + (wz - rz);
     double vx = wx - ptx, vy = wy - pty, vz = wz - ptz;

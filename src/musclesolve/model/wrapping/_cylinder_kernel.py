@@ -36,6 +36,11 @@ def signature(name: str) -> object:
 _DBL_EPS = float(np.finfo(np.float64).eps)  # SimTK::Eps in NormalizeOrZero
 _ROUNDOFF_ERROR = 2e-13  # SimmMacros.h ROUNDOFF_ERROR
 _THRESHOLD = 0.1 * math.pi / 180.0  # WrapCylinder TANGENCY_THRESHOLD [rad]
+#: where the tangency test can skip its two acos: a difference of the cosines above
+#: ``_THRESHOLD + _ACOS_MARGIN`` gives angles apart by more than ``_THRESHOLD`` in floating
+#: point too (the two acos round by < 1e-15 rad each; measured on rlu-run: most of the
+#: iteration's tests, which cost ~a third of its time)
+_ACOS_MARGIN = 1e-12
 
 
 #: slots of the scratch row ``_adjust`` leaves for ``_adjust_derivative``
@@ -56,10 +61,14 @@ def _adjust(ptx, pty, ptz, rx, ry, rz, wx, wy, wz, tmp):
     bx, by, bz = wx - rx, wy - ry, wz - rz
     n = math.sqrt(bx * bx + by * by + bz * bz)
     rwz = bz / n if n >= _DBL_EPS else bz * 0.0
-    alpha = math.acos(min(max(prz, -1.0), 1.0))
-    omega = math.acos(min(max(rwz, -1.0), 1.0))
-    if abs(alpha - omega) <= _THRESHOLD:
-        return False, rz
+    ca, cb = min(max(prz, -1.0), 1.0), min(max(rwz, -1.0), 1.0)
+    # |acos a − acos b| ≥ |a − b| (|acos′| ≥ 1): beyond the threshold and a margin the point
+    # slides, and the angles are not needed (the same decision, without two acos)
+    if not abs(ca - cb) > _THRESHOLD + _ACOS_MARGIN:
+        alpha = math.acos(ca)
+        omega = math.acos(cb)
+        if abs(alpha - omega) <= _THRESHOLD:
+            return False, rz
     # p1a = closest point to pt on the line (r, z), w1a likewise: (r_x, r_y, r_z + (x_z − r_z))
     p1az = rz + (ptz - rz)
     w1az = rz + (wz - rz)
