@@ -837,6 +837,9 @@ class _WrappedPaths:
                 if obj.body not in body_off:
                     body_off[obj.body] = n_pos + 12 * len(body_off)
                 wraps.append((obj, pw, body_off[obj.body]))
+            rows = list(range(off, off + 3 * len(pts)))
+            for _, _, boff in wraps:
+                rows.extend(range(boff, boff + 12))
             self._layout.append(
                 {
                     "off": off,
@@ -844,14 +847,22 @@ class _WrappedPaths:
                     "act": a_off,
                     "wraps": wraps,
                     "bodies": tuple(pt.body for pt in pts),
+                    "rows": np.array(rows, dtype=np.intp),  # of X: its points and wrap bodies
                 }
             )
             off += 3 * len(pts)
             a_off += len(pts)
         self._wrap_bodies = tuple(body_off)  # in order of their rows
         self.n_x = n_pos + 12 * len(body_off)
+        self._n_pos = n_pos
         self.n_a = a_off
         self._funs: dict[str, ca.Function] = {}
+        self._jobs: dict[tuple[int, bytes], _Job] = {}
+        self._last: tuple[FloatArray, list[dict[str, Any]], list[Any]] = (
+            np.zeros((0, n_pos)),
+            [],
+            [],
+        )
 
     def _function(self, name: str) -> ca.Function:
         """``wrap_inputs`` (q → X, A, ∂X/∂q) or ``wrap_inputs_value`` (q → X, A): compiled
@@ -893,6 +904,38 @@ class _WrappedPaths:
     def _fun_value(self) -> ca.Function:
         return self._function("wrap_inputs_value")
 
+    def _job(self, mi: int, pattern: NDArray[np.bool_]) -> _Job:
+        """The parts of path ``mi``'s job that depend only on its pattern of active points
+        (kept per pattern: the patterns of a trial are few)."""
+        key = (mi, pattern.tobytes())
+        job = self._jobs.get(key)
+        if job is None:
+            from musclesolve.model import wrapping as W
+
+            lay = self._layout[mi]
+            npts = lay["n"]
+            active = np.flatnonzero(pattern)
+            pws, objs, kept, boffs = [], [], [], []
+            for wi, (obj, pw, boff) in enumerate(lay["wraps"]):
+                rr = _active_range(pw.range, npts, pattern)
+                if rr is None:
+                    continue
+                kept.append(wi)
+                pws.append(W.PathWrap(pw.wrap_object, pw.method, rr))
+                objs.append(obj)
+                boffs.append(boff)
+            job = _Job(
+                active,
+                kept,
+                pws,
+                objs,
+                boffs,
+                [lay["bodies"][i] for i in active],
+                [lay["wraps"][w][0].body for w in kept],
+            )
+            self._jobs[key] = job
+        return job
+
     def evaluate(
         self, qa: FloatArray, derivative: bool, method: str = "exact"
     ) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
@@ -912,59 +955,40 @@ class _WrappedPaths:
         X = X.reshape(nf, self.n_x)
         A = Am.reshape(nf, self.n_a) > 0.5
         L = np.zeros((nf, len(self.muscles)))
-        self.last_active = np.zeros((nf, len(self.muscles)), dtype=bool)
-        self.last_paths: list[CurrentPath] = []
         G = np.zeros((nf, len(self.muscles), n)) if derivative else None
         Gv = np.zeros((nf, len(self.muscles), n)) if derivative else None
+        # the coordinates each row of X depends on in these frames (the derivative columns of
+        # each path: those of its points' and wrap bodies' rows)
+        nonzero = None if J is None else np.any(J != 0.0, axis=0)
         jobs: list[dict[str, Any]] = []  # one per muscle and pattern of active points
         for mi, lay in enumerate(self._layout):
             npts, off = lay["n"], lay["off"]
             P = X[:, off : off + 3 * npts].reshape(nf, npts, 3)
             act = A[:, lay["act"] : lay["act"] + npts]
-            rows = [off + i for i in range(3 * npts)]
-            for _, _, boff in lay["wraps"]:
-                rows.extend(range(boff, boff + 12))
             cols: Any = []
-            if J is not None:
-                cols = np.flatnonzero(np.any(J[:, rows, :] != 0.0, axis=(0, 1)))
-            n_w = len(lay["wraps"])
-            tangent = np.zeros((nf, npts + 2 * n_w, 3))
-            tangent[:, :npts] = P
-            self.last_paths.append(
-                CurrentPath(
-                    np.full((nf, npts + 2 * n_w), -1, dtype=np.int64), tangent, tangent.copy()
-                )
-            )
-            patterns, inverse = np.unique(act, axis=0, return_inverse=True)
+            if nonzero is not None:
+                cols = np.flatnonzero(np.any(nonzero[lay["rows"]], axis=0))
+            if np.all(act == act[:1]):  # one pattern (np.unique's, without its sort)
+                patterns, inverse = act[:1], np.zeros(nf, dtype=np.intp)
+            else:
+                patterns, inverse = np.unique(act, axis=0, return_inverse=True)
             for pi, pattern in enumerate(patterns):
                 frames = np.flatnonzero(inverse.ravel() == pi)
-                active = np.flatnonzero(pattern)
-                pws, objs, rots, poss, boffs = [], [], [], [], []
-                kept: list[int] = []  # index in lay["wraps"] of each entry of pws
-                for wi, (obj, pw, boff) in enumerate(lay["wraps"]):
-                    rr = _active_range(pw.range, npts, pattern)
-                    if rr is None:
-                        continue
-                    kept.append(wi)
-                    pws.append(W.PathWrap(pw.wrap_object, pw.method, rr))
-                    objs.append(obj)
-                    rots.append(X[frames, boff : boff + 9].reshape(-1, 3, 3))
-                    poss.append(X[frames, boff + 9 : boff + 12])
-                    boffs.append(boff)
+                st = self._job(mi, pattern)
                 jobs.append(
                     {
                         "mi": mi,
                         "frames": frames,
-                        "active": active,
-                        "kept": kept,
+                        "static": st,
                         "cols": cols,
-                        "boffs": boffs,
                         "args": {
-                            "points": P[frames][:, active],
-                            "path_wraps": pws,
-                            "wrap_objects": objs,
-                            "wrap_body_rotations": rots,
-                            "wrap_body_positions": poss,
+                            "points": P[frames][:, st.active],
+                            "path_wraps": st.path_wraps,
+                            "wrap_objects": st.objects,
+                            "wrap_body_rotations": [
+                                X[frames, b : b + 9].reshape(-1, 3, 3) for b in st.boffs
+                            ],
+                            "wrap_body_positions": [X[frames, b + 9 : b + 12] for b in st.boffs],
                         },
                     }
                 )
@@ -979,10 +1003,11 @@ class _WrappedPaths:
             )
             dP = J[fr, off : off + 3 * npts][:, :, cols].reshape(-1, npts, 3, len(cols))
             drots = [
-                J[fr, b : b + 9][:, :, cols].reshape(-1, 3, 3, len(cols)) for b in job["boffs"]
+                J[fr, b : b + 9][:, :, cols].reshape(-1, 3, 3, len(cols))
+                for b in job["static"].boffs
             ]
-            dposs = [J[fr, b + 9 : b + 12][:, :, cols] for b in job["boffs"]]
-            return dP[:, job["active"]], drots, dposs
+            dposs = [J[fr, b + 9 : b + 12][:, :, cols] for b in job["static"].boffs]
+            return dP[:, job["static"].active], drots, dposs
 
         for job in jobs:
             if exact and len(job["cols"]):
@@ -993,7 +1018,6 @@ class _WrappedPaths:
         results = W.wrapped_path_lengths([job["args"] for job in jobs])
         for job, res in zip(jobs, results, strict=True):
             mi, frames, cols = job["mi"], job["frames"], job["cols"]
-            lay = self._layout[mi]
             if J is not None and len(cols):
                 assert G is not None and Gv is not None
                 if exact:
@@ -1009,18 +1033,65 @@ class _WrappedPaths:
                         job["args"]["wrap_body_positions"],
                         drots,
                         dposs,
-                        [lay["bodies"][i] for i in job["active"]],
-                        [lay["wraps"][w][0].body for w in job["kept"]],
+                        job["static"].point_bodies,
+                        job["static"].wrap_bodies,
                     )
                 G[np.ix_(frames, np.array([mi]), cols)] = g_ma[:, None, :]
                 Gv[np.ix_(frames, np.array([mi]), cols)] = g_v[:, None, :]
             L[frames, mi] = res.length
-            self.last_active[frames, mi] = res.wrap_active.any(axis=1)
-            cp = self.last_paths[mi]
-            _record_order(
-                cp.order, cp.points, cp.ground, frames, job["active"], lay["n"], job["kept"], res
-            )
+        # what last_active and last_paths are made from, when asked
+        self._last = (X[:, : self._n_pos].copy(), jobs, results)
         return L, G, Gv
+
+    @property
+    def last_active(self) -> NDArray[np.bool_]:
+        """Whether any wrap object of each path is wrapped, (n_frames, n_wrapped), in the last
+        :meth:`evaluate`."""
+        X, jobs, results = self._last
+        out = np.zeros((X.shape[0], len(self.muscles)), dtype=bool)
+        for job, res in zip(jobs, results, strict=True):
+            out[job["frames"], job["mi"]] = res.wrap_active.any(axis=1)
+        return out
+
+    @property
+    def last_paths(self) -> list[CurrentPath]:
+        """The current path of each path in the last :meth:`evaluate`."""
+        X, jobs, results = self._last
+        nf = X.shape[0]
+        out: list[CurrentPath] = []
+        for lay in self._layout:
+            npts, off = lay["n"], lay["off"]
+            n_w = len(lay["wraps"])
+            tangent = np.zeros((nf, npts + 2 * n_w, 3))
+            tangent[:, :npts] = X[:, off : off + 3 * npts].reshape(nf, npts, 3)
+            out.append(
+                CurrentPath(
+                    np.full((nf, npts + 2 * n_w), -1, dtype=np.int64), tangent, tangent.copy()
+                )
+            )
+        for job, res in zip(jobs, results, strict=True):
+            cp, st = out[job["mi"]], job["static"]
+            n_pts = self._layout[job["mi"]]["n"]
+            _record_order(
+                cp.order, cp.points, cp.ground, job["frames"], st.active, n_pts, st.kept, res
+            )
+        return out
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What a path's job over one pattern of active points needs besides the frames' values
+    (:meth:`_WrappedPaths._job`): the active points, the kept wraps (indices into the path's
+    wraps), their PathWraps over the active points, objects and rows of X, and the bodies
+    of the active points and of the kept wraps."""
+
+    active: NDArray[np.intp]
+    kept: list[int]
+    path_wraps: list[Any]
+    objects: list[Any]
+    boffs: list[int]
+    point_bodies: list[str]
+    wrap_bodies: list[str]
 
 
 @dataclass(frozen=True)
