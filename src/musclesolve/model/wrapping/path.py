@@ -531,6 +531,16 @@ class _SegmentMemo:
         """The segments of lanes k wrapped over each lane's object: [status, reported status,
         r1, r2, surface] (object frames)."""
         gk = self.lane_group[k]
+        runs = _runs(gk)
+        if runs is not None and len(runs) > 1:
+            objs = [self.pws[g].wrap_object for g, _, _ in runs]
+            if all(isinstance(o, WrapCylinder) for o in objs) and not _any_jet(pa, pb, rot, pos):
+                # the lanes of each path consecutive (k ascending): each path's lanes a slice,
+                # the body-frame rotation of all lanes in one product
+                cyls = [o for o in objs if isinstance(o, WrapCylinder)]
+                bounds = [0, *(b for _, _, b in runs)]
+                pl, sl = (_to_local_runs(cyls, bounds, rot, pos, x) for x in (pa, pb))
+                return _results(cylinder_wrap_runs(cyls, bounds, pl, sl, single_wrap=False))
         present = np.unique(gk)
         if len(present) == 1:
             return self._wrap_one(self.pws[int(present[0])], pa, pb, rot, pos)
@@ -593,6 +603,17 @@ def _wrap_groups(
     tangent points in ground."""
     st, reported, r1l, r2l, surfl = memo.wrap(ck, sa, sb, version, pa, pb, rk, pk)
     gk = memo.lane_group[ck]
+    runs = _runs(gk)
+    if runs is not None and len(runs) > 1 and not _any_jet(r1l, r2l, rk, pk):
+        objs = [memo.pws[g].wrap_object for g, _, _ in runs]
+        bounds = [0, *(b for _, _, b in runs)]
+        return (
+            st,
+            reported,
+            surfl,
+            _to_ground_runs(objs, bounds, rk, pk, r1l),
+            _to_ground_runs(objs, bounds, rk, pk, r2l),
+        )
     present = np.unique(gk)
     if len(present) == 1:
         obj = memo.pws[int(present[0])].wrap_object
@@ -606,6 +627,50 @@ def _wrap_groups(
         for x in (r1l, r2l)
     )
     return st, reported, surfl, r1g, r2g
+
+
+def _runs(groups: NDArray[np.int64]) -> list[tuple[int, int, int]] | None:
+    """``(group, start, stop)`` of each run of equal values of a non-decreasing ``groups``
+    (the lanes of :func:`_multi_wrap`'s paths, in order), None when it decreases somewhere."""
+    if len(groups) == 0:
+        return None
+    step = groups[1:] != groups[:-1]
+    if np.any(groups[1:] < groups[:-1]):
+        return None
+    starts = [0, *(np.flatnonzero(step) + 1).tolist()]
+    stops = [*starts[1:], len(groups)]
+    return [(int(groups[a]), a, b) for a, b in zip(starts, stops, strict=True)]
+
+
+def _any_jet(*xs: Any) -> bool:
+    return any(isinstance(x, Jet) for x in xs)
+
+
+def _to_local_runs(
+    objs: Sequence[WrapObject], bounds: Sequence[int], rot: Any, pos: Any, x: Any
+) -> FloatArray:
+    """:func:`_to_local` (values) of lanes ``bounds[g]:bounds[g + 1]`` over ``objs[g]``: the
+    same operations, the body-frame product once for all lanes (every lane's own)."""
+    xb = np.einsum("nji,nj->ni", rot, x - pos)  # body frame: R^T (x - p)
+    return np.concatenate(
+        [
+            (xb[a:b] - np.asarray(o.translation)) @ o.rotation
+            for o, a, b in zip(objs, bounds[:-1], bounds[1:], strict=True)
+        ]
+    )
+
+
+def _to_ground_runs(
+    objs: Sequence[WrapObject], bounds: Sequence[int], rot: Any, pos: Any, x: Any
+) -> FloatArray:
+    """:func:`_to_ground` (values) of lanes in runs, as :func:`_to_local_runs`."""
+    xb = np.concatenate(
+        [
+            x[a:b] @ o.rotation.T + np.asarray(o.translation)
+            for o, a, b in zip(objs, bounds[:-1], bounds[1:], strict=True)
+        ]
+    )
+    return np.einsum("nij,nj->ni", rot, xb) + pos
 
 
 def _multi_wrap(
