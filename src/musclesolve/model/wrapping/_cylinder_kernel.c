@@ -133,12 +133,18 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
         double *d1 = dr1 + 3 * k * i, *d2 = dr2 + 3 * k * i;
         double a1x = r1[3 * i], a1y = r1[3 * i + 1], a1z = r1[3 * i + 2];
         double a2x = r2[3 * i], a2y = r2[3 * i + 1], a2z = r2[3 * i + 2];
+        /* only the points' z moves: the angle, and the rotations of one segment count
+           (cached), are the same at every iteration */
+        double y = a1x * a2y - a1y * a2x;
+        double x = a1x * a2x + a1y * a2y;
+        double theta = atan2(y, x);
+        double xy2 = x * x + y * y;
+        if (long_wrap[i]) theta = 2.0 * 3.141592653589793 - theta;
+        double rt = rad * theta;
+        long seg_cached = 0;
+        double c1 = 0.0, s1 = 0.0, c2 = 0.0, s2 = 0.0;
         for (long iterations = 0; iterations < 101; ++iterations) {
             double axd = a2z - a1z;
-            double y = a1x * a2y - a1y * a2x;
-            double x = a1x * a2x + a1y * a2y;
-            double theta = atan2(y, x);
-            double xy2 = x * x + y * y;
             for (long j = 0; j < k; ++j) {
                 dax[j] = d2[2 * k + j] - d1[2 * k + j];
                 double dy = d1[j] * a2y + a1x * d2[k + j] - d1[k + j] * a2x - a1y * d2[j];
@@ -146,10 +152,8 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
                 dtheta[j] = (x * dy - y * dx) / xy2;
             }
             if (long_wrap[i]) {
-                theta = 2.0 * 3.141592653589793 - theta;
                 for (long j = 0; j < k; ++j) dtheta[j] = -dtheta[j];
             }
-            double rt = rad * theta;
             double li = sqrt(rt * rt + axd * axd);
             length[i] = li;
             /* the length's derivative is that of the last iteration's top: written at the two
@@ -162,9 +166,16 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
                 break;
             }
             double t = 1.0 / (double)n_seg;
+            if (n_seg != seg_cached) {
+                double ang1 = (sense * t) * theta, ang2 = (sense * (1.0 - t)) * theta;
+                c1 = cos(ang1);
+                s1 = sin(ang1);
+                c2 = cos(ang2);
+                s2 = sin(ang2);
+                seg_cached = n_seg;
+            }
             double f0 = sense * t, f1 = t;
-            double ang = f0 * theta;
-            double c = cos(ang), sn = sin(ang);
+            double c = c1, sn = s1;
             double wx = a1x * c + (0.0 - a1y) * sn;
             double wy = a1y * c + a1x * sn;
             double wz = a1z * c + a1z * (1.0 - c) + f1 * axd;
@@ -181,9 +192,8 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
             }
             f0 = sense * (1.0 - t);
             f1 = 1.0 - t;
-            ang = f0 * theta;
-            c = cos(ang);
-            sn = sin(ang);
+            c = c2;
+            sn = s2;
             wx = a1x * c + (0.0 - a1y) * sn;
             wy = a1y * c + a1x * sn;
             wz = a1z * c + a1z * (1.0 - c) + f1 * axd;

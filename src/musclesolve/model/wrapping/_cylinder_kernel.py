@@ -162,22 +162,27 @@ def spiral_adjust_lanes(p, dp, s, ds, r1, dr1, r2, dr2, radius, long_wrap):
         d1, d2 = dr1[i], dr2[i]
         a1x, a1y, a1z = r1[i, 0], r1[i, 1], r1[i, 2]
         a2x, a2y, a2z = r2[i, 0], r2[i, 1], r2[i, 2]
+        # only the points' z moves: the angle, and the rotations of one segment count
+        # (cached), are the same at every iteration
+        y = a1x * a2y - a1y * a2x
+        x = a1x * a2x + a1y * a2y
+        theta = math.atan2(y, x)
+        xy2 = x * x + y * y
+        if long_wrap[i]:
+            theta = 2.0 * math.pi - theta
+        rt = rad * theta
+        seg_cached = 0
+        c1 = s1 = c2 = s2 = 0.0
         for iterations in range(101):
             axd = a2z - a1z
-            y = a1x * a2y - a1y * a2x
-            x = a1x * a2x + a1y * a2y
-            theta = math.atan2(y, x)
-            xy2 = x * x + y * y
             for j in range(k):
                 dax[j] = d2[2, j] - d1[2, j]
                 dy = d1[0, j] * a2y + a1x * d2[1, j] - d1[1, j] * a2x - a1y * d2[0, j]
                 dx = d1[0, j] * a2x + a1x * d2[0, j] + d1[1, j] * a2y + a1y * d2[1, j]
                 dtheta[j] = (x * dy - y * dx) / xy2
             if long_wrap[i]:
-                theta = 2.0 * math.pi - theta
                 for j in range(k):
                     dtheta[j] = -dtheta[j]
-            rt = rad * theta
             li = math.sqrt(rt**2 + axd**2)
             length[i] = li
             for j in range(k):
@@ -186,11 +191,15 @@ def spiral_adjust_lanes(p, dp, s, ds, r1, dr1, r2, dr2, radius, long_wrap):
             if n_seg < 2 or iterations >= 100:
                 break
             t = 1.0 / n_seg
+            if n_seg != seg_cached:
+                ang1, ang2 = (sense * t) * theta, (sense * (1.0 - t)) * theta
+                c1, s1 = math.cos(ang1), math.sin(ang1)
+                c2, s2 = math.cos(ang2), math.sin(ang2)
+                seg_cached = n_seg
             # w = rotate(r1, sense·t·θ about z) + z·(t·Δz); OpenSim 4.6 builds the second
             # point from the r1 just adjusted (see cylinder._spiral_adjust)
             f0, f1 = sense * t, t
-            ang = f0 * theta
-            c, sn = math.cos(ang), math.sin(ang)
+            c, sn = c1, s1
             wx = a1x * c + (0.0 - a1y) * sn
             wy = a1y * c + a1x * sn
             wz = a1z * c + a1z * (1.0 - c) + f1 * axd
@@ -202,8 +211,7 @@ def spiral_adjust_lanes(p, dp, s, ds, r1, dr1, r2, dr2, radius, long_wrap):
                     d1[2, :] = dz
                 a1z = z
             f0, f1 = sense * (1.0 - t), 1.0 - t
-            ang = f0 * theta
-            c, sn = math.cos(ang), math.sin(ang)
+            c, sn = c2, s2
             wx = a1x * c + (0.0 - a1y) * sn
             wy = a1y * c + a1x * sn
             wz = a1z * c + a1z * (1.0 - c) + f1 * axd
