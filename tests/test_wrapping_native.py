@@ -90,9 +90,9 @@ def test_c_kernels_equal_the_numba_kernels_bit_for_bit(
     for name in calls:
         real = getattr(_native.NativeKernels, name)
 
-        def counted(self, *a, _real=real, _name=name):  # type: ignore[no-untyped-def]
+        def counted(self, *a, _real=real, _name=name, **kw):  # type: ignore[no-untyped-def]
             calls[_name] += 1
-            return _real(self, *a)
+            return _real(self, *a, **kw)
 
         monkeypatch.setattr(_native.NativeKernels, name, counted)
     got = {}
@@ -161,6 +161,24 @@ def test_fresh_process_with_the_library_in_the_cache_imports_no_numba(native_cac
     _equal(got["length"], ref.length, "length")
     _equal(got["gradient"], ref.length_gradient, "length gradient")
     _equal(got["r1"], ref.r1, "r1")
+
+
+@pytest.mark.parametrize("quadrant", QUADRANTS)
+def test_the_value_kernels_write_the_full_kernels_values(native_cache, quadrant):
+    """``lanes_runs(values_only=True)`` (the ``lanes_*_values`` kernels, the same instructions
+    without the Jacobian's) writes the first 9 columns of the full kernel, the same bits (NaN
+    where it has NaN), and leaves the Jacobian's columns as they were."""
+    k = native_cache["kernels"]
+    cyl = W.WrapCylinder(name="c", body="b", radius=0.018, length=0.2, quadrant=quadrant)
+    p, s = _segments(29, 300, 1)
+    run = [(cylinder._lanes_kernel_name(cyl), 0, 300, cyl.radius, cyl.length, cyl.wrap_sign)]
+    full, vals = np.zeros((300, 51)), np.full((300, 51), 7.0)
+    k.lanes_runs(run, p.v, s.v, full)
+    k.lanes_runs(run, p.v, s.v, vals, values_only=True)
+    statuses = set(np.rint(full[:, 0]).astype(int).tolist())
+    assert W.NO_WRAP in statuses and max(statuses) >= W.WRAPPED  # guard: some wrap, some not
+    _equal(vals[:, :9], full[:, :9], "values")
+    assert np.all(vals[:, 9:] == 7.0)
 
 
 def test_the_kernels_refuse_arrays_they_would_not_write_back(native_cache):

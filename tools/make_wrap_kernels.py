@@ -69,7 +69,7 @@ _UN = {
 }
 
 
-def _function(axis: int, constrained: bool) -> ca.Function:
+def _function(axis: int, constrained: bool, jacobian: bool = True) -> ca.Function:
     from musclesolve.model.wrapping._ops import ca_ops
     from musclesolve.model.wrapping.cylinder import _cylinder_core
 
@@ -81,6 +81,8 @@ def _function(axis: int, constrained: bool) -> ca.Function:
     )
     y = ca.vertcat(*r1, *r2, surf)
     lw = ca.if_else(long_wrap, 1.0, 0.0) if isinstance(long_wrap, ca.SX) else ca.SX(0.0)
+    if not jacobian:  # the same instructions for these outputs, without the Jacobian's
+        return ca.Function("f", [p, s, radius, length, sign], [status, lw, y])
     jac = ca.densify(ca.jacobian(y, ca.vertcat(p, s)))
     return ca.Function("f", [p, s, radius, length, sign], [status, lw, y, jac])
 
@@ -238,7 +240,9 @@ def generate_c() -> str:
         "   (model/wrapping/_native.py); compiled with -ffp-contract=off so that no",
         "   multiply-add is fused and the results equal the Numba kernels' bit for bit.",
         "   p, s: n x 3, out: n x 51 (status, long_wrap, r1, r2, surface length, then the",
-        "   7 x 6 Jacobian d(r1, r2, surface)/d(p, s) column-major), C order.",
+        "   7 x 6 Jacobian d(r1, r2, surface)/d(p, s) column-major), C order. The",
+        "   lanes_<quadrant>_values kernels write the first 9 columns only (the values,",
+        "   from the same instructions without the Jacobian's: the same bits, ~4x less work).",
         f"   SOURCE_STAMP {lanes_source_stamp()} */",
         "",
         "#include <math.h>",
@@ -261,6 +265,18 @@ def generate_c() -> str:
         f = _function(axis, constrained)
         parts += [
             f"void {name}(long n, const double *p, const double *s, double radius,",
+            "        double length, double sign, double *out) {",
+            "    (void)sign;",
+            "    for (long i = 0; i < n; ++i) {",
+            "        double *o = out + 51 * i;",
+        ]
+        parts += ["        " + line for line in _body(f, c=True)]
+        parts += ["    }", "}", ""]
+    for name, axis, constrained in VARIANTS:
+        f = _function(axis, constrained, jacobian=False)
+        assert sum(f.nnz_out(k) for k in range(f.n_out())) == 9
+        parts += [
+            f"void {name}_values(long n, const double *p, const double *s, double radius,",
             "        double length, double sign, double *out) {",
             "    (void)sign;",
             "    for (long i = 0; i < n; ++i) {",

@@ -64,6 +64,9 @@ _HERE = Path(__file__).resolve().parent
 LIBRARY = "cylinder_kernels"
 SOURCES = (_HERE / "_cylinder_lanes_kernel.c", _HERE / "_cylinder_kernel.c")
 _LANES = ("lanes_all", "lanes_x", "lanes_y", "lanes_z")
+#: the same kernels writing the values only (status, long_wrap, r1, r2, surface: the first 9
+#: columns), for lanes without derivatives
+_LANES_VALUES = tuple(f"{name}_values" for name in _LANES)
 #: the compile's flags (with ``-shared -fPIC -ffp-contract=off``, which keep the results
 #: those of the Numba kernels): -O3; no errno from libm, so that sqrt is one instruction
 #: (measured: lanes 0.75 → 0.55 µs each, as fast as Numba's); the host's instruction set, as
@@ -84,7 +87,7 @@ class NativeKernels:
 
     def __init__(self, lib: ctypes.CDLL) -> None:
         self._lanes = {}
-        for name in _LANES:
+        for name in (*_LANES, *_LANES_VALUES):
             fn = getattr(lib, name)
             fn.argtypes = (_n, _p, _p, _d, _d, _d, _p)
             fn.restype = None
@@ -99,12 +102,15 @@ class NativeKernels:
         p: FloatArray,
         s: FloatArray,
         out: FloatArray,
+        values_only: bool = False,
     ) -> None:
         """The lane kernels over runs of lanes: each run ``(kernel, start, stop, radius,
         length, sign)`` (kernel ``lanes_all``, ``lanes_x``…) computes rows start to stop of
         ``out`` (n, 51; written in place) from those of ``p``, ``s`` (n, 3), as
         ``_cylinder_lanes_kernel.<kernel>(p[start:stop], s[start:stop], radius, length,
-        sign, out[start:stop])`` does (one Python call for all runs: ~1 µs per run)."""
+        sign, out[start:stop])`` does (one Python call for all runs: ~1 µs per run).
+        ``values_only``: the first 9 columns only (the rest left as they were), the same
+        bits, from the kernels without the Jacobian's instructions."""
         n = p.shape[0]
         if s.shape != (n, 3) or p.shape != (n, 3) or out.shape != (n, 51):
             raise ValueError(f"lane kernels: shapes {p.shape}, {s.shape}, {out.shape}")
@@ -114,7 +120,7 @@ class NativeKernels:
                 raise ValueError(f"lane kernels: run {start}:{stop} of {n} lanes")
             if stop > start:
                 # row-major rows: 3 and 51 doubles of 8 bytes
-                self._lanes[name](
+                self._lanes[f"{name}_values" if values_only else name](
                     stop - start, pp + 24 * start, sp + 24 * start, radius, length, sign,
                     op + 408 * start,
                 )  # fmt: skip
@@ -178,7 +184,7 @@ def kernels() -> NativeKernels | None:
     ``MUSCLESOLVE_CACHE=0``). ``kernels.cache_clear()`` looks again."""
     from musclesolve.model.compiled import c_library
 
-    lib = c_library(LIBRARY, SOURCES, (*_LANES, _SPIRAL), flags=FLAGS)
+    lib = c_library(LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL), flags=FLAGS)
     return None if lib is None else NativeKernels(lib)
 
 
@@ -188,7 +194,7 @@ def compile_now() -> NativeKernels | None:
     from musclesolve.model.compiled import c_library
 
     kernels.cache_clear()
-    lib = c_library(LIBRARY, SOURCES, (*_LANES, _SPIRAL), True, flags=FLAGS)
+    lib = c_library(LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL), True, flags=FLAGS)
     return None if lib is None else NativeKernels(lib)
 
 

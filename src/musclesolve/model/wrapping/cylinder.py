@@ -462,6 +462,7 @@ def _cylinder_lanes_compiled(
             pv,
             sv,
             out,
+            values_only=not jets,
         )
     else:
         for cyl, m in runs:
