@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from musclesolve.errors import InputError
 from musclesolve.model import compiled
 from musclesolve.model import wrapping as W
 from musclesolve.model.wrapping import _jet, _native, cylinder
@@ -205,3 +206,97 @@ def test_the_c_sources_are_up_to_date():
     finally:
         sys.path.pop(0)
     assert _native.SOURCES[0].read_text() == make_wrap_kernels.generate_c()
+
+
+def _multi_cylinder_paths(seed: int) -> list[dict]:
+    """wrapped_path_lengths' arguments for paths over several cylinders (every quadrant kind,
+    rotated and offset objects, point ranges, an inactive object, three objects), frames
+    scattered so that segments miss, wrap, must wrap and start inside a cylinder."""
+    rng = np.random.default_rng(seed)
+    cyl = W.WrapCylinder
+    c1 = cyl(name="c1", body="b", radius=0.01, length=0.2, xyz_body_rotation=(0.3, 0, 0))
+    c2 = cyl(name="c2", body="b", radius=0.01, length=0.2, translation=(0.1, 0.0, 0.0))
+    c3 = cyl(name="c3", body="b", radius=0.015, length=0.3, quadrant="+y")
+    c4 = cyl(
+        name="c4", body="b", radius=0.012, length=0.05, quadrant="-x", translation=(0.05, 0, 0)
+    )
+    off = cyl(name="off", body="b", radius=0.015, length=0.3, active=False)
+    base = np.array([[-0.05, 0.005, 0.03], [0.05, 0.004, -0.02], [0.15, 0.003, 0.01]])
+    specs = [  # (objects, ranges, frames, scatter [m])
+        ((c1, c2), ((-1, -1), (-1, -1)), 40, 0.01),
+        ((c3, c2), ((1, 2), (2, 3)), 43, 0.01),
+        ((c4, c1), ((-1, -1), (-1, -1)), 40, 0.03),
+        ((off, c1), ((-1, -1), (-1, -1)), 30, 0.01),
+        ((c2, c1), ((-1, -1), (-1, -1)), 40, 0.03),
+        ((c1, c2, c4), ((-1, -1),) * 3, 40, 0.02),
+    ]
+    paths = []
+    for objs, ranges, n, scatter in specs:
+        pts = base[None] + scatter * rng.standard_normal((n, 3, 3))
+        paths.append(
+            {
+                "points": pts,
+                "path_wraps": [
+                    W.PathWrap(o.name, range=r) for o, r in zip(objs, ranges, strict=True)
+                ],
+                "wrap_objects": list(objs),
+                "wrap_body_rotations": [
+                    W.body_fixed_xyz(tuple(0.2 * rng.standard_normal(3)))[None] for _ in objs
+                ],
+                "wrap_body_positions": [0.005 * rng.standard_normal((n, 3)) for _ in objs],
+            }
+        )
+    return paths
+
+
+@pytest.mark.parametrize("seed", [7, 11])
+def test_multi_wrap_in_c_equals_the_numpy_passes_bit_for_bit(native_cache, seed, monkeypatch):
+    """Paths over several cylinders without derivatives run OpenSim's passes in the C kernel
+    (``_multi_wrap_kernel.c``); its lengths, wrapped objects, segments, tangent points (where
+    they are and where OpenSim's cache reports them) and final paths are the numpy code's, bit
+    for bit, lane by lane, for batched paths of different objects, ranges and poses."""
+    from musclesolve.model.wrapping import path as P
+
+    paths = _multi_cylinder_paths(seed)
+    calls = []
+    real = _native.NativeKernels.multi_wrap_cylinders
+
+    def counted(self, *a):  # type: ignore[no-untyped-def]
+        out = real(self, *a)
+        calls.append(out[0])
+        return out
+
+    monkeypatch.setattr(_native.NativeKernels, "multi_wrap_cylinders", counted)
+    got = {}
+    for native in (True, False):
+        monkeypatch.setattr(P, "_NATIVE_MULTI", native)
+        got[native] = W.wrapped_path_lengths(paths)
+    assert calls and all(c == 0 for c in calls), calls  # guard: the C kernel ran, and finished
+    wrapped = both = 0
+    for a, b in zip(got[True], got[False], strict=True):
+        for f in ("length", "wrap_active", "segment", "r1", "r2", "cached_r1", "cached_r2"):
+            _equal(getattr(a, f), getattr(b, f), f)
+        _equal(a.extras["order"], b.extras["order"], "order")
+        wrapped += int(a.wrap_active.sum())
+        both += int(np.all(a.wrap_active, axis=1).sum())
+    assert wrapped > 100 and both > 10, (wrapped, both)  # guard: the passes are exercised
+
+
+def test_multi_wrap_in_c_leaves_bad_points_to_the_numpy_code(native_cache, monkeypatch):
+    """A non-finite point: the C kernel stops (its status: 1 + the lane) and the numpy code
+    raises its error, which names the frame."""
+    paths = _multi_cylinder_paths(7)[:1]
+    paths[0]["points"] = paths[0]["points"].copy()
+    paths[0]["points"][5, 1, 2] = np.nan
+    calls = []
+    real = _native.NativeKernels.multi_wrap_cylinders
+
+    def counted(self, *a):  # type: ignore[no-untyped-def]
+        out = real(self, *a)
+        calls.append(out[0])
+        return out
+
+    monkeypatch.setattr(_native.NativeKernels, "multi_wrap_cylinders", counted)
+    with pytest.raises(InputError, match="non-finite coordinates at frame"):
+        W.wrapped_path_lengths(paths)
+    assert calls == [6]

@@ -62,7 +62,11 @@ __all__ = [
 _HERE = Path(__file__).resolve().parent
 #: the library's name in the cache, and its C files
 LIBRARY = "cylinder_kernels"
-SOURCES = (_HERE / "_cylinder_lanes_kernel.c", _HERE / "_cylinder_kernel.c")
+SOURCES = (
+    _HERE / "_cylinder_lanes_kernel.c",
+    _HERE / "_cylinder_kernel.c",
+    _HERE / "_multi_wrap_kernel.c",
+)
 _LANES = ("lanes_all", "lanes_x", "lanes_y", "lanes_z")
 #: the same kernels writing the values only (status, long_wrap, r1, r2, surface: the first 9
 #: columns), for lanes without derivatives
@@ -76,6 +80,7 @@ FLAGS = ("-O3", "-fno-math-errno") + (
     ("-march=native",) if platform.machine().lower() in ("x86_64", "amd64") else ()
 )
 _SPIRAL = "spiral_adjust_lanes"
+_MULTI = "multi_wrap_cylinders"
 
 _p = ctypes.c_void_p
 _d = ctypes.c_double
@@ -95,6 +100,9 @@ class NativeKernels:
         self._spiral = getattr(lib, _SPIRAL)
         self._spiral.argtypes = (_n, _n, *([_p] * 13))
         self._spiral.restype = None
+        self._multi = getattr(lib, _MULTI)
+        self._multi.argtypes = (_n, _n, _n, *([_p] * 11))
+        self._multi.restype = _n
 
     def lanes_runs(
         self,
@@ -155,6 +163,46 @@ class NativeKernels:
         self._spiral(n, k, *ptr)
         return length, dlength
 
+    def multi_wrap_cylinders(
+        self,
+        points: FloatArray,
+        rotations: FloatArray,
+        positions: FloatArray,
+        cylinders: FloatArray,
+        ranges: Any,
+        active: Any,
+    ) -> tuple[int, FloatArray, FloatArray, FloatArray, Any, FloatArray]:
+        """``_multi_wrap_kernel.c``: OpenSim's passes over the cylinders of paths with several
+        (values), lane by lane. ``points`` (n, n_points, 3) [m]; for each wrap and lane
+        (first two axes (n_wraps, n)): ``rotations`` (…, 3, 3), ``positions`` (…, 3) of its
+        body, ``cylinders`` (…, 16: kernel index, radius, length, quadrant sign, the object's
+        rotation and origin in the body), ``ranges`` (…, 2) int64 its first and last point,
+        ``active`` (…) bool. Returns the status (0; else the numpy code is to run: 1 + the
+        first lane with a non-finite segment, −1 too many slots), each slot's location and
+        cached ground location (n, n_slots, 3), the surface lengths (n, n_wraps), the path
+        order (n, n_slots) int64 and the lengths (n,)."""
+        n, n_pts, _ = points.shape
+        n_w = rotations.shape[0]
+        n_slots = n_pts + 2 * n_w
+        ins = [_c(x) for x in (points, rotations, positions, cylinders)]
+        if (
+            rotations.shape != (n_w, n, 3, 3)
+            or positions.shape != (n_w, n, 3)
+            or cylinders.shape != (n_w, n, 16)
+        ):
+            raise ValueError(f"{_MULTI}: inconsistent shapes")
+        rng = np.ascontiguousarray(ranges, dtype=np.int64)
+        act = np.ascontiguousarray(active, dtype=np.bool_)
+        if rng.shape != (n_w, n, 2) or act.shape != (n_w, n):
+            raise ValueError(f"{_MULTI}: inconsistent shapes")
+        pos, cached = np.empty((n, n_slots, 3)), np.empty((n, n_slots, 3))
+        surface, order, length = np.empty((n, n_w)), np.empty((n, n_slots), np.int64), np.empty(n)
+        if n == 0:
+            return 0, pos, cached, surface, order, length
+        ptr = [_address(x) for x in (*ins, rng, act, pos, cached, surface, order, length)]
+        status = int(self._multi(n, n_pts, n_w, *ptr))
+        return status, pos, cached, surface, order, length
+
 
 def _address(x: Any) -> int:
     """The address of ``x``'s first element (0 for an empty array, which the kernels do not
@@ -184,7 +232,7 @@ def kernels() -> NativeKernels | None:
     ``MUSCLESOLVE_CACHE=0``). ``kernels.cache_clear()`` looks again."""
     from musclesolve.model.compiled import c_library
 
-    lib = c_library(LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL), flags=FLAGS)
+    lib = c_library(LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL, _MULTI), flags=FLAGS)
     return None if lib is None else NativeKernels(lib)
 
 
@@ -194,7 +242,7 @@ def compile_now() -> NativeKernels | None:
     from musclesolve.model.compiled import c_library
 
     kernels.cache_clear()
-    lib = c_library(LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL), True, flags=FLAGS)
+    lib = c_library(LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL, _MULTI), True, flags=FLAGS)
     return None if lib is None else NativeKernels(lib)
 
 

@@ -411,6 +411,20 @@ def _native_kernels() -> Any:
     return kernels()
 
 
+def native_kernels() -> Any:
+    """The cylinder's C kernels (:class:`._native.NativeKernels`), or None (not in the cache
+    yet, or :data:`_NATIVE` False): for callers that run a whole computation in them."""
+    return _native_kernels()
+
+
+def kernel_parameters(cyl: WrapCylinder) -> list[float]:
+    """The numbers the C kernels take for ``cyl``: the index of its quadrant's lane kernel
+    (0 ``lanes_all``, 1–3 ``lanes_x`` … ``lanes_z``), radius, length [m], quadrant sign."""
+    name = _lanes_kernel_name(cyl)
+    index = 0 if name == "lanes_all" else 1 + _LANE_KERNELS.index(name)
+    return [float(index), float(cyl.radius), float(cyl.length), float(cyl.wrap_sign)]
+
+
 @functools.cache
 def _shipped(fn: Any) -> Any:
     """The Numba kernel ``fn``, made to load its machine code from the package's shipped

@@ -28,6 +28,8 @@ from musclesolve.model.wrapping.cylinder import (
     cylinder_wrap,
     cylinder_wrap_casadi,
     cylinder_wrap_runs,
+    kernel_parameters,
+    native_kernels,
 )
 from musclesolve.model.wrapping.ellipsoid import ellipsoid_wrap
 from musclesolve.model.wrapping.objects import (
@@ -716,6 +718,10 @@ def _multi_wrap(
             range_start[wi, lanes], range_end[wi, lanes] = _range_indices(pw, n_pts)
             obj_active[wi, lanes] = pw.wrap_object.active
     jet = isinstance(pts, Jet)
+    if not jet and _NATIVE_MULTI:
+        done = _multi_wrap_native(pts, groups, rots, poss, range_start, range_end, obj_active)
+        if done is not None:
+            return done
     k_dir = pts.d.shape[-1] if jet else 0
 
     def blank(shape: tuple[int, ...]) -> Any:
@@ -894,6 +900,15 @@ def _multi_wrap(
     length_out: Any = np.zeros(n_frames)
     for c in range(n_slots - 1):
         length_out = length_out + where(both[:, c], part[:, c], 0.0)
+    return _final_path(order, value(pos), value(cached), length_out, n_pts, n_w)
+
+
+def _final_path(
+    order: NDArray[np.int64], pv: FloatArray, cv: FloatArray, length_out: Any, n_pts: int, n_w: int
+) -> WrappedPath:
+    """:func:`_multi_wrap`'s result from its final path ``order``, the slots' locations
+    ``pv`` and cached ground locations ``cv`` (values) and the lengths."""
+    n_frames = order.shape[0]
     # the final path: the wrapped objects, where their points are, what is reported
     act = np.zeros((n_frames, n_w), dtype=bool)
     seg = np.full((n_frames, n_w), -1, dtype=np.int64)
@@ -902,7 +917,6 @@ def _multi_wrap(
     c1o = np.full((n_frames, n_w, 3), np.nan)
     c2o = np.full((n_frames, n_w, 3), np.nan)
     last_orig = np.maximum.accumulate(np.where((order >= 0) & (order < n_pts), order, -1), axis=1)
-    pv, cv = value(pos), value(cached)
     for w in range(n_w):
         s1 = n_pts + 2 * w
         here = order == s1
@@ -918,6 +932,56 @@ def _multi_wrap(
     out = dataclasses.replace(out, cached_r1=c1o, cached_r2=c2o)
     out.extras["order"] = order
     return out
+
+
+#: Paths over cylinders only, without derivatives: :func:`_multi_wrap` in the C kernel
+#: (:func:`_multi_wrap_native`, the same bits); False: the numpy code (for the tests).
+_NATIVE_MULTI = True
+
+
+def _multi_wrap_native(
+    pts: FloatArray,
+    groups: Sequence[tuple[NDArray[np.intp], Sequence[_Wrap]]],
+    rots: list[Any],
+    poss: list[Any],
+    range_start: NDArray[np.int64],
+    range_end: NDArray[np.int64],
+    obj_active: NDArray[np.bool_],
+) -> WrappedPath | None:
+    """:func:`_multi_wrap` of values over cylinders in the C kernel
+    (``_multi_wrap_kernel.c``: its numpy code lane by lane, each segment wrapped by the
+    cylinder's kernels), or None where it does not apply (another kind of object, the C
+    library not compiled yet) or where the numpy code is to say what is wrong (a non-finite
+    segment). Measured on rlu-run's 4 gastrocnemii (288 lanes, 2 cylinders each): 9.6 → ~3.5 ms
+    per geometry evaluation, most of it the cylinder's kernels."""
+    if not all(isinstance(pw.wrap_object, WrapCylinder) for _, pws in groups for pw in pws):
+        return None
+    native = native_kernels()
+    if native is None:
+        return None
+    n_frames, n_pts, _ = pts.shape
+    n_w = len(groups[0][1])
+    cyl = np.empty((n_w, n_frames, 16))
+    for lanes, pws in groups:
+        for wi, pw in enumerate(pws):
+            obj = pw.wrap_object
+            assert isinstance(obj, WrapCylinder)
+            cyl[wi, lanes] = [
+                *kernel_parameters(obj),
+                *np.asarray(obj.rotation).ravel(),
+                *np.asarray(obj.translation, dtype=np.float64),
+            ]
+    status, pos, cached, _, order, length = native.multi_wrap_cylinders(
+        np.ascontiguousarray(pts, dtype=np.float64),
+        np.ascontiguousarray(np.stack([value(r) for r in rots]), dtype=np.float64),
+        np.ascontiguousarray(np.stack([value(p) for p in poss]), dtype=np.float64),
+        cyl,
+        np.stack([range_start, range_end], axis=-1),
+        obj_active,
+    )
+    if status != 0:
+        return None
+    return _final_path(order, pos, cached, length, n_pts, n_w)
 
 
 def casadi_wrap_segment(wo: WrapObject, p1: Any, p2: Any) -> Any:
