@@ -44,6 +44,7 @@ wrapping by a per-segment CasADi expression (see :class:`PathGeometry`).
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -1252,8 +1253,7 @@ def _fixed_tangent_gradient(
             G[:, npts + 2 * w + s] = np.where(on[:, None], c, 0.0)
             D[:, npts + 2 * w + s] = np.einsum("nijk,nj->nik", drots[w], rel) + dposs[w]
             bodies.append(wrap_bodies[w])
-    body_id = {b: i for i, b in enumerate(dict.fromkeys(bodies))}
-    slot_body = np.array([body_id[b] for b in bodies] + [-1])  # index −1: padding
+    slot_body = _slot_bodies(tuple(bodies))
     path = _path_slots(res, npts)
     a_s, b_s = path[:, :-1], path[:, 1:]
     valid = (a_s >= 0) & (b_s >= 0)
@@ -1265,12 +1265,22 @@ def _fixed_tangent_gradient(
     term = np.einsum("npi,npik->npk", e, D[rows, ia] - D[rows, ib])
     term = np.where(valid[:, :, None], term, 0.0)
     other = valid & (slot_body[a_s] != slot_body[b_s])
+    term_ma = np.where(other[:, :, None], term, 0.0)
     g_ma = np.zeros((nf, k))
     g_v = np.zeros((nf, k))
     for c in range(term.shape[1]):  # summed in path order
         g_v = g_v + term[:, c]
-        g_ma = g_ma + np.where(other[:, c, None], term[:, c], 0.0)
+        g_ma = g_ma + term_ma[:, c]
     return g_ma, g_v
+
+
+@functools.lru_cache(maxsize=256)
+def _slot_bodies(bodies: tuple[str, ...]) -> NDArray[np.int64]:
+    """An index per distinct body of each slot, and −1 (the index of padding) at the end."""
+    body_id = {b: i for i, b in enumerate(dict.fromkeys(bodies))}
+    out = np.array([body_id[b] for b in bodies] + [-1])
+    out.flags.writeable = False
+    return out
 
 
 def _path_slots(res: Any, n_points: int) -> NDArray[np.int64]:
