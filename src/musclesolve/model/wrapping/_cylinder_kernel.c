@@ -142,7 +142,7 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
         if (long_wrap[i]) theta = 2.0 * 3.141592653589793 - theta;
         double rt = rad * theta;
         long seg_cached = 0;
-        double c1 = 0.0, s1 = 0.0, c2 = 0.0, s2 = 0.0;
+        double t = 0.0, c1 = 0.0, s1 = 0.0, c2 = 0.0, s2 = 0.0;
         for (long iterations = 0; iterations < 101; ++iterations) {
             double axd = a2z - a1z;
             for (long j = 0; j < k; ++j) {
@@ -165,8 +165,8 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
                     dlength[i * k + j] = (rad * rt * dtheta[j] + axd * dax[j]) / li;
                 break;
             }
-            double t = 1.0 / (double)n_seg;
-            if (n_seg != seg_cached) {
+            if (n_seg != seg_cached) { /* (the division off the iteration's critical path) */
+                t = 1.0 / (double)n_seg;
                 double ang1 = (sense * t) * theta, ang2 = (sense * (1.0 - t)) * theta;
                 c1 = cos(ang1);
                 s1 = sin(ang1);

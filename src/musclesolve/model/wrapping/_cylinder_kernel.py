@@ -172,7 +172,7 @@ def spiral_adjust_lanes(p, dp, s, ds, r1, dr1, r2, dr2, radius, long_wrap):
             theta = 2.0 * math.pi - theta
         rt = rad * theta
         seg_cached = 0
-        c1 = s1 = c2 = s2 = 0.0
+        t = c1 = s1 = c2 = s2 = 0.0
         for iterations in range(101):
             axd = a2z - a1z
             for j in range(k):
@@ -190,8 +190,8 @@ def spiral_adjust_lanes(p, dp, s, ds, r1, dr1, r2, dr2, radius, long_wrap):
             n_seg = max(int(li / 0.002), 1)
             if n_seg < 2 or iterations >= 100:
                 break
-            t = 1.0 / n_seg
             if n_seg != seg_cached:
+                t = 1.0 / n_seg
                 ang1, ang2 = (sense * t) * theta, (sense * (1.0 - t)) * theta
                 c1, s1 = math.cos(ang1), math.sin(ang1)
                 c2, s2 = math.cos(ang2), math.sin(ang2)
