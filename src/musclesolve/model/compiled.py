@@ -46,6 +46,13 @@ Three settings (``compile=`` where a class offers it, ``[model] compile`` in a s
   :class:`~musclesolve.errors.MuscleSolveError` with ``fallback=False``).
 - ``False``: CasADi's virtual machine, no cache.
 
+Model-sized functions (:data:`musclesolve.model.tape.MIN_INSTRUCTIONS` CasADi instructions or
+more: Rajagopal's geometry and joint-loading functions) are not compiled: they run on the tape
+interpreter (:mod:`musclesolve.model.tape`; the geometry 4.4× faster than compiled, with the
+same results, and no compile of minutes), their tapes kept in the cache
+(``<function name>-<key>.tape.npz``) and loaded as libraries are; only the interpreter itself
+is compiled (once, by :func:`c_library`).
+
 The same cache holds C kernels written by hand or generated (:func:`c_library`: the
 cylinder's wrapping kernels, :mod:`musclesolve.model.wrapping._native`), keyed by their
 source text, compiled with the same compiler, flags, lock and background process, and loaded
@@ -65,6 +72,7 @@ import atexit
 import ctypes
 import dataclasses
 import hashlib
+import io
 import json
 import logging
 import os
@@ -87,6 +95,7 @@ import numpy as np
 import numpy.typing as npt
 
 from musclesolve.errors import InputError, MuscleSolveError, MuscleSolveWarning
+from musclesolve.model import tape as _tape
 
 __all__ = [
     "CompileSetting",
@@ -339,6 +348,19 @@ def _suppress_oserror() -> Iterator[None]:
         pass
 
 
+def _write_atomically(path: Path, data: bytes) -> None:
+    """``data`` written to ``path`` through a temporary file in the same folder and a rename,
+    so that no reader ever sees it half-written (OSError on failure; nothing left behind)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
 def _build(f: ca.Function, target: Path, cc: str, flags: tuple[str, ...]) -> None:
     """Generate C for ``f``, compile it into ``target`` atomically."""
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -493,16 +515,7 @@ def _write_description(f: ca.Function, target: Path) -> None:
     try:
         meta = _describe(f)
         meta["library_bytes"] = target.stat().st_size
-        text = json.dumps(meta)
-        path = _description_path(target)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}-", suffix=".tmp", dir=target.parent)
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        _write_atomically(_description_path(target), json.dumps(meta).encode())
     except (OSError, RuntimeError, ValueError) as exc:
         log.debug("description of %s not written (%s)", target, exc)
 
@@ -554,6 +567,9 @@ def cached_library(
         return None
     folder = Path(directory).expanduser() if directory is not None else cache_dir()
     target = folder / f"{name}-{_fingerprint_key(name, cc, _opt_flags(flags), fingerprint)}.so"
+    if _tape.tape_enabled() and _tape_path(target).exists():
+        lib = _tape.vm_library(compile)
+        return None if lib is None else _cached_tape(_tape_path(target), lib)
     key = str(target)
     with _lock:
         if key in _loaded:
@@ -641,6 +657,11 @@ def compile_function(
         _warn_once(msg)
         return f
     target = _target(f, cc, opt, directory, fingerprint)
+    if _tape_wanted(f):
+        lib = _tape.vm_library(True)
+        fn = None if lib is None else _tape_function(f, target, lib)
+        if fn is not None:
+            return fn
     key = str(target)
     with _lock:
         if key in _loaded:
@@ -691,6 +712,13 @@ def cached_function(
         return f
     opt = _opt_flags(flags)
     target = _target(f, cc, opt, directory, fingerprint)
+    if _tape_wanted(f):
+        lib = _tape.vm_library("auto")
+        if lib is None:
+            return f  # (the interpreter is compiled in the background: the tape next time)
+        fn = _tape_function(f, target, lib)
+        if fn is not None:
+            return fn
     key = str(target)
     with _lock:
         if key in _loaded:
@@ -748,11 +776,7 @@ def start_background_compiles(*, start: bool = True) -> list[Path]:
                 spec["c_names"], spec["c_texts"] = list(f.names), list(f.texts)
             else:
                 spec["function"] = f.serialize()
-            text = json.dumps(spec)
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}-", suffix=".tmp", dir=target.parent)
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, job)
+            _write_atomically(job, json.dumps(spec).encode())
             _handed.add(key)
         except (OSError, RuntimeError) as exc:
             log.debug("background compile of %s not started (%s)", target, exc)
@@ -837,6 +861,85 @@ def _run_jobs(jobs: Sequence[str]) -> int:
             with _suppress_oserror():
                 job.unlink()
     return done
+
+
+# ------------------------------------------------------------------ tapes
+#
+# Functions of model size run on the tape interpreter (model/tape.py) instead of compiled code.
+# Their tape is kept as ``<cache>/<function name>-<key>.tape.npz`` (the key of the library the
+# function would otherwise have, so that :func:`cached_library` finds it without the function):
+# the instruction arrays and the function's description (:func:`_describe`), checked as a
+# library is (:func:`_matches`: names, sparsity, outputs at the probe point) when loaded.
+
+
+def _tape_path(target: Path) -> Path:
+    return target.with_name(target.stem + ".tape.npz")
+
+
+def _tape_wanted(f: ca.Function) -> bool:
+    return (
+        _tape.tape_enabled()
+        and f.class_name() == "SXFunction"
+        and f.n_instructions() >= _tape.MIN_INSTRUCTIONS
+    )
+
+
+def _cached_tape(path: Path, lib: ctypes.CDLL) -> ca.Function | None:
+    """The tape file ``path`` as a function (loaded once per process), or None: missing, or
+    unreadable or not fitting its description (said at INFO, deleted)."""
+    key = str(path)
+    with _lock:
+        if key in _loaded:
+            return _loaded[key]
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                t = _tape.Tape.from_arrays(d)
+                meta = json.loads(bytes(d["description"]).decode())
+            fn = _tape.TapeFunction(t, lib)
+            why = _matches(fn, meta)
+        except FileNotFoundError:
+            return None
+        except Exception as exc:  # a damaged file: zip, JSON, array or tape errors
+            why = f"{type(exc).__name__}: {str(exc).strip()[:300]}"
+        if why is not None:
+            log.info("tape %s ignored (%s); it will be made again", path, why)
+            with _suppress_oserror():
+                path.unlink()
+            return None
+        _loaded[key] = fn
+        return fn
+
+
+def _tape_function(f: ca.Function, target: Path, lib: ctypes.CDLL) -> ca.Function | None:
+    """``f`` on the tape: from the cache, else extracted now, checked against ``f`` at the
+    probe point and saved. None when ``f`` has an operation the interpreter lacks, or its tape
+    disagrees with it (said at INFO): the caller compiles it as before."""
+    path = _tape_path(target)
+    fn = _cached_tape(path, lib)
+    if fn is not None:
+        return fn
+    try:
+        t = _tape.tape_of(f)
+    except _tape.TapeError as exc:
+        log.debug("%s is compiled, not run on the tape (%s)", f.name(), exc)
+        return None
+    fn = _tape.TapeFunction(t, lib)
+    why = _agrees(f, fn)
+    if why is not None:
+        log.info("the tape of %s is not used (%s)", f.name(), why)
+        return None
+    try:
+        arrays = t.to_arrays()
+        arrays["description"] = np.frombuffer(json.dumps(_describe(f)).encode(), np.uint8)
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)  # type: ignore[arg-type]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _write_atomically(path, buf.getvalue())
+    except (OSError, ValueError) as exc:
+        log.debug("tape %s not saved (%s)", path, exc)
+    with _lock:
+        _loaded[str(path)] = fn
+    return fn
 
 
 # ------------------------------------------------------------------ C kernels
@@ -1058,7 +1161,7 @@ def evaluate(
         raise ValueError(f"{f.name()}: {f.n_in()} inputs expected, got {len(inputs)}")
     buf: Any = None
     call: Any = None
-    if nf:
+    if nf and not isinstance(f, _tape.TapeFunction):
         m = f.map(nf) if cache is None else mapped(f, nf, cache)
         buf, call = m.buffer()
     args = []
@@ -1072,16 +1175,19 @@ def evaluate(
                 f"got an array of shape {a.shape}"
             )
         args.append(a)  # kept alive until the call returns
-        if nf:
+        if buf is not None:
             buf.set_arg(i, a.reshape(-1).data)
-    raw = []
-    for i in range(f.n_out()):
-        r = np.empty((nf, f.nnz_out(i)))
-        raw.append(r)
-        if nf:
-            buf.set_res(i, r.reshape(-1).data)
-    if nf:
-        call()
+    if isinstance(f, _tape.TapeFunction):
+        raw = f.run_frames(nf, [a.reshape(nf, f.nnz_in(i)) for i, a in enumerate(args)])
+    else:
+        raw = []
+        for i in range(f.n_out()):
+            r = np.empty((nf, f.nnz_out(i)))
+            raw.append(r)
+            if buf is not None:
+                buf.set_res(i, r.reshape(-1).data)
+        if call is not None:
+            call()
     out: list[npt.NDArray[np.float64]] = []
     for i, r in enumerate(raw):
         sp = f.sparsity_out(i)
