@@ -300,3 +300,70 @@ def test_multi_wrap_in_c_leaves_bad_points_to_the_numpy_code(native_cache, monke
     with pytest.raises(InputError, match="non-finite coordinates at frame"):
         W.wrapped_path_lengths(paths)
     assert calls == [6]
+
+
+def _layouts(rng: np.random.Generator, shape: tuple[int, ...]) -> dict[str, np.ndarray]:
+    """An array of ``shape`` (derivative directions last) C-contiguous, and with the
+    directions outermost in memory (the layout of ``PathGeometry``'s Jacobian rows taken by
+    fancy indexing, ``J[frames, rows][:, :, cols]``)."""
+    a = rng.standard_normal(shape)
+    outer = np.moveaxis(np.ascontiguousarray(np.moveaxis(a, -1, 0)), 0, -1)
+    return {"contiguous": a, "directions-outer": outer}
+
+
+@pytest.mark.parametrize("k", [1, 5])
+@pytest.mark.parametrize("layout", ["contiguous", "directions-outer"])
+def test_einsum_order_is_the_one_the_c_gradient_assumes(k, layout):
+    """``_native.einsum_inner`` says in which order numpy's einsum sums the three products of
+    ``"nijk,nj->nik"`` on a layout; the C gradient sums them in that order (a numpy whose
+    einsum changed its order fails here, and the C gradient then needs the new one)."""
+    rng = np.random.default_rng(3)
+    d = _layouts(rng, (40, 3, 3, k))[layout]
+    rel = rng.standard_normal((40, 3))
+    got = np.einsum("nijk,nj->nik", d, rel)
+    p = [d[:, :, j, :] * rel[:, None, j, None] for j in range(3)]
+    inner = _native.einsum_inner(d, 2, 3)
+    assert inner == (k == 1 or layout == "directions-outer")
+    _equal(got, (p[0] + p[2]) + p[1] if inner else (p[0] + p[1]) + p[2], "einsum order")
+
+
+@pytest.mark.parametrize("k", [1, 7])
+@pytest.mark.parametrize("layout", ["contiguous", "directions-outer"])
+def test_fixed_tangent_gradient_in_c_equals_numpy_bit_for_bit(native_cache, k, layout):
+    """OpenSim's moment-arm and speed gradients with the tangent points fixed on their bodies
+    (``paths._fixed_tangent_gradient``) in C equal the numpy code's bit for bit, on paths over
+    several cylinders (wrapped, unwrapped, swapped frames), for both layouts of the
+    derivatives and one or several directions."""
+    from musclesolve.model import paths as P
+
+    rng = np.random.default_rng(5)
+    kw = _multi_cylinder_paths(11)[5]  # three cylinders
+    res = W.wrapped_path_lengths([kw])[0]
+    n, n_pts, _ = kw["points"].shape
+    n_w = len(kw["wrap_objects"])
+    rots = [np.ascontiguousarray(np.broadcast_to(r, (n, 3, 3))) for r in kw["wrap_body_rotations"]]
+    poss = [np.ascontiguousarray(p) for p in kw["wrap_body_positions"]]
+    dpts = _layouts(rng, (n, n_pts, 3, k))[layout]
+    drots = [_layouts(rng, (n, 3, 3, k))[layout] for _ in range(n_w)]
+    dposs = [_layouts(rng, (n, 3, k))[layout] for _ in range(n_w)]
+    bodies = (["ground", "b", "shank"], ["b", "shank", "b"])
+    got = {}
+    for native in (True, False):
+        mp = pytest.MonkeyPatch()
+        mp.setattr(P, "_NATIVE_GRADIENT", native)
+        calls = []
+        real = _native.NativeKernels.fixed_tangent_gradient
+
+        def counted(self, *a, _real=real, _calls=calls):  # type: ignore[no-untyped-def]
+            _calls.append(1)
+            return _real(self, *a)
+
+        mp.setattr(_native.NativeKernels, "fixed_tangent_gradient", counted)
+        got[native] = P._fixed_tangent_gradient(
+            res, kw["points"], dpts, rots, poss, drots, dposs, *bodies
+        )
+        mp.undo()
+        assert len(calls) == (1 if native else 0)  # guard: the C kernel ran (or did not)
+    for i, what in enumerate(("g_ma", "g_v")):
+        _equal(got[True][i], got[False][i], what)
+    assert int(res.wrap_active.sum()) > 20  # guard: tangent points on the paths

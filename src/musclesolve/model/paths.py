@@ -58,6 +58,8 @@ from musclesolve.errors import InputError, ModelError, MuscleSolveWarning
 from musclesolve.model.compiled import evaluate as _evaluate
 from musclesolve.model.functions import Function
 from musclesolve.model.skeleton import Kinematics
+from musclesolve.model.wrapping._native import einsum_inner
+from musclesolve.model.wrapping.cylinder import native_kernels
 from musclesolve.model.wrapping.objects import PathWrap, WrapObject
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -1278,6 +1280,23 @@ def _fixed_tangent_gradient(
     n_w = len(rots)
     c1 = res.r1 if res.cached_r1 is None else res.cached_r1
     c2 = res.r2 if res.cached_r2 is None else res.cached_r2
+    native = native_kernels() if _NATIVE_GRADIENT and n_w else None
+    if native is not None and len({einsum_inner(d, 2, 3) for d in drots}) == 1:
+        # the same operations in C, frame by frame
+        f64 = np.ascontiguousarray
+        return native.fixed_tangent_gradient(
+            f64(pts, dtype=np.float64),
+            f64(dpts, dtype=np.float64),
+            f64(np.stack(rots), dtype=np.float64),
+            f64(np.stack(poss), dtype=np.float64),
+            f64(np.stack(drots), dtype=np.float64),
+            f64(np.stack(dposs), dtype=np.float64),
+            (f64(res.r1), f64(res.r2), f64(c1), f64(c2)),
+            res.wrap_active,
+            _path_slots(res, npts),
+            _slot_bodies((*point_bodies, *(b for b in wrap_bodies for _ in (0, 1)))),
+            einsum_inner(drots[0], 2, 3),
+        )
     # every slot (points, then the two tangent points of each wrap): its location in ground
     # as OpenSim reports it (G), its derivative fixed on its body (D) and its body
     G = np.zeros((nf, npts + 2 * n_w, 3))
@@ -1312,6 +1331,11 @@ def _fixed_tangent_gradient(
         g_v = g_v + term[:, c]
         g_ma = g_ma + term_ma[:, c]
     return g_ma, g_v
+
+
+#: OpenSim's fixed-tangent-point gradients in the C kernel of the cylinder's library when it
+#: is compiled (``_multi_wrap_kernel.c``: the same bits); False: in numpy (for the tests).
+_NATIVE_GRADIENT = True
 
 
 @functools.lru_cache(maxsize=256)

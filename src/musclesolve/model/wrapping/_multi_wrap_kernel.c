@@ -264,3 +264,81 @@ long multi_wrap_cylinders(long n, long n_pts, long n_w, const double *pts, const
     }
     return 0;
 }
+
+/* A product summed over 3 terms in one of numpy's einsum orders: sequential where the
+   contracted axis is not the innermost of its loops, else the first and last, then the middle
+   (inner = 1: the contracted axis has the smallest stride, or the free axis has one column) */
+static double dot3(double a0, double b0, double a1, double b1, double a2, double b2, int inner) {
+    return inner ? (a0 * b0 + a2 * b2) + a1 * b1 : (a0 * b0 + a1 * b1) + a2 * b2;
+}
+
+/* paths._fixed_tangent_gradient (values) lane by lane, its numpy operations in their order.
+   pts (nf, npts, 3), dpts (nf, npts, 3, k); per wrap w (first axis n_w): rots (nf, 3, 3), poss
+   (nf, 3), drots (nf, 3, 3, k), dposs (nf, 3, k); r1, r2, c1, c2 (nf, n_w, 3) the tangent points
+   and their cached ground locations, active (nf, n_w); path (nf, S) the final path's slots (-1
+   padding), slot_body (S + 1) each slot's body index (-1 last); work S * 3 * (k + 1) doubles;
+   inner: the order of numpy's einsum "nijk,nj->nik" on the caller's drots (see dot3; the term
+   "npi,npik->npk" is on contiguous arrays, inner when k is 1). Out: g_ma, g_v (nf, k). */
+void fixed_tangent_gradient(long nf, long npts, long n_w, long k, long inner, const double *pts,
+                            const double *dpts, const double *rots, const double *poss,
+                            const double *drots, const double *dposs, const double *r1,
+                            const double *r2, const double *c1, const double *c2,
+                            const unsigned char *active, const long *path,
+                            const long *slot_body, double *work, double *g_ma, double *g_v) {
+    long S = npts + 2 * n_w;
+    double *G = work, *D = work + 3 * S;
+    for (long f = 0; f < nf; ++f) {
+        for (long s = 0; s < npts; ++s) {
+            for (int i = 0; i < 3; ++i) {
+                G[3 * s + i] = pts[3 * (npts * f + s) + i];
+                for (long j = 0; j < k; ++j)
+                    D[(3 * s + i) * k + j] = dpts[((npts * f + s) * 3 + i) * k + j];
+            }
+        }
+        for (long w = 0; w < n_w; ++w) {
+            long fw = w * nf + f;
+            const double *R = rots + 9 * fw, *P = poss + 3 * fw;
+            const double *dR = drots + 9 * k * fw, *dP = dposs + 3 * k * fw;
+            int on = active[n_w * f + w];
+            for (int sd = 0; sd < 2; ++sd) {
+                const double *r = (sd ? r2 : r1) + 3 * (n_w * f + w);
+                const double *c = (sd ? c2 : c1) + 3 * (n_w * f + w);
+                long slot = npts + 2 * w + sd;
+                double d[3], rel[3];
+                for (int i = 0; i < 3; ++i) d[i] = (on ? r[i] : 0.0) - P[i];
+                for (int i = 0; i < 3; ++i) rel[i] = (R[i] * d[0] + R[3 + i] * d[1]) + R[6 + i] * d[2];
+                for (int i = 0; i < 3; ++i) {
+                    G[3 * slot + i] = on ? c[i] : 0.0;
+                    for (long j = 0; j < k; ++j)
+                        D[(3 * slot + i) * k + j] =
+                            dot3(dR[(3 * i + 0) * k + j], rel[0], dR[(3 * i + 1) * k + j], rel[1],
+                                 dR[(3 * i + 2) * k + j], rel[2], (int)inner) +
+                            dP[i * k + j];
+                }
+            }
+        }
+        double *gm = g_ma + k * f, *gv = g_v + k * f;
+        for (long j = 0; j < k; ++j) gm[j] = gv[j] = 0.0;
+        const long *pf = path + S * f;
+        for (long c = 0; c + 1 < S; ++c) {
+            long a = pf[c], b = pf[c + 1];
+            int valid = a >= 0 && b >= 0;
+            long ia = a > 0 ? a : 0, ib = b > 0 ? b : 0;
+            int other = valid && slot_body[a >= 0 ? a : S] != slot_body[b >= 0 ? b : S];
+            double e0 = G[3 * ia] - G[3 * ib], e1 = G[3 * ia + 1] - G[3 * ib + 1];
+            double e2 = G[3 * ia + 2] - G[3 * ib + 2];
+            double nrm = sqrt((e0 * e0 + e1 * e1) + e2 * e2);
+            e0 = e0 / nrm;
+            e1 = e1 / nrm;
+            e2 = e2 / nrm;
+            for (long j = 0; j < k; ++j) {
+                double t = dot3(e0, D[(3 * ia) * k + j] - D[(3 * ib) * k + j], e1,
+                                D[(3 * ia + 1) * k + j] - D[(3 * ib + 1) * k + j], e2,
+                                D[(3 * ia + 2) * k + j] - D[(3 * ib + 2) * k + j], k == 1);
+                t = valid ? t : 0.0;
+                gv[j] = gv[j] + t;
+                gm[j] = gm[j] + (other ? t : 0.0);
+            }
+        }
+    }
+}

@@ -81,6 +81,7 @@ FLAGS = ("-O3", "-fno-math-errno") + (
 )
 _SPIRAL = "spiral_adjust_lanes"
 _MULTI = "multi_wrap_cylinders"
+_GRADIENT = "fixed_tangent_gradient"
 
 _p = ctypes.c_void_p
 _d = ctypes.c_double
@@ -103,6 +104,9 @@ class NativeKernels:
         self._multi = getattr(lib, _MULTI)
         self._multi.argtypes = (_n, _n, _n, *([_p] * 11))
         self._multi.restype = _n
+        self._gradient = getattr(lib, _GRADIENT)
+        self._gradient.argtypes = (_n, _n, _n, _n, _n, *([_p] * 16))
+        self._gradient.restype = None
 
     def lanes_runs(
         self,
@@ -203,6 +207,76 @@ class NativeKernels:
         status = int(self._multi(n, n_pts, n_w, *ptr))
         return status, pos, cached, surface, order, length
 
+    def fixed_tangent_gradient(
+        self,
+        points: FloatArray,
+        points_derivative: FloatArray,
+        rotations: FloatArray,
+        positions: FloatArray,
+        rotations_derivative: FloatArray,
+        positions_derivative: FloatArray,
+        tangents: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+        active: Any,
+        path: Any,
+        slot_body: Any,
+        inner: bool,
+    ) -> tuple[FloatArray, FloatArray]:
+        """``_multi_wrap_kernel.c``'s ``fixed_tangent_gradient``: the values of
+        ``paths._fixed_tangent_gradient`` (its numpy operations in their order), lane by lane.
+        ``points`` (n, n_points, 3), ``points_derivative`` (n, n_points, 3, k); per wrap (first
+        axis): ``rotations`` (…, n, 3, 3), ``positions`` (…, n, 3), ``rotations_derivative``
+        (…, n, 3, 3, k), ``positions_derivative`` (…, n, 3, k); ``tangents``: r1, r2 and their
+        cached ground locations c1, c2, each (n, n_wraps, 3); ``active`` (n, n_wraps) bool;
+        ``path`` (n, n_slots) int64; ``slot_body`` (n_slots + 1,) int64; ``inner``: the order
+        in which numpy's einsum sums ``rotations_derivative``'s products on the caller's
+        layout (:func:`einsum_inner`). Returns (g_ma, g_v), each (n, k)."""
+        n, n_pts, _ = points.shape
+        k = points_derivative.shape[-1]
+        n_w = rotations.shape[0]
+        n_slots = n_pts + 2 * n_w
+        floats = [
+            _c(x)
+            for x in (
+                points,
+                points_derivative,
+                rotations,
+                positions,
+                rotations_derivative,
+                positions_derivative,
+                *tangents,
+            )
+        ]
+        act = np.ascontiguousarray(active, dtype=np.bool_)
+        slots = np.ascontiguousarray(path, dtype=np.int64)
+        bodies = np.ascontiguousarray(slot_body, dtype=np.int64)
+        if (
+            points_derivative.shape != (n, n_pts, 3, k)
+            or rotations.shape != (n_w, n, 3, 3)
+            or positions.shape != (n_w, n, 3)
+            or rotations_derivative.shape != (n_w, n, 3, 3, k)
+            or positions_derivative.shape != (n_w, n, 3, k)
+            or any(t.shape != (n, n_w, 3) for t in tangents)
+            or act.shape != (n, n_w)
+            or slots.shape != (n, n_slots)
+            or bodies.shape != (n_slots + 1,)
+        ):
+            raise ValueError(f"{_GRADIENT}: inconsistent shapes")
+        g_ma, g_v = np.empty((n, k)), np.empty((n, k))
+        if n == 0 or k == 0:
+            return g_ma, g_v
+        work = np.empty(3 * n_slots * (k + 1))
+        ptr = [_address(x) for x in (*floats, act, slots, bodies, work, g_ma, g_v)]
+        self._gradient(n, n_pts, n_w, k, int(inner), *ptr)
+        return g_ma, g_v
+
+
+def einsum_inner(a: FloatArray, axis: int, free: int) -> bool:
+    """Whether numpy's einsum, contracting ``a``'s ``axis`` (length 3) with a free axis
+    ``free`` beside it, sums the three products as (first + last) + middle — the contracted
+    axis innermost in its loops: its stride the smaller, or one free column — rather than in
+    order (measured on numpy 2: ``tests/test_wrapping_native.py`` checks both layouts)."""
+    return a.shape[free] == 1 or abs(a.strides[axis]) < abs(a.strides[free])
+
 
 def _address(x: Any) -> int:
     """The address of ``x``'s first element (0 for an empty array, which the kernels do not
@@ -232,7 +306,9 @@ def kernels() -> NativeKernels | None:
     ``MUSCLESOLVE_CACHE=0``). ``kernels.cache_clear()`` looks again."""
     from musclesolve.model.compiled import c_library
 
-    lib = c_library(LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL, _MULTI), flags=FLAGS)
+    lib = c_library(
+        LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL, _MULTI, _GRADIENT), flags=FLAGS
+    )
     return None if lib is None else NativeKernels(lib)
 
 
@@ -242,7 +318,9 @@ def compile_now() -> NativeKernels | None:
     from musclesolve.model.compiled import c_library
 
     kernels.cache_clear()
-    lib = c_library(LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL, _MULTI), True, flags=FLAGS)
+    lib = c_library(
+        LIBRARY, SOURCES, (*_LANES, *_LANES_VALUES, _SPIRAL, _MULTI, _GRADIENT), True, flags=FLAGS
+    )
     return None if lib is None else NativeKernels(lib)
 
 
