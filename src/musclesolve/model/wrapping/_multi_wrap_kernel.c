@@ -8,8 +8,10 @@
    product (np.einsum "nji,nj->ni": ((r0 d0 + r1 d1) + r2 d2); "nij,nj->ni": ((r0 x0 + r2 x2)
    + r1 x1)) and the wrap object's rotation (a (n, 3) @ (3, 3) product, which OpenBLAS computes
    as fma(x2, b2, fma(x1, b1, x0 b0))); the sums of the path lengths in path order, as numpy's.
-   tests/test_wrapping_native.py checks the results against the numpy code bit for bit.
-   Compiled with -ffp-contract=off (no multiply-add fused but the explicit fma). */
+   Also paths._fixed_tangent_gradient (OpenSim's moment-arm and speed gradients with the
+   tangent points fixed on their bodies) frame by frame. tests/test_wrapping_native.py checks
+   both against the numpy code bit for bit. Compiled with -ffp-contract=off (no multiply-add
+   fused but the explicit fma). */
 
 #include <math.h>
 
