@@ -254,9 +254,11 @@ def test_multi_wrap_in_c_equals_the_numpy_passes_bit_for_bit(native_cache, seed,
     """Paths over several cylinders without derivatives run OpenSim's passes in the C kernel
     (``_multi_wrap_kernel.c``); its lengths, wrapped objects, segments, tangent points (where
     they are and where OpenSim's cache reports them) and final paths are the numpy code's, bit
-    for bit, lane by lane, for batched paths of different objects, ranges and poses."""
+    for bit, lane by lane, for batched paths of different objects, ranges and poses. (The
+    check each process makes before using the kernel, ``_native_multi_agrees``, passes here.)"""
     from musclesolve.model.wrapping import path as P
 
+    assert P._native_multi_agrees()  # the check a process makes once (before counting calls)
     paths = _multi_cylinder_paths(seed)
     calls = []
     real = _native.NativeKernels.multi_wrap_cylinders
@@ -285,6 +287,9 @@ def test_multi_wrap_in_c_equals_the_numpy_passes_bit_for_bit(native_cache, seed,
 def test_multi_wrap_in_c_leaves_bad_points_to_the_numpy_code(native_cache, monkeypatch):
     """A non-finite point: the C kernel stops (its status: 1 + the lane) and the numpy code
     raises its error, which names the frame."""
+    from musclesolve.model.wrapping import path as P
+
+    assert P._native_multi_agrees()  # the check a process makes once (before counting calls)
     paths = _multi_cylinder_paths(7)[:1]
     paths[0]["points"] = paths[0]["points"].copy()
     paths[0]["points"][5, 1, 2] = np.nan
@@ -336,6 +341,7 @@ def test_fixed_tangent_gradient_in_c_equals_numpy_bit_for_bit(native_cache, k, l
     derivatives and one or several directions."""
     from musclesolve.model import paths as P
 
+    assert P._native_gradient_agrees(native_cache["kernels"])  # the process's check, once
     rng = np.random.default_rng(5)
     kw = _multi_cylinder_paths(11)[5]  # three cylinders
     res = W.wrapped_path_lengths([kw])[0]

@@ -1275,28 +1275,66 @@ def _fixed_tangent_gradient(
     same-body pairs contribute nothing and the two gradients agree. They equal the derivative of
     the length only where OpenSim's wrap solution is stationary in the tangent points.
     """
+    args = (res, pts, dpts, rots, poss, drots, dposs, point_bodies, wrap_bodies)
+    native = native_kernels() if _NATIVE_GRADIENT and rots else None
+    if (
+        native is not None
+        and len({einsum_inner(d, 2, 3) for d in drots}) == 1
+        and _native_gradient_agrees(native)
+    ):
+        return _fixed_tangent_gradient_c(native, *args)
+    return _fixed_tangent_gradient_numpy(*args)
+
+
+def _fixed_tangent_gradient_c(
+    native: Any,
+    res: Any,
+    pts: FloatArray,
+    dpts: FloatArray,
+    rots: list[FloatArray],
+    poss: list[FloatArray],
+    drots: list[FloatArray],
+    dposs: list[FloatArray],
+    point_bodies: list[str],
+    wrap_bodies: list[str],
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`_fixed_tangent_gradient_numpy`'s operations in C, frame by frame
+    (``_multi_wrap_kernel.c``), for derivatives of one layout (:func:`einsum_inner`)."""
+    c1 = res.r1 if res.cached_r1 is None else res.cached_r1
+    c2 = res.r2 if res.cached_r2 is None else res.cached_r2
+    f64 = np.ascontiguousarray
+    return native.fixed_tangent_gradient(
+        f64(pts, dtype=np.float64),
+        f64(dpts, dtype=np.float64),
+        f64(np.stack(rots), dtype=np.float64),
+        f64(np.stack(poss), dtype=np.float64),
+        f64(np.stack(drots), dtype=np.float64),
+        f64(np.stack(dposs), dtype=np.float64),
+        (f64(res.r1), f64(res.r2), f64(c1), f64(c2)),
+        res.wrap_active,
+        _path_slots(res, pts.shape[1]),
+        _slot_bodies((*point_bodies, *(b for b in wrap_bodies for _ in (0, 1)))),
+        einsum_inner(drots[0], 2, 3),
+    )
+
+
+def _fixed_tangent_gradient_numpy(
+    res: Any,
+    pts: FloatArray,
+    dpts: FloatArray,
+    rots: list[FloatArray],
+    poss: list[FloatArray],
+    drots: list[FloatArray],
+    dposs: list[FloatArray],
+    point_bodies: list[str],
+    wrap_bodies: list[str],
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`_fixed_tangent_gradient` in numpy."""
     nf, npts, _ = pts.shape
     k = dpts.shape[-1]
     n_w = len(rots)
     c1 = res.r1 if res.cached_r1 is None else res.cached_r1
     c2 = res.r2 if res.cached_r2 is None else res.cached_r2
-    native = native_kernels() if _NATIVE_GRADIENT and n_w else None
-    if native is not None and len({einsum_inner(d, 2, 3) for d in drots}) == 1:
-        # the same operations in C, frame by frame
-        f64 = np.ascontiguousarray
-        return native.fixed_tangent_gradient(
-            f64(pts, dtype=np.float64),
-            f64(dpts, dtype=np.float64),
-            f64(np.stack(rots), dtype=np.float64),
-            f64(np.stack(poss), dtype=np.float64),
-            f64(np.stack(drots), dtype=np.float64),
-            f64(np.stack(dposs), dtype=np.float64),
-            (f64(res.r1), f64(res.r2), f64(c1), f64(c2)),
-            res.wrap_active,
-            _path_slots(res, npts),
-            _slot_bodies((*point_bodies, *(b for b in wrap_bodies for _ in (0, 1)))),
-            einsum_inner(drots[0], 2, 3),
-        )
     # every slot (points, then the two tangent points of each wrap): its location in ground
     # as OpenSim reports it (G), its derivative fixed on its body (D) and its body
     G = np.zeros((nf, npts + 2 * n_w, 3))
@@ -1336,6 +1374,51 @@ def _fixed_tangent_gradient(
 #: OpenSim's fixed-tangent-point gradients in the C kernel of the cylinder's library when it
 #: is compiled (``_multi_wrap_kernel.c``: the same bits); False: in numpy (for the tests).
 _NATIVE_GRADIENT = True
+#: :func:`_native_gradient_agrees`'s answer, once asked
+_GRADIENT_AGREES: list[bool] = []
+
+
+def _native_gradient_agrees(native: Any) -> bool:
+    """Whether the C gradient gives the numpy code's bits on this machine (numpy's einsum
+    orders, which the C follows as ``einsum_inner`` says): checked once per process on a small
+    path over two cylinders, with both layouts of the derivatives and one and three directions
+    (about a millisecond). False: the numpy code."""
+    if not _GRADIENT_AGREES:
+        from musclesolve.model import wrapping as W
+
+        rng = np.random.default_rng(0)
+        c1 = W.WrapCylinder(name="c1", body="b", radius=0.01, length=0.2)
+        c2 = W.WrapCylinder(name="c2", body="b", radius=0.012, length=0.2, translation=(0.05, 0, 0))
+        n = 16
+        pts = np.array([[-0.05, 0.005, 0.03], [0.15, 0.003, 0.01]])[None] + 0.01 * (
+            rng.standard_normal((n, 2, 3))
+        )
+        rots = [np.linalg.qr(rng.standard_normal((n, 3, 3)))[0] for _ in range(2)]
+        poss = [0.005 * rng.standard_normal((n, 3)) for _ in range(2)]
+        res = W.wrapped_path_length(pts, [W.PathWrap("c1"), W.PathWrap("c2")], [c1, c2], rots, poss)
+        ok = True
+        for k, outer in ((1, False), (3, False), (3, True)):
+
+            def d(shape: tuple[int, ...], outer: bool = outer) -> FloatArray:
+                a = rng.standard_normal(shape)
+                return np.moveaxis(np.moveaxis(a, -1, 0).copy(), 0, -1) if outer else a
+
+            args = (
+                res,
+                pts,
+                d((n, 2, 3, k)),
+                rots,
+                poss,
+                [d((n, 3, 3, k)) for _ in range(2)],
+                [d((n, 3, k)) for _ in range(2)],
+                ["ground", "b"],
+                ["b", "shank"],
+            )
+            got = _fixed_tangent_gradient_c(native, *args)
+            want = _fixed_tangent_gradient_numpy(*args)
+            ok &= all(np.array_equal(x, y, equal_nan=True) for x, y in zip(got, want, strict=True))
+        _GRADIENT_AGREES.append(bool(ok))
+    return _GRADIENT_AGREES[0]
 
 
 @functools.lru_cache(maxsize=256)

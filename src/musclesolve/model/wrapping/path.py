@@ -680,12 +680,15 @@ def _multi_wrap(
     groups: Sequence[tuple[NDArray[np.intp], Sequence[_Wrap]]],
     rots: list[Any],
     poss: list[Any],
+    native: bool = True,
 ) -> WrappedPath:
     """applyWrapObjects with several wrap objects, all frames (lanes) at once.
 
     ``groups``: for each path, its lanes (rows of ``pts``, ``rots[w]``, ``poss[w]``; the
     groups partition them) and its wraps; every path has the same number of points and of
     wraps, and each lane is computed as :func:`wrapped_path_length` computes that path's frame.
+    Values over cylinders run in C where it can (:func:`_multi_wrap_native`; ``native`` False:
+    never).
 
     Each frame's current path is a row of ``order``: the slots of its points in path order
     (slot i < n_points: original point i; slot n_points + 2w + s: tangent point s of wrap w),
@@ -718,7 +721,7 @@ def _multi_wrap(
             range_start[wi, lanes], range_end[wi, lanes] = _range_indices(pw, n_pts)
             obj_active[wi, lanes] = pw.wrap_object.active
     jet = isinstance(pts, Jet)
-    if not jet and _NATIVE_MULTI:
+    if not jet and _NATIVE_MULTI and native and _native_multi_agrees():
         done = _multi_wrap_native(pts, groups, rots, poss, range_start, range_end, obj_active)
         if done is not None:
             return done
@@ -937,6 +940,69 @@ def _final_path(
 #: Paths over cylinders only, without derivatives: :func:`_multi_wrap` in the C kernel
 #: (:func:`_multi_wrap_native`, the same bits); False: the numpy code (for the tests).
 _NATIVE_MULTI = True
+
+
+#: :func:`_native_multi_agrees`'s answer, once the C library is there to ask
+_AGREES: dict[str, bool] = {}
+
+
+def _native_multi_agrees() -> bool:
+    """Whether the C passes give the numpy code's bits on this machine — its products of 3 × 3
+    matrices (OpenBLAS's multiply-adds) and numpy's einsum order, which the C follows: checked
+    once per process on two small paths over two cylinders (a few ms). False (the numpy code
+    then): a BLAS or numpy that sums otherwise, whose results the C would miss by round-off."""
+    if native_kernels() is None:
+        return True  # nothing to check: the numpy code runs anyway
+    if "multi" not in _AGREES:
+        _AGREES["multi"] = _check_native_multi()
+    return _AGREES["multi"]
+
+
+def _check_native_multi() -> bool:
+    """:func:`_native_multi_agrees`'s check."""
+    rng = np.random.default_rng(0)
+    c1 = WrapCylinder(name="c1", body="b", radius=0.01, length=0.2, xyz_body_rotation=(0.3, 0, 0))
+    c2 = WrapCylinder(
+        name="c2", body="b", radius=0.012, length=0.2, quadrant="-x", translation=(0.05, 0, 0)
+    )
+    base = np.array([[-0.05, 0.005, 0.03], [0.05, 0.004, -0.02], [0.15, 0.003, 0.01]])
+    n = 24
+    pts = base[None] + 0.02 * rng.standard_normal((n, 3, 3))
+    groups = [
+        (np.arange(0, 12), [_Wrap(c1, "hybrid", (-1, -1)), _Wrap(c2, "hybrid", (-1, -1))]),
+        (np.arange(12, n), [_Wrap(c2, "hybrid", (-1, -1)), _Wrap(c1, "hybrid", (-1, -1))]),
+    ]
+    rots = [np.linalg.qr(rng.standard_normal((n, 3, 3)))[0] for _ in range(2)]
+    poss = [0.005 * rng.standard_normal((n, 3)) for _ in range(2)]
+    try:
+        with np.errstate(all="ignore"):
+            a = _multi_wrap_native(pts, groups, rots, poss, *_ranges(groups, 3))
+            b = _multi_wrap(pts, groups, rots, poss, native=False)
+    except (InputError, ModelError):
+        return False
+    if a is None:
+        return False
+    fields = ("length", "wrap_active", "segment", "r1", "r2", "cached_r1", "cached_r2")
+    return all(
+        np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True) for f in fields
+    ) and np.array_equal(a.extras["order"], b.extras["order"])
+
+
+def _ranges(
+    groups: Sequence[tuple[NDArray[np.intp], Sequence[_Wrap]]], n_pts: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    """Each wrap's first and last point and whether its object is active, per lane (as
+    :func:`_multi_wrap` sets them up)."""
+    n_frames = sum(len(lanes) for lanes, _ in groups)
+    n_w = len(groups[0][1])
+    start = np.zeros((n_w, n_frames), dtype=np.int64)
+    end = np.zeros((n_w, n_frames), dtype=np.int64)
+    active = np.zeros((n_w, n_frames), dtype=bool)
+    for lanes, pws in groups:
+        for wi, pw in enumerate(pws):
+            start[wi, lanes], end[wi, lanes] = _range_indices(pw, n_pts)
+            active[wi, lanes] = pw.wrap_object.active
+    return start, end, active
 
 
 def _multi_wrap_native(
