@@ -633,3 +633,25 @@ def test_c_library_ignores_a_damaged_library_and_compiles_it_again(
         _run_background_jobs(compiled.start_background_compiles(start=False))
         assert so.exists()
         assert compiled.c_library("twice", [src], symbols, "auto") is not None
+
+
+def test_remembered_check_runs_once_per_key_across_processes(tmp_path, monkeypatch):
+    monkeypatch.setenv("MUSCLESOLVE_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("MUSCLESOLVE_CACHE", raising=False)
+    calls: list[str] = []
+
+    def check(answer: bool, tag: str):
+        return lambda: calls.append(tag) or answer
+
+    assert compiled.remembered_check("c", ("lib-a", "numpy-1"), check(True, "a")) is True
+    # another process (the file is all there is between them): not run again
+    assert compiled.remembered_check("c", ("lib-a", "numpy-1"), check(False, "a2")) is True
+    assert compiled.remembered_check("c", ("lib-a", "numpy-2"), check(False, "b")) is False
+    assert compiled.remembered_check("c", ("lib-a", "numpy-2"), check(True, "b2")) is False
+    assert calls == ["a", "b"]
+    (f,) = [p for p in tmp_path.glob("c-*.check") if p.read_text() == "1"]
+    f.write_text("garbage")  # not an answer: checked again
+    assert compiled.remembered_check("c", ("lib-a", "numpy-1"), check(True, "a3")) is True
+    monkeypatch.setenv("MUSCLESOLVE_CACHE", "0")  # no cache: every time
+    compiled.remembered_check("c", ("lib-a", "numpy-1"), check(True, "a4"))
+    assert calls == ["a", "b", "a3", "a4"]

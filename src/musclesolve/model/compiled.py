@@ -85,7 +85,7 @@ import tempfile
 import threading
 import warnings
 import weakref
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal
@@ -112,6 +112,7 @@ __all__ = [
     "mapped",
     "maybe_compile",
     "model_fingerprint",
+    "remembered_check",
     "start_background_compiles",
 ]
 
@@ -1057,6 +1058,30 @@ def c_library(
         if _background_enabled() and key not in _handed:
             _schedule_c(src, target, cc, opt)
     return None
+
+
+def remembered_check(name: str, key: Sequence[str], check: Callable[[], bool]) -> bool:
+    """``check()``'s answer, remembered in the cache folder across processes: a check that a
+    compiled library gives the numpy code's bits on this machine, say, whose answer depends
+    only on ``key`` (the library's path, which holds its sources' digest, compiler, flags and
+    CPU; numpy's version and location, for its BLAS). ``<cache>/<name>-<digest of key>.check``
+    holds "1" or "0"; without the cache (or when the folder cannot be written) the check runs
+    in every process."""
+    if not _cache_enabled():
+        return check()
+    h = hashlib.sha256(name.encode())
+    for part in key:
+        h.update(b"\0" + part.encode())
+    path = cache_dir() / f"{name}-{h.hexdigest()[:24]}.check"
+    with _suppress_oserror():
+        text = path.read_text()
+        if text in ("0", "1"):
+            return text == "1"
+    answer = check()
+    with _suppress_oserror():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _write_atomically(path, b"1" if answer else b"0")
+    return answer
 
 
 def _cpu_identity() -> str:

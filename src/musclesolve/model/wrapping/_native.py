@@ -97,6 +97,7 @@ class NativeKernels:
     """The C kernels of one loaded library, with the Numba kernels' call signatures."""
 
     def __init__(self, lib: ctypes.CDLL) -> None:
+        self.library_path = lib._name
         self._lanes = {}
         for name in (*_LANES, *_LANES_VALUES):
             fn = getattr(lib, name)

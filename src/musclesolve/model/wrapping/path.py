@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -951,10 +952,15 @@ def _native_multi_agrees() -> bool:
     matrices (OpenBLAS's multiply-adds) and numpy's einsum order, which the C follows: checked
     once per process on two small paths over two cylinders (a few ms). False (the numpy code
     then): a BLAS or numpy that sums otherwise, whose results the C would miss by round-off."""
-    if native_kernels() is None:
+    native = native_kernels()
+    if native is None:
         return True  # nothing to check: the numpy code runs anyway
     if "multi" not in _AGREES:
-        _AGREES["multi"] = _check_native_multi()
+        from musclesolve.model.compiled import remembered_check
+
+        # (~30 ms: remembered across processes for this library, numpy and its BLAS)
+        key = (str(native.library_path), np.__version__, str(Path(np.__file__).parent))
+        _AGREES["multi"] = remembered_check("multi_wrap_agrees", key, _check_native_multi)
     return _AGREES["multi"]
 
 
