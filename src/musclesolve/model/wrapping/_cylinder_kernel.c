@@ -11,6 +11,7 @@
 #define DBL_EPS_ 2.220446049250313e-16      /* SimTK::Eps in NormalizeOrZero */
 #define ROUNDOFF_ERROR_ 2e-13               /* SimmMacros.h ROUNDOFF_ERROR */
 #define THRESHOLD_ (0.1 * 3.141592653589793 / 180.0) /* TANGENCY_THRESHOLD [rad] */
+#define ACOS_MARGIN_ 1e-12                 /* see _cylinder_kernel._ACOS_MARGIN */
 
 /* Python's min(max(x, -1.0), 1.0): max keeps x unless -1.0 > x, min keeps it unless
    1.0 < it (NaN stays NaN) */
@@ -34,10 +35,15 @@ static int adjust(double ptx, double pty, double ptz, double rx, double ry, doub
     double bx = wx - rx, by = wy - ry, bz = wz - rz;
     n = sqrt(bx * bx + by * by + bz * bz);
     double rwz = n >= DBL_EPS_ ? bz / n : bz * 0.0;
-    double alpha = acos(clip1(prz));
-    double omega = acos(clip1(rwz));
     *z = rz;
-    if (fabs(alpha - omega) <= THRESHOLD_) return 0;
+    /* |acos a - acos b| >= |a - b| (|acos'| >= 1): a difference of the cosines beyond the
+       threshold (with a margin far above acos's rounding) slides without the angles */
+    double ca = clip1(prz), cb = clip1(rwz);
+    if (!(fabs(ca - cb) > THRESHOLD_ + ACOS_MARGIN_)) {
+        double alpha = acos(ca);
+        double omega = acos(cb);
+        if (fabs(alpha - omega) <= THRESHOLD_) return 0;
+    }
     double p1az = rz + (ptz - rz);
     double w1az = rz + (wz - rz);
     double vx = wx - ptx, vy = wy - pty, vz = wz - ptz;
@@ -127,12 +133,18 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
         double *d1 = dr1 + 3 * k * i, *d2 = dr2 + 3 * k * i;
         double a1x = r1[3 * i], a1y = r1[3 * i + 1], a1z = r1[3 * i + 2];
         double a2x = r2[3 * i], a2y = r2[3 * i + 1], a2z = r2[3 * i + 2];
+        /* only the points' z moves: the angle, and the rotations of one segment count
+           (cached), are the same at every iteration */
+        double y = a1x * a2y - a1y * a2x;
+        double x = a1x * a2x + a1y * a2y;
+        double theta = atan2(y, x);
+        double xy2 = x * x + y * y;
+        if (long_wrap[i]) theta = 2.0 * 3.141592653589793 - theta;
+        double rt = rad * theta;
+        long seg_cached = 0;
+        double t = 0.0, c1 = 0.0, s1 = 0.0, c2 = 0.0, s2 = 0.0;
         for (long iterations = 0; iterations < 101; ++iterations) {
             double axd = a2z - a1z;
-            double y = a1x * a2y - a1y * a2x;
-            double x = a1x * a2x + a1y * a2y;
-            double theta = atan2(y, x);
-            double xy2 = x * x + y * y;
             for (long j = 0; j < k; ++j) {
                 dax[j] = d2[2 * k + j] - d1[2 * k + j];
                 double dy = d1[j] * a2y + a1x * d2[k + j] - d1[k + j] * a2x - a1y * d2[j];
@@ -140,10 +152,8 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
                 dtheta[j] = (x * dy - y * dx) / xy2;
             }
             if (long_wrap[i]) {
-                theta = 2.0 * 3.141592653589793 - theta;
                 for (long j = 0; j < k; ++j) dtheta[j] = -dtheta[j];
             }
-            double rt = rad * theta;
             double li = sqrt(rt * rt + axd * axd);
             length[i] = li;
             /* the length's derivative is that of the last iteration's top: written at the two
@@ -155,10 +165,17 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
                     dlength[i * k + j] = (rad * rt * dtheta[j] + axd * dax[j]) / li;
                 break;
             }
-            double t = 1.0 / (double)n_seg;
+            if (n_seg != seg_cached) { /* (the division off the iteration's critical path) */
+                t = 1.0 / (double)n_seg;
+                double ang1 = (sense * t) * theta, ang2 = (sense * (1.0 - t)) * theta;
+                c1 = cos(ang1);
+                s1 = sin(ang1);
+                c2 = cos(ang2);
+                s2 = sin(ang2);
+                seg_cached = n_seg;
+            }
             double f0 = sense * t, f1 = t;
-            double ang = f0 * theta;
-            double c = cos(ang), sn = sin(ang);
+            double c = c1, sn = s1;
             double wx = a1x * c + (0.0 - a1y) * sn;
             double wy = a1y * c + a1x * sn;
             double wz = a1z * c + a1z * (1.0 - c) + f1 * axd;
@@ -175,9 +192,8 @@ void spiral_adjust_lanes(long n, long k, const double *restrict p, const double 
             }
             f0 = sense * (1.0 - t);
             f1 = 1.0 - t;
-            ang = f0 * theta;
-            c = cos(ang);
-            sn = sin(ang);
+            c = c2;
+            sn = s2;
             wx = a1x * c + (0.0 - a1y) * sn;
             wy = a1y * c + a1x * sn;
             wz = a1z * c + a1z * (1.0 - c) + f1 * axd;

@@ -36,6 +36,11 @@ def signature(name: str) -> object:
 _DBL_EPS = float(np.finfo(np.float64).eps)  # SimTK::Eps in NormalizeOrZero
 _ROUNDOFF_ERROR = 2e-13  # SimmMacros.h ROUNDOFF_ERROR
 _THRESHOLD = 0.1 * math.pi / 180.0  # WrapCylinder TANGENCY_THRESHOLD [rad]
+#: where the tangency test can skip its two acos: a difference of the cosines above
+#: ``_THRESHOLD + _ACOS_MARGIN`` gives angles apart by more than ``_THRESHOLD`` in floating
+#: point too (the two acos round by < 1e-15 rad each; measured on rlu-run: most of the
+#: iteration's tests, which cost ~a third of its time)
+_ACOS_MARGIN = 1e-12
 
 
 #: slots of the scratch row ``_adjust`` leaves for ``_adjust_derivative``
@@ -56,10 +61,14 @@ def _adjust(ptx, pty, ptz, rx, ry, rz, wx, wy, wz, tmp):
     bx, by, bz = wx - rx, wy - ry, wz - rz
     n = math.sqrt(bx * bx + by * by + bz * bz)
     rwz = bz / n if n >= _DBL_EPS else bz * 0.0
-    alpha = math.acos(min(max(prz, -1.0), 1.0))
-    omega = math.acos(min(max(rwz, -1.0), 1.0))
-    if abs(alpha - omega) <= _THRESHOLD:
-        return False, rz
+    ca, cb = min(max(prz, -1.0), 1.0), min(max(rwz, -1.0), 1.0)
+    # |acos a − acos b| ≥ |a − b| (|acos′| ≥ 1): beyond the threshold and a margin the point
+    # slides, and the angles are not needed (the same decision, without two acos)
+    if not abs(ca - cb) > _THRESHOLD + _ACOS_MARGIN:
+        alpha = math.acos(ca)
+        omega = math.acos(cb)
+        if abs(alpha - omega) <= _THRESHOLD:
+            return False, rz
     # p1a = closest point to pt on the line (r, z), w1a likewise: (r_x, r_y, r_z + (x_z − r_z))
     p1az = rz + (ptz - rz)
     w1az = rz + (wz - rz)
@@ -153,22 +162,27 @@ def spiral_adjust_lanes(p, dp, s, ds, r1, dr1, r2, dr2, radius, long_wrap):
         d1, d2 = dr1[i], dr2[i]
         a1x, a1y, a1z = r1[i, 0], r1[i, 1], r1[i, 2]
         a2x, a2y, a2z = r2[i, 0], r2[i, 1], r2[i, 2]
+        # only the points' z moves: the angle, and the rotations of one segment count
+        # (cached), are the same at every iteration
+        y = a1x * a2y - a1y * a2x
+        x = a1x * a2x + a1y * a2y
+        theta = math.atan2(y, x)
+        xy2 = x * x + y * y
+        if long_wrap[i]:
+            theta = 2.0 * math.pi - theta
+        rt = rad * theta
+        seg_cached = 0
+        t = c1 = s1 = c2 = s2 = 0.0
         for iterations in range(101):
             axd = a2z - a1z
-            y = a1x * a2y - a1y * a2x
-            x = a1x * a2x + a1y * a2y
-            theta = math.atan2(y, x)
-            xy2 = x * x + y * y
             for j in range(k):
                 dax[j] = d2[2, j] - d1[2, j]
                 dy = d1[0, j] * a2y + a1x * d2[1, j] - d1[1, j] * a2x - a1y * d2[0, j]
                 dx = d1[0, j] * a2x + a1x * d2[0, j] + d1[1, j] * a2y + a1y * d2[1, j]
                 dtheta[j] = (x * dy - y * dx) / xy2
             if long_wrap[i]:
-                theta = 2.0 * math.pi - theta
                 for j in range(k):
                     dtheta[j] = -dtheta[j]
-            rt = rad * theta
             li = math.sqrt(rt**2 + axd**2)
             length[i] = li
             for j in range(k):
@@ -176,12 +190,16 @@ def spiral_adjust_lanes(p, dp, s, ds, r1, dr1, r2, dr2, radius, long_wrap):
             n_seg = max(int(li / 0.002), 1)
             if n_seg < 2 or iterations >= 100:
                 break
-            t = 1.0 / n_seg
+            if n_seg != seg_cached:
+                t = 1.0 / n_seg
+                ang1, ang2 = (sense * t) * theta, (sense * (1.0 - t)) * theta
+                c1, s1 = math.cos(ang1), math.sin(ang1)
+                c2, s2 = math.cos(ang2), math.sin(ang2)
+                seg_cached = n_seg
             # w = rotate(r1, sense·t·θ about z) + z·(t·Δz); OpenSim 4.6 builds the second
             # point from the r1 just adjusted (see cylinder._spiral_adjust)
             f0, f1 = sense * t, t
-            ang = f0 * theta
-            c, sn = math.cos(ang), math.sin(ang)
+            c, sn = c1, s1
             wx = a1x * c + (0.0 - a1y) * sn
             wy = a1y * c + a1x * sn
             wz = a1z * c + a1z * (1.0 - c) + f1 * axd
@@ -193,8 +211,7 @@ def spiral_adjust_lanes(p, dp, s, ds, r1, dr1, r2, dr2, radius, long_wrap):
                     d1[2, :] = dz
                 a1z = z
             f0, f1 = sense * (1.0 - t), 1.0 - t
-            ang = f0 * theta
-            c, sn = math.cos(ang), math.sin(ang)
+            c, sn = c2, s2
             wx = a1x * c + (0.0 - a1y) * sn
             wy = a1y * c + a1x * sn
             wz = a1z * c + a1z * (1.0 - c) + f1 * axd

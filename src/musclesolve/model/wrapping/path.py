@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,8 @@ from musclesolve.model.wrapping.cylinder import (
     cylinder_wrap,
     cylinder_wrap_casadi,
     cylinder_wrap_runs,
+    kernel_parameters,
+    native_kernels,
 )
 from musclesolve.model.wrapping.ellipsoid import ellipsoid_wrap
 from musclesolve.model.wrapping.objects import (
@@ -531,6 +534,16 @@ class _SegmentMemo:
         """The segments of lanes k wrapped over each lane's object: [status, reported status,
         r1, r2, surface] (object frames)."""
         gk = self.lane_group[k]
+        runs = _runs(gk)
+        if runs is not None and len(runs) > 1:
+            objs = [self.pws[g].wrap_object for g, _, _ in runs]
+            if all(isinstance(o, WrapCylinder) for o in objs) and not _any_jet(pa, pb, rot, pos):
+                # the lanes of each path consecutive (k ascending): each path's lanes a slice,
+                # the body-frame rotation of all lanes in one product
+                cyls = [o for o in objs if isinstance(o, WrapCylinder)]
+                bounds = [0, *(b for _, _, b in runs)]
+                pl, sl = (_to_local_runs(cyls, bounds, rot, pos, x) for x in (pa, pb))
+                return _results(cylinder_wrap_runs(cyls, bounds, pl, sl, single_wrap=False))
         present = np.unique(gk)
         if len(present) == 1:
             return self._wrap_one(self.pws[int(present[0])], pa, pb, rot, pos)
@@ -593,6 +606,17 @@ def _wrap_groups(
     tangent points in ground."""
     st, reported, r1l, r2l, surfl = memo.wrap(ck, sa, sb, version, pa, pb, rk, pk)
     gk = memo.lane_group[ck]
+    runs = _runs(gk)
+    if runs is not None and len(runs) > 1 and not _any_jet(r1l, r2l, rk, pk):
+        objs = [memo.pws[g].wrap_object for g, _, _ in runs]
+        bounds = [0, *(b for _, _, b in runs)]
+        return (
+            st,
+            reported,
+            surfl,
+            _to_ground_runs(objs, bounds, rk, pk, r1l),
+            _to_ground_runs(objs, bounds, rk, pk, r2l),
+        )
     present = np.unique(gk)
     if len(present) == 1:
         obj = memo.pws[int(present[0])].wrap_object
@@ -608,17 +632,64 @@ def _wrap_groups(
     return st, reported, surfl, r1g, r2g
 
 
+def _runs(groups: NDArray[np.int64]) -> list[tuple[int, int, int]] | None:
+    """``(group, start, stop)`` of each run of equal values of a non-decreasing ``groups``
+    (the lanes of :func:`_multi_wrap`'s paths, in order), None when it decreases somewhere."""
+    if len(groups) == 0:
+        return None
+    step = groups[1:] != groups[:-1]
+    if np.any(groups[1:] < groups[:-1]):
+        return None
+    starts = [0, *(np.flatnonzero(step) + 1).tolist()]
+    stops = [*starts[1:], len(groups)]
+    return [(int(groups[a]), a, b) for a, b in zip(starts, stops, strict=True)]
+
+
+def _any_jet(*xs: Any) -> bool:
+    return any(isinstance(x, Jet) for x in xs)
+
+
+def _to_local_runs(
+    objs: Sequence[WrapObject], bounds: Sequence[int], rot: Any, pos: Any, x: Any
+) -> FloatArray:
+    """:func:`_to_local` (values) of lanes ``bounds[g]:bounds[g + 1]`` over ``objs[g]``: the
+    same operations, the body-frame product once for all lanes (every lane's own)."""
+    xb = np.einsum("nji,nj->ni", rot, x - pos)  # body frame: R^T (x - p)
+    return np.concatenate(
+        [
+            (xb[a:b] - np.asarray(o.translation)) @ o.rotation
+            for o, a, b in zip(objs, bounds[:-1], bounds[1:], strict=True)
+        ]
+    )
+
+
+def _to_ground_runs(
+    objs: Sequence[WrapObject], bounds: Sequence[int], rot: Any, pos: Any, x: Any
+) -> FloatArray:
+    """:func:`_to_ground` (values) of lanes in runs, as :func:`_to_local_runs`."""
+    xb = np.concatenate(
+        [
+            x[a:b] @ o.rotation.T + np.asarray(o.translation)
+            for o, a, b in zip(objs, bounds[:-1], bounds[1:], strict=True)
+        ]
+    )
+    return np.einsum("nij,nj->ni", rot, xb) + pos
+
+
 def _multi_wrap(
     pts: Any,
     groups: Sequence[tuple[NDArray[np.intp], Sequence[_Wrap]]],
     rots: list[Any],
     poss: list[Any],
+    native: bool = True,
 ) -> WrappedPath:
     """applyWrapObjects with several wrap objects, all frames (lanes) at once.
 
     ``groups``: for each path, its lanes (rows of ``pts``, ``rots[w]``, ``poss[w]``; the
     groups partition them) and its wraps; every path has the same number of points and of
     wraps, and each lane is computed as :func:`wrapped_path_length` computes that path's frame.
+    Values over cylinders run in C where it can (:func:`_multi_wrap_native`; ``native`` False:
+    never).
 
     Each frame's current path is a row of ``order``: the slots of its points in path order
     (slot i < n_points: original point i; slot n_points + 2w + s: tangent point s of wrap w),
@@ -651,6 +722,10 @@ def _multi_wrap(
             range_start[wi, lanes], range_end[wi, lanes] = _range_indices(pw, n_pts)
             obj_active[wi, lanes] = pw.wrap_object.active
     jet = isinstance(pts, Jet)
+    if not jet and _NATIVE_MULTI and native and _native_multi_agrees():
+        done = _multi_wrap_native(pts, groups, rots, poss, range_start, range_end, obj_active)
+        if done is not None:
+            return done
     k_dir = pts.d.shape[-1] if jet else 0
 
     def blank(shape: tuple[int, ...]) -> Any:
@@ -829,6 +904,15 @@ def _multi_wrap(
     length_out: Any = np.zeros(n_frames)
     for c in range(n_slots - 1):
         length_out = length_out + where(both[:, c], part[:, c], 0.0)
+    return _final_path(order, value(pos), value(cached), length_out, n_pts, n_w)
+
+
+def _final_path(
+    order: NDArray[np.int64], pv: FloatArray, cv: FloatArray, length_out: Any, n_pts: int, n_w: int
+) -> WrappedPath:
+    """:func:`_multi_wrap`'s result from its final path ``order``, the slots' locations
+    ``pv`` and cached ground locations ``cv`` (values) and the lengths."""
+    n_frames = order.shape[0]
     # the final path: the wrapped objects, where their points are, what is reported
     act = np.zeros((n_frames, n_w), dtype=bool)
     seg = np.full((n_frames, n_w), -1, dtype=np.int64)
@@ -837,7 +921,6 @@ def _multi_wrap(
     c1o = np.full((n_frames, n_w, 3), np.nan)
     c2o = np.full((n_frames, n_w, 3), np.nan)
     last_orig = np.maximum.accumulate(np.where((order >= 0) & (order < n_pts), order, -1), axis=1)
-    pv, cv = value(pos), value(cached)
     for w in range(n_w):
         s1 = n_pts + 2 * w
         here = order == s1
@@ -853,6 +936,124 @@ def _multi_wrap(
     out = dataclasses.replace(out, cached_r1=c1o, cached_r2=c2o)
     out.extras["order"] = order
     return out
+
+
+#: Paths over cylinders only, without derivatives: :func:`_multi_wrap` in the C kernel
+#: (:func:`_multi_wrap_native`, the same bits); False: the numpy code (for the tests).
+_NATIVE_MULTI = True
+
+
+#: :func:`_native_multi_agrees`'s answer, once the C library is there to ask
+_AGREES: dict[str, bool] = {}
+
+
+def _native_multi_agrees() -> bool:
+    """Whether the C passes give the numpy code's bits on this machine — its products of 3 × 3
+    matrices (OpenBLAS's multiply-adds) and numpy's einsum order, which the C follows: checked
+    once per process on two small paths over two cylinders (a few ms). False (the numpy code
+    then): a BLAS or numpy that sums otherwise, whose results the C would miss by round-off."""
+    native = native_kernels()
+    if native is None:
+        return True  # nothing to check: the numpy code runs anyway
+    if "multi" not in _AGREES:
+        from musclesolve.model.compiled import remembered_check
+
+        # (~30 ms: remembered across processes for this library, numpy and its BLAS)
+        key = (str(native.library_path), np.__version__, str(Path(np.__file__).parent))
+        _AGREES["multi"] = remembered_check("multi_wrap_agrees", key, _check_native_multi)
+    return _AGREES["multi"]
+
+
+def _check_native_multi() -> bool:
+    """:func:`_native_multi_agrees`'s check."""
+    rng = np.random.default_rng(0)
+    c1 = WrapCylinder(name="c1", body="b", radius=0.01, length=0.2, xyz_body_rotation=(0.3, 0, 0))
+    c2 = WrapCylinder(
+        name="c2", body="b", radius=0.012, length=0.2, quadrant="-x", translation=(0.05, 0, 0)
+    )
+    base = np.array([[-0.05, 0.005, 0.03], [0.05, 0.004, -0.02], [0.15, 0.003, 0.01]])
+    n = 24
+    pts = base[None] + 0.02 * rng.standard_normal((n, 3, 3))
+    groups = [
+        (np.arange(0, 12), [_Wrap(c1, "hybrid", (-1, -1)), _Wrap(c2, "hybrid", (-1, -1))]),
+        (np.arange(12, n), [_Wrap(c2, "hybrid", (-1, -1)), _Wrap(c1, "hybrid", (-1, -1))]),
+    ]
+    rots = [np.linalg.qr(rng.standard_normal((n, 3, 3)))[0] for _ in range(2)]
+    poss = [0.005 * rng.standard_normal((n, 3)) for _ in range(2)]
+    try:
+        with np.errstate(all="ignore"):
+            a = _multi_wrap_native(pts, groups, rots, poss, *_ranges(groups, 3))
+            b = _multi_wrap(pts, groups, rots, poss, native=False)
+    except (InputError, ModelError):
+        return False
+    if a is None:
+        return False
+    fields = ("length", "wrap_active", "segment", "r1", "r2", "cached_r1", "cached_r2")
+    return all(
+        np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True) for f in fields
+    ) and np.array_equal(a.extras["order"], b.extras["order"])
+
+
+def _ranges(
+    groups: Sequence[tuple[NDArray[np.intp], Sequence[_Wrap]]], n_pts: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    """Each wrap's first and last point and whether its object is active, per lane (as
+    :func:`_multi_wrap` sets them up)."""
+    n_frames = sum(len(lanes) for lanes, _ in groups)
+    n_w = len(groups[0][1])
+    start = np.zeros((n_w, n_frames), dtype=np.int64)
+    end = np.zeros((n_w, n_frames), dtype=np.int64)
+    active = np.zeros((n_w, n_frames), dtype=bool)
+    for lanes, pws in groups:
+        for wi, pw in enumerate(pws):
+            start[wi, lanes], end[wi, lanes] = _range_indices(pw, n_pts)
+            active[wi, lanes] = pw.wrap_object.active
+    return start, end, active
+
+
+def _multi_wrap_native(
+    pts: FloatArray,
+    groups: Sequence[tuple[NDArray[np.intp], Sequence[_Wrap]]],
+    rots: list[Any],
+    poss: list[Any],
+    range_start: NDArray[np.int64],
+    range_end: NDArray[np.int64],
+    obj_active: NDArray[np.bool_],
+) -> WrappedPath | None:
+    """:func:`_multi_wrap` of values over cylinders in the C kernel
+    (``_multi_wrap_kernel.c``: its numpy code lane by lane, each segment wrapped by the
+    cylinder's kernels), or None where it does not apply (another kind of object, the C
+    library not compiled yet) or where the numpy code is to say what is wrong (a non-finite
+    segment). Measured on rlu-run's 4 gastrocnemii (288 lanes, 2 cylinders each): 9.6 → ~3.5 ms
+    per geometry evaluation, most of it the cylinder's kernels."""
+    if not all(isinstance(pw.wrap_object, WrapCylinder) for _, pws in groups for pw in pws):
+        return None
+    native = native_kernels()
+    if native is None:
+        return None
+    n_frames, n_pts, _ = pts.shape
+    n_w = len(groups[0][1])
+    cyl = np.empty((n_w, n_frames, 16))
+    for lanes, pws in groups:
+        for wi, pw in enumerate(pws):
+            obj = pw.wrap_object
+            assert isinstance(obj, WrapCylinder)
+            cyl[wi, lanes] = [
+                *kernel_parameters(obj),
+                *np.asarray(obj.rotation).ravel(),
+                *np.asarray(obj.translation, dtype=np.float64),
+            ]
+    status, pos, cached, _, order, length = native.multi_wrap_cylinders(
+        np.ascontiguousarray(pts, dtype=np.float64),
+        np.ascontiguousarray(np.stack([value(r) for r in rots]), dtype=np.float64),
+        np.ascontiguousarray(np.stack([value(p) for p in poss]), dtype=np.float64),
+        cyl,
+        np.stack([range_start, range_end], axis=-1),
+        obj_active,
+    )
+    if status != 0:
+        return None
+    return _final_path(order, pos, cached, length, n_pts, n_w)
 
 
 def casadi_wrap_segment(wo: WrapObject, p1: Any, p2: Any) -> Any:
