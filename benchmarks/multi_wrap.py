@@ -19,30 +19,18 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from pathlib import Path
 
 import numpy as np
 
-REF = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "opensim-4.6"
-
 
 def _case(case: str, repeat: int) -> None:
-    from musclesolve.io.osim import read_osim
+    from _trial import so_trial
+
     from musclesolve.model.dynamics import InverseDynamics
     from musclesolve.model.paths import PathGeometry
     from musclesolve.model.wrapping import path
-    from musclesolve.trial.run import read_any_setup
-    from musclesolve.trial.static_optimization import trial_kinematics
 
-    setup = read_any_setup(REF / case / "setup_so_physiology_true.xml")
-    model = read_osim(setup.model)
-    kin = trial_kinematics(
-        model,
-        setup.coordinates,
-        lowpass_hz=setup.lowpass_hz,
-        time_range=setup.time_range,
-        method=setup.processing_method,
-    )
+    setup, model, kin = so_trial(case)
     geo = PathGeometry(model, InverseDynamics(model).kin, moment_arm_method=setup.moment_arm_method)
     qa = geo._q(kin.q)
     best = {True: np.inf, False: np.inf}

@@ -22,12 +22,9 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-REF = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "opensim-4.6"
 
 
 def _best(fn: Any, repeat: int) -> float:
@@ -41,21 +38,12 @@ def _best(fn: Any, repeat: int) -> float:
 
 def _functions(case: str, jr: bool) -> tuple[list[Any], int, Any]:
     """The trial's symbolic functions, its frame count and kinematics."""
-    from musclesolve.io.osim import read_osim
+    from _trial import so_trial
+
     from musclesolve.model.dynamics import InverseDynamics
     from musclesolve.model.paths import PathGeometry
-    from musclesolve.trial.run import read_any_setup
-    from musclesolve.trial.static_optimization import trial_kinematics
 
-    setup = read_any_setup(REF / case / "setup_so_physiology_true.xml")
-    model = read_osim(setup.model)
-    kin = trial_kinematics(
-        model,
-        setup.coordinates,
-        lowpass_hz=setup.lowpass_hz,
-        time_range=setup.time_range,
-        method=setup.processing_method,
-    )
+    setup, model, kin = so_trial(case)
     idyn = InverseDynamics(model, compile=False)
     geo = PathGeometry(model, idyn.kin, moment_arm_method=setup.moment_arm_method, compile=False)
     fns = [idyn.function, geo.geometry_function]
