@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from musclesolve.errors import ModelError
 from musclesolve.model import compiled
 from musclesolve.model import wrapping as W
 from musclesolve.model.wrapping import _jet, _native, ellipsoid, path
@@ -179,14 +180,21 @@ def test_a_matrix_the_iteration_cannot_invert_raises_as_numba(native_cache, monk
 @pytest.mark.parametrize("native", [True, False], ids=["C", "Numba"])
 def test_the_midpoint_method_along_an_axis_raises_in_both(native_cache, native, monkeypatch):
     """The midpoint method on a segment along the ellipsoid's y axis, through its centre,
-    meets a singular matrix in the tangent-point iteration: Numba's np.linalg.inv raises
-    LinAlgError there, and so does the C kernel (the same behaviour, not a per-frame status:
-    a limitation of the kernels as they are)."""
+    meets a singular matrix in the tangent-point iteration (Numba's np.linalg.inv and the C
+    kernel alike: OpenSim's calcTangentPoint inverts without a check). The error names the
+    ellipsoid, the method and the segment (row 1 of three; rows 0 and 2 wrap normally), and
+    what handles it."""
     ell = W.WrapEllipsoid(name="e", body="b", dimensions=(0.03, 0.02, 0.025))
     monkeypatch.setattr(ellipsoid, "_NATIVE", native)
-    p, s = np.array([[0.0, 0.05, 0.0]]), np.array([[0.0, -0.05, 0.0]])
-    with pytest.raises(np.linalg.LinAlgError, match="singular"), np.errstate(all="ignore"):
-        W.ellipsoid_wrap(ell, p, s, method="midpoint")
+    p = np.array([[0.01, 0.05, 0.004], [0.0, 0.05, 0.0], [-0.01, 0.05, 0.003]])
+    s = np.array([[-0.01, -0.05, 0.002], [0.0, -0.05, 0.0], [0.008, -0.05, -0.004]])
+    with pytest.raises(ModelError, match=r"ellipsoid 'e', method 'midpoint'.*singular.*\[1\]"):
+        with np.errstate(all="ignore"):
+            W.ellipsoid_wrap(ell, p, s, method="midpoint")
+    with np.errstate(all="ignore"):
+        res = W.ellipsoid_wrap(ell, p[[0, 2]], s[[0, 2]], method="midpoint")
+    assert list(res.status) == [W.MANDATORY_WRAP] * 2  # the other two segments wrap
+    assert np.all(np.isfinite(res.length)) and np.all(res.surface_length > 0)
 
 
 def test_the_kernels_refuse_arrays_they_would_not_write_back(native_cache):

@@ -1255,6 +1255,33 @@ def _ellipsoid_finish_batch(
     return r1 / factor, r2 / factor, length / factor
 
 
+def _singular_tangent_system(
+    ell: WrapEllipsoid, method: str, frames: Any, args: tuple[Any, ...], exc: Exception
+) -> ModelError:
+    """The error for a tangent-point iteration that met a singular matrix (OpenSim's
+    ``WrapEllipsoid::calcTangentPoint`` inverts without a check): which segments, found by
+    running each one's two iterations alone."""
+    frames = np.asarray(frames)
+    nk = len(frames)
+    bad = []
+    for i in range(nk):
+        rows = np.array([i, nk + i])
+        try:
+            _calc_tangent_points(*(a if k in (3, 4) else a[rows] for k, a in enumerate(args)))
+        except np.linalg.LinAlgError:
+            bad.append(int(frames[i]))
+    where = (
+        f"segment(s) {bad[:10]}{' …' if len(bad) > 10 else ''} of this call"
+        if bad
+        else ("a segment of this call")
+    )
+    return ModelError(
+        f"ellipsoid {ell.name!r}, method {method!r}: OpenSim's tangent-point iteration meets "
+        f"a singular matrix ({exc}) at {where}: a segment through the ellipsoid's centre along "
+        "one of its axes. The 'hybrid' and 'axial' methods handle such a segment."
+    )
+
+
 def ellipsoid_wrap(ell: WrapEllipsoid, p: Any, s: Any, method: str = "hybrid") -> SegmentWrap:
     """Wrap segment P->S over an ellipsoid (``WrapEllipsoid::wrapLine``), all frames.
 
@@ -1355,7 +1382,7 @@ def ellipsoid_wrap(ell: WrapEllipsoid, p: Any, s: Any, method: str = "hybrid") -
         pl = parts[0] if len(parts) == 1 else _EllipsoidPlanes.concat(parts)
         # the 2 x n_frames tangent-point iterations run at once, each as it would alone
         m0 = np.zeros(3)
-        tp = _calc_tangent_points(
+        args = (
             concat([pl.p1e, pl.p2e]),
             concat([pl.r1, pl.r2]),
             concat([pl.p1, pl.p2]),
@@ -1364,6 +1391,10 @@ def ellipsoid_wrap(ell: WrapEllipsoid, p: Any, s: Any, method: str = "hybrid") -
             concat([pl.vs, pl.vs]),
             concat([pl.vs4, pl.vs4]),
         )
+        try:
+            tp = _calc_tangent_points(*args)
+        except np.linalg.LinAlgError as exc:
+            raise _singular_tangent_system(ell, method, pl.frames, args, exc) from exc
         nk = len(pl.frames)
         status[pl.frames] = MANDATORY_WRAP
         r1[pl.frames], r2[pl.frames], surf[pl.frames] = _ellipsoid_finish_batch(
