@@ -564,6 +564,40 @@ def test_leftovers_of_a_killed_compile_are_removed_when_stale(cache):
     assert not any(p.exists() for p in old) and fresh.exists() and lib.exists()
 
 
+def test_cache_files_unused_for_months_are_removed_and_a_use_keeps_them(cache):
+    """Libraries, descriptions, tapes and remembered checks not used for UNUSED_AFTER_S (new
+    package versions and model edits make new keys) go when a background compile starts;
+    loading one marks it used; other files of the folder are never touched."""
+    cache.mkdir(parents=True)
+    names = ("probe-a.so", "probe-a.json", "geo-b.tape.npz", "check-c.check", "notes.txt")
+    files = {n: cache / n for n in names}
+    for p in files.values():
+        p.write_bytes(b"x")
+    long_ago = time.time() - compiled.UNUSED_AFTER_S - 60
+    for p in files.values():
+        os.utime(p, (long_ago, long_ago))
+    compiled._used(files["probe-a.so"])  # loaded today
+    compiled._remove_stale(cache)
+    assert {n for n, p in files.items() if p.exists()} == {"probe-a.so", "notes.txt"}
+    # a use less than a day after the last one is not written again
+    before = files["probe-a.so"].stat().st_mtime
+    compiled._used(files["probe-a.so"])
+    assert files["probe-a.so"].stat().st_mtime == before
+
+
+def test_a_library_loaded_from_the_cache_is_marked_used(cache):
+    g = compiled.compile_function(_fn(), fingerprint="used")
+    assert g.class_name() != "SXFunction"
+    (lib,) = cache.glob("probe-*.so")
+    desc = compiled._description_path(lib)
+    long_ago = time.time() - compiled.UNUSED_AFTER_S - 60
+    for p in (lib, desc):
+        os.utime(p, (long_ago, long_ago))
+    compiled._loaded.clear()
+    assert compiled.cached_library("probe", "auto", "used") is not None
+    assert all(time.time() - p.stat().st_mtime < 60 for p in (lib, desc))
+
+
 # ---------------------------------------------------------------------------- C libraries
 _C_SOURCE = "double twice(double x) { return 2.0 * x; }\n"
 

@@ -463,6 +463,7 @@ def _load(f: ca.Function, target: Path) -> ca.Function | None:
         why = f"{type(exc).__name__}: {str(exc).strip()[:300]}"
     if why is None:
         _write_description(f, target)
+        _used(target)
         return ext
     _discard(target, why)
     return None
@@ -597,6 +598,7 @@ def cached_library(
             _discard(target, why)
             _handed.discard(key)  # (its compile finished with a library that cannot be used)
             return None
+        _used(target, _description_path(target))
         _loaded[key] = ext
         return ext
 
@@ -814,16 +816,40 @@ LOG_MAX_BYTES = 1_000_000
 STALE_AFTER_S = 86400.0
 
 
-def _remove_stale(folder: Path) -> None:
+#: a library, description, tape or remembered check of the cache not used for this long [s]
+#: is removed before a background compile starts (a use refreshes its time, :func:`_used`):
+#: each version of the package, and each edit of a model, makes new keys, and the old ones
+#: would otherwise stay forever
+UNUSED_AFTER_S = 90 * 86400.0
+#: the cache's own files, by the end of their names (what :func:`_remove_stale` may remove)
+_CACHE_SUFFIXES = (".so", ".json", ".tape.npz", ".check")
+
+
+def _used(*paths: Path) -> None:
+    """Mark cache files as used now (their modification time), at most once a day each
+    (errors ignored: a read-only cache is used as it is)."""
     import time
 
     now = time.time()
-    for p in folder.glob(".*"):
+    for p in paths:
         with _suppress_oserror():
-            if (
-                p.suffix in (".job", ".so", ".lock", ".tmp")
-                and now - p.stat().st_mtime > STALE_AFTER_S
-            ):
+            if now - p.stat().st_mtime > 86400.0:
+                os.utime(p)
+
+
+def _remove_stale(folder: Path) -> None:
+    """Remove what killed processes left behind (hidden jobs, locks, temporary files older than
+    :data:`STALE_AFTER_S`) and the cache files not used for :data:`UNUSED_AFTER_S`."""
+    import time
+
+    now = time.time()
+    for p in folder.iterdir():
+        with _suppress_oserror():
+            age = now - p.stat().st_mtime
+            if p.name.startswith("."):
+                if p.suffix in (".job", ".so", ".lock", ".tmp") and age > STALE_AFTER_S:
+                    p.unlink()
+            elif p.is_file() and p.name.endswith(_CACHE_SUFFIXES) and age > UNUSED_AFTER_S:
                 p.unlink()
 
 
@@ -907,6 +933,7 @@ def _cached_tape(path: Path, lib: ctypes.CDLL) -> ca.Function | None:
             with _suppress_oserror():
                 path.unlink()
             return None
+        _used(path)
         _loaded[key] = fn
         return fn
 
@@ -982,6 +1009,7 @@ def _load_c(target: Path, symbols: Sequence[str]) -> ctypes.CDLL | None:
     except (OSError, struct.error) as exc:
         why = f"{type(exc).__name__}: {str(exc).strip()[:300]}"
     if why is None:
+        _used(target)
         return lib
     _discard(target, why)
     return None
@@ -1076,6 +1104,7 @@ def remembered_check(name: str, key: Sequence[str], check: Callable[[], bool]) -
     with _suppress_oserror():
         text = path.read_text()
         if text in ("0", "1"):
+            _used(path)
             return text == "1"
     answer = check()
     with _suppress_oserror():
