@@ -15,6 +15,17 @@ from musclesolve.model import wrapping as W
 from musclesolve.model.wrapping import _jet
 
 
+def check_first_miss(cache: dict[str, Any], library: str) -> None:
+    """What :func:`library_cache`'s first run found and left: no library (None: the callers'
+    Numba kernels), one job, of C sources, for the background process, and after it the
+    library ``library`` and nothing else."""
+    assert cache["miss"] is None
+    assert cache["pending"] == ["CSources"]
+    names = sorted(p.name for p in cache["folder"].iterdir())
+    assert len(names) == 1 and names[0].startswith(library + "-"), names
+    assert names[0].endswith(".so")
+
+
 def library_cache(
     tmp_path_factory: pytest.TempPathFactory, loader: Callable[[], Any], name: str
 ) -> Iterator[dict[str, Any]]:

@@ -23,7 +23,7 @@ from musclesolve.errors import InputError
 from musclesolve.model import compiled
 from musclesolve.model import wrapping as W
 from musclesolve.model.wrapping import _jet, _native, cylinder
-from tests.native_cache import equal_bits, library_cache
+from tests.native_cache import check_first_miss, equal_bits, library_cache
 
 pytestmark = pytest.mark.skipif(not compiled.compiler_available(), reason="needs a C compiler")
 
@@ -64,11 +64,7 @@ def native_cache(tmp_path_factory):
 def test_a_miss_uses_numba_and_compiles_the_library_in_the_background(native_cache):
     """The first run finds no library: None (the callers' Numba kernels), and one job, of C
     sources, for the background process, which leaves the library and nothing else."""
-    assert native_cache["miss"] is None
-    assert native_cache["pending"] == ["CSources"]
-    names = sorted(p.name for p in native_cache["folder"].iterdir())
-    assert len(names) == 1 and names[0].startswith(_native.LIBRARY + "-"), names
-    assert names[0].endswith(".so")
+    check_first_miss(native_cache, _native.LIBRARY)
 
 
 @pytest.mark.parametrize("single_wrap", [True, False], ids=["single", "multi"])
@@ -249,6 +245,20 @@ def _multi_cylinder_paths(seed: int) -> list[dict]:
     return paths
 
 
+def _count_multi_wrap_calls(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """The statuses of the C multi-wrap kernel's calls from now on (the kernel still runs)."""
+    calls: list[int] = []
+    real = _native.NativeKernels.multi_wrap_cylinders
+
+    def counted(self, *a):  # type: ignore[no-untyped-def]
+        out = real(self, *a)
+        calls.append(out[0])
+        return out
+
+    monkeypatch.setattr(_native.NativeKernels, "multi_wrap_cylinders", counted)
+    return calls
+
+
 @pytest.mark.parametrize("seed", [7, 11])
 def test_multi_wrap_in_c_equals_the_numpy_passes_bit_for_bit(native_cache, seed, monkeypatch):
     """Paths over several cylinders without derivatives run OpenSim's passes in the C kernel
@@ -260,15 +270,7 @@ def test_multi_wrap_in_c_equals_the_numpy_passes_bit_for_bit(native_cache, seed,
 
     assert P._native_multi_agrees()  # the check a process makes once (before counting calls)
     paths = _multi_cylinder_paths(seed)
-    calls = []
-    real = _native.NativeKernels.multi_wrap_cylinders
-
-    def counted(self, *a):  # type: ignore[no-untyped-def]
-        out = real(self, *a)
-        calls.append(out[0])
-        return out
-
-    monkeypatch.setattr(_native.NativeKernels, "multi_wrap_cylinders", counted)
+    calls = _count_multi_wrap_calls(monkeypatch)
     got = {}
     for native in (True, False):
         monkeypatch.setattr(P, "_NATIVE_MULTI", native)
@@ -293,15 +295,7 @@ def test_multi_wrap_in_c_leaves_bad_points_to_the_numpy_code(native_cache, monke
     paths = _multi_cylinder_paths(7)[:1]
     paths[0]["points"] = paths[0]["points"].copy()
     paths[0]["points"][5, 1, 2] = np.nan
-    calls = []
-    real = _native.NativeKernels.multi_wrap_cylinders
-
-    def counted(self, *a):  # type: ignore[no-untyped-def]
-        out = real(self, *a)
-        calls.append(out[0])
-        return out
-
-    monkeypatch.setattr(_native.NativeKernels, "multi_wrap_cylinders", counted)
+    calls = _count_multi_wrap_calls(monkeypatch)
     with pytest.raises(InputError, match="non-finite coordinates at frame"):
         W.wrapped_path_lengths(paths)
     assert calls == [6]

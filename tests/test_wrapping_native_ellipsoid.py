@@ -25,7 +25,7 @@ from musclesolve.errors import ModelError
 from musclesolve.model import compiled
 from musclesolve.model import wrapping as W
 from musclesolve.model.wrapping import _jet, _native, ellipsoid, path
-from tests.native_cache import equal_bits, frames_case, library_cache
+from tests.native_cache import check_first_miss, equal_bits, frames_case, library_cache
 
 pytestmark = [
     pytest.mark.skipif(not compiled.compiler_available(), reason="needs a C compiler"),
@@ -69,11 +69,7 @@ def native_cache(tmp_path_factory):
 def test_a_miss_uses_numba_and_compiles_the_library_in_the_background(native_cache):
     """The first run finds no library: None (the callers' Numba kernels), and one job, of C
     sources, for the background process, which leaves the library and nothing else."""
-    assert native_cache["miss"] is None
-    assert native_cache["pending"] == ["CSources"]
-    names = sorted(p.name for p in native_cache["folder"].iterdir())
-    assert len(names) == 1 and names[0].startswith(_native.ELLIPSOID_LIBRARY + "-"), names
-    assert names[0].endswith(".so")
+    check_first_miss(native_cache, _native.ELLIPSOID_LIBRARY)
 
 
 def _count_calls(monkeypatch) -> dict[str, int]:

@@ -126,10 +126,9 @@ def _cpu() -> str:
 
 def environment(solvers: Sequence[str]) -> dict[str, Any]:
     """CPU, cores, platform and the versions of the packages behind ``solvers``."""
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        usable = os.cpu_count() or 1
+    from musclesolve._host import usable_cpus
+
+    usable = usable_cpus()
     return {
         "date_utc": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
         "cpu": _cpu(),

@@ -569,9 +569,10 @@ def cached_library(
         return None
     folder = Path(directory).expanduser() if directory is not None else cache_dir()
     target = folder / f"{name}-{_fingerprint_key(name, cc, _opt_flags(flags), fingerprint)}.so"
-    if _tape.tape_enabled() and _tape_path(target).exists():
+    tape_file = _tape_path(target)
+    if _tape.tape_enabled() and tape_file.exists():
         lib = _tape.vm_library(compile)
-        return None if lib is None else _cached_tape(_tape_path(target), lib)
+        return None if lib is None else _cached_tape(tape_file, lib)
     key = str(target)
     with _lock:
         if key in _loaded:

@@ -802,13 +802,9 @@ def _overlap(f: ca.Function) -> bool:
 
     if not isinstance(f, TapeFunction):
         return False
-    import os
+    from musclesolve._host import usable_cpus
 
-    try:
-        n = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        n = os.cpu_count() or 1
-    return n >= 2
+    return usable_cpus() >= 2
 
 
 def _jacobian_rows(L: Any, q: Any, reverse: set[int]) -> Any:

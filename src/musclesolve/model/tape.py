@@ -30,7 +30,6 @@ import ctypes
 import dataclasses
 import json
 import os
-import platform
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +37,7 @@ import casadi as ca
 import numpy as np
 import numpy.typing as npt
 
+from musclesolve._host import KERNEL_CFLAGS
 from musclesolve.errors import MuscleSolveError
 
 __all__ = [
@@ -64,11 +64,9 @@ LANES = (8, 32)
 VM_SOURCE = Path(__file__).with_name("_tape_vm.c")
 VM_LIBRARY = "tape_vm"
 _SYMBOLS = ("tape_n_ops", "tape_run_8", "tape_run_32")
-#: the interpreter's flags (those of the wrapping kernels): its lane loops vectorised for the
-#: host's CPU on x86-64
-FLAGS = ("-O3", "-fno-math-errno") + (
-    ("-march=native",) if platform.machine().lower() in ("x86_64", "amd64") else ()
-)
+#: the interpreter's flags (those of the wrapping kernels, :data:`musclesolve._host.
+#: KERNEL_CFLAGS`): its lane loops vectorised for the host's CPU on x86-64
+FLAGS = KERNEL_CFLAGS
 
 #: the interpreter's operations, in the order of its ``enum`` (``_tape_vm.c``): CasADi's
 #: ``OP_<name>`` for each

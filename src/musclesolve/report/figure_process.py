@@ -284,11 +284,10 @@ def child_can_help() -> bool:
 
 
 def _cpus() -> int:
-    """The CPUs this process may run on (``os.sched_getaffinity``, else ``os.cpu_count``)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not on this platform
-        return os.cpu_count() or 1
+    """The CPUs this process may run on (:func:`musclesolve._host.usable_cpus`)."""
+    from musclesolve._host import usable_cpus
+
+    return usable_cpus()
 
 
 def _warn(message: str) -> None:

@@ -185,11 +185,10 @@ def _cached_on_disk(fn: Any, sig: Any) -> bool:
 
 
 def cores() -> int:
-    """The cores this process may use."""
-    try:
-        return max(len(os.sched_getaffinity(0)), 1)
-    except AttributeError:  # pragma: no cover - not on Linux
-        return max(os.cpu_count() or 1, 1)
+    """The cores this process may use (:func:`musclesolve._host.usable_cpus`)."""
+    from musclesolve._host import usable_cpus
+
+    return usable_cpus()
 
 
 def run_blocks(fn: Callable[[int, int], Any], n_frames: int, n_threads: int) -> list[Any]:

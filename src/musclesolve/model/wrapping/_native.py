@@ -43,13 +43,13 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import platform
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from musclesolve._host import KERNEL_CFLAGS
 from musclesolve.model.wrapping.objects import FloatArray
 
 __all__ = [
@@ -76,14 +76,8 @@ _LANES = ("lanes_all", "lanes_x", "lanes_y", "lanes_z")
 #: the same kernels writing the values only (status, long_wrap, r1, r2, surface: the first 9
 #: columns), for lanes without derivatives
 _LANES_VALUES = tuple(f"{name}_values" for name in _LANES)
-#: the compile's flags (with ``-shared -fPIC -ffp-contract=off``, which keep the results
-#: those of the Numba kernels): -O3; no errno from libm, so that sqrt is one instruction
-#: (measured: lanes 0.75 → 0.55 µs each, as fast as Numba's); the host's instruction set, as
-#: Numba compiles for it (the axial iteration's derivative loops: 4.7 → 3.7 ms for 300 lanes
-#: with 13 directions; the library's key then names the CPU)
-FLAGS = ("-O3", "-fno-math-errno") + (
-    ("-march=native",) if platform.machine().lower() in ("x86_64", "amd64") else ()
-)
+#: the compile's flags (:data:`musclesolve._host.KERNEL_CFLAGS`)
+FLAGS = KERNEL_CFLAGS
 _SPIRAL = "spiral_adjust_lanes"
 _MULTI = "multi_wrap_cylinders"
 _GRADIENT = "fixed_tangent_gradient"
