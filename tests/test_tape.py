@@ -65,8 +65,11 @@ def test_every_operation_equals_casadis_bit_for_bit_over_every_lane_count(lib):
     # everything but ASSIGN (CasADi emits it only for outputs that repeat an input)
     assert used >= set(T.OPS) - {"ASSIGN"}, set(T.OPS) - used
     rng = np.random.default_rng(7)
-    # 1..8 take the 8-lane interpreter, more the 32-lane one; 33, 70: partial last blocks
-    for n in (1, 5, 8, 9, 32, 33, 70):
+    # every interpreter (8, 12, ..., 40 lanes: T.lanes_for), with partial last blocks (5, 9,
+    # 33, 41, 70, 83) and several blocks (41 and more)
+    counts = (1, 5, 8, 9, 12, 13, 17, 21, 25, 29, 33, 37, 40, 41, 70, 72, 83)
+    assert {T.lanes_for(n) for n in counts} == set(T.LANES)
+    for n in counts:
         x = rng.normal(size=(n, 3)) * 2.0
         x[::4, 1] = x[::4, 0]  # equal arguments for the comparisons
         x[1::5, 2] = 0.0  # if_else's condition false
@@ -74,6 +77,19 @@ def test_every_operation_equals_casadis_bit_for_bit_over_every_lane_count(lib):
         ours = T.run(lib, t, n, [np.ascontiguousarray(x), np.ascontiguousarray(y)])
         for mine, ref in zip(ours, _casadi(f, [x, y]), strict=True):
             assert np.array_equal(mine, ref, equal_nan=True), n
+
+
+def test_a_call_takes_the_fewest_blocks_of_the_fewest_lanes():
+    # each block reads the whole tape (its dispatch is most of the time): as few blocks of at
+    # most 40 lanes as cover the frames, each as narrow as covers them in that many
+    assert [T.lanes_for(n) for n in (0, 1, 8, 9, 36, 40, 41, 72, 80, 81, 151)] == [
+        8, 8, 8, 12, 36, 40, 24, 36, 40, 28, 40,
+    ]  # fmt: skip
+    for n in range(1, 400):
+        w = T.lanes_for(n)
+        blocks = -(-n // w)
+        assert blocks == -(-n // T.LANES[-1]), n  # the fewest blocks
+        assert w == T.LANES[0] or (w - 4) * blocks < n, n  # no narrower one covers them
 
 
 def test_nan_and_infinity_propagate_as_in_casadi(lib):

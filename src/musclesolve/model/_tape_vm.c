@@ -109,16 +109,26 @@ static inline __attribute__((always_inline)) void run(
     }
 }
 
-/* n frames, 8 lanes at a time (short calls: the probe point, a single pose); work: sz_w * 8 */
-void tape_run_8(long n, long n_instr, const int32_t *op, const int32_t *a, const int32_t *b,
-                const int32_t *o, const double *cst, const double *const *inputs,
-                const long *in_nnz, double *const *outputs, const long *out_nnz, double *w) {
-    run(8, n, n_instr, op, a, b, o, cst, inputs, in_nnz, outputs, out_nnz, w);
-}
-
-/* n frames, 32 lanes at a time (trials); work: sz_w * 32 doubles */
-void tape_run_32(long n, long n_instr, const int32_t *op, const int32_t *a, const int32_t *b,
-                 const int32_t *o, const double *cst, const double *const *inputs,
-                 const long *in_nnz, double *const *outputs, const long *out_nnz, double *w) {
-    run(32, n, n_instr, op, a, b, o, cst, inputs, in_nnz, outputs, out_nnz, w);
-}
+/* n frames, W lanes at a time (work: sz_w * W doubles), for W = 8, 12, ..., 40: model/tape.py
+   picks the W that covers a call's frames in the fewest blocks of at most 40 with the fewest
+   lanes past the last frame (each block reads the whole tape: its dispatch, not the lanes'
+   arithmetic, is most of the time; measured on rlu-run's mtu_geometry, 72 frames: 3.0-3.6 ms
+   in three blocks of 32, 2.2-2.8 ms in two of 36, 2.6-3.0 ms in one of 72, whose registers
+   no longer fit the cache). W is a constant in each, so that its lane loops are unrolled and
+   vectorised: as one function taking W, 36 lanes took 2.9 ms. */
+#define TAPE_RUN(W_)                                                                            \
+    void tape_run_##W_(long n, long n_instr, const int32_t *op, const int32_t *a,              \
+                       const int32_t *b, const int32_t *o, const double *cst,                  \
+                       const double *const *inputs, const long *in_nnz,                        \
+                       double *const *outputs, const long *out_nnz, double *w) {               \
+        run(W_, n, n_instr, op, a, b, o, cst, inputs, in_nnz, outputs, out_nnz, w);            \
+    }
+TAPE_RUN(8)
+TAPE_RUN(12)
+TAPE_RUN(16)
+TAPE_RUN(20)
+TAPE_RUN(24)
+TAPE_RUN(28)
+TAPE_RUN(32)
+TAPE_RUN(36)
+TAPE_RUN(40)

@@ -8,10 +8,11 @@ so that the compiled function runs far below the processor's speed; and compilin
 minutes and gigabytes of memory. A :class:`Tape` is the same
 function as data: one record per CasADi instruction (operation, argument registers, result
 register, constant), read by one small C interpreter (``_tape_vm.c``, compiled once per machine
-into the compiled-function cache) that applies each instruction to 32 frames before reading the
-next, so that the dispatch is paid once per 32 frames and each operation is a loop over lanes
-that the compiler vectorises (and CasADi's ``if_else`` is a blend, not a branch). Measured on
-rlu-run's ``mtu_geometry`` over its 72 frames (2-core Xeon, ``benchmarks/tape.py``): 3.0–4.2 ms
+into the compiled-function cache) that applies each instruction to up to 40 frames before
+reading the next, so that the dispatch is paid once per block of frames and each operation is a
+loop over lanes that the compiler vectorises (and CasADi's ``if_else`` is a blend, not a
+branch). Measured on rlu-run's ``mtu_geometry`` over its 72 frames (2-core Xeon,
+``benchmarks/tape.py``): 3.0–4.2 ms in blocks of 32 (2.2–2.8 ms in two of 36: :func:`lanes_for`)
 against 14.5–18.5 ms compiled and 32–34 ms in CasADi's virtual machine, with the outputs equal
 bit for bit (each operation is the one CasADi performs, in the same order, on doubles). On
 smaller functions compiled code is as fast or faster (its code fits the processor's caches).
@@ -45,6 +46,7 @@ __all__ = [
     "Tape",
     "TapeError",
     "TapeFunction",
+    "lanes_for",
     "tape_enabled",
     "tape_of",
     "vm_library",
@@ -59,11 +61,12 @@ __all__ = [
 #: (gait2392's mtu_geometry, 73 k: 1.5–2.1 vs 2.0 ms; g10's functions 0.4–0.9× on the tape) and
 #: compiles in seconds.
 MIN_INSTRUCTIONS = 100_000
-#: frames per instruction of the two interpreters: 8 for short calls, 32 for trials
-LANES = (8, 32)
+#: frames per instruction of the interpreters (``tape_run_<W>``, W a constant in each); a call
+#: runs :func:`lanes_for` of them
+LANES = (8, 12, 16, 20, 24, 28, 32, 36, 40)
 VM_SOURCE = Path(__file__).with_name("_tape_vm.c")
 VM_LIBRARY = "tape_vm"
-_SYMBOLS = ("tape_n_ops", "tape_run_8", "tape_run_32")
+_SYMBOLS = ("tape_n_ops", *(f"tape_run_{w}" for w in LANES))
 #: the interpreter's flags (those of the wrapping kernels, :data:`musclesolve._host.
 #: KERNEL_CFLAGS`): its lane loops vectorised for the host's CPU on x86-64
 FLAGS = KERNEL_CFLAGS
@@ -300,7 +303,7 @@ def run(
     outputs = [np.empty((nf, k)) for k in nout]
     if nf == 0:
         return outputs
-    lanes = LANES[0] if nf <= LANES[0] else LANES[-1]
+    lanes = lanes_for(nf)
     work = np.empty(tape.work_size * lanes)
     in_ptr = (_P * max(1, len(inputs)))(*[x.ctypes.data for x in inputs])
     out_ptr = (_P * max(1, len(outputs)))(*[x.ctypes.data for x in outputs])
@@ -321,6 +324,20 @@ def run(
         work.ctypes.data,
     )
     return outputs
+
+
+def lanes_for(n_frames: int) -> int:
+    """The interpreter (its lanes, one of :data:`LANES`) that runs ``n_frames`` frames: the
+    fewest blocks of at most ``LANES[-1]`` frames, each of the fewest lanes that cover the
+    frames in that many blocks. Every block reads the whole tape, and that dispatch, not the
+    lanes' arithmetic, is most of its time, so blocks are few; and the lanes past the last
+    frame are computed for nothing, so they are few too. Measured on rlu-run's mtu_geometry
+    (145 k instructions, 72 frames): three blocks of 32 lanes 3.0–3.6 ms, two of 36 2.2–2.8 ms,
+    one of 72 (registers past the cache) 2.6–3.0 ms, 72 frames in blocks of 16 6.1 ms."""
+    nf = max(int(n_frames), 1)
+    blocks = -(-nf // LANES[-1])
+    per_block = -(-nf // blocks)
+    return next(w for w in LANES if w >= per_block)
 
 
 class TapeFunction(ca.Callback):
