@@ -897,6 +897,7 @@ class _WrappedPaths:
         self.n_a = a_off
         self._funs: dict[str, ca.Function] = {}
         self._jobs: dict[tuple[int, bytes], _Job] = {}
+        self._gathers: dict[tuple[Any, ...], tuple[NDArray[np.intp], ...]] = {}
         self._last: tuple[FloatArray, list[dict[str, Any]], list[Any]] = (
             np.zeros((0, n_pos)),
             [],
@@ -963,6 +964,8 @@ class _WrappedPaths:
                 pws.append(W.PathWrap(pw.wrap_object, pw.method, rr))
                 objs.append(obj)
                 boffs.append(boff)
+            point_rows = (lay["off"] + 3 * active[:, None] + np.arange(3)).ravel()
+            b = np.asarray(boffs, dtype=np.intp).reshape(-1, 1)
             job = _Job(
                 active,
                 kept,
@@ -971,6 +974,9 @@ class _WrappedPaths:
                 boffs,
                 [lay["bodies"][i] for i in active],
                 [lay["wraps"][w][0].body for w in kept],
+                point_rows.astype(np.intp),
+                (b + np.arange(9)).astype(np.intp),
+                (b + 9 + np.arange(3)).astype(np.intp),
             )
             self._jobs[key] = job
         return job
@@ -1001,8 +1007,7 @@ class _WrappedPaths:
         nonzero = None if J is None else np.any(J != 0.0, axis=0)
         jobs: list[dict[str, Any]] = []  # one per muscle and pattern of active points
         for mi, lay in enumerate(self._layout):
-            npts, off = lay["n"], lay["off"]
-            P = X[:, off : off + 3 * npts].reshape(nf, npts, 3)
+            npts = lay["n"]
             act = A[:, lay["act"] : lay["act"] + npts]
             cols: Any = []
             if nonzero is not None:
@@ -1014,6 +1019,12 @@ class _WrappedPaths:
             for pi, pattern in enumerate(patterns):
                 frames = np.flatnonzero(inverse.ravel() == pi)
                 st = self._job(mi, pattern)
+                # X's rows of the job, gathered in one indexing each: the active points
+                # (n_frames, n_active, 3); each kept wrap's body rotation and origin, stacked
+                # over the wraps (n_kept, n_frames, 3, 3) and (n_kept, n_frames, 3)
+                n_k, n_fr = len(st.boffs), len(frames)
+                rots = X[frames[None, :, None], st.rot_rows[:, None, :]].reshape(n_k, n_fr, 3, 3)
+                poss = X[frames[None, :, None], st.pos_rows[:, None, :]]
                 jobs.append(
                     {
                         "mi": mi,
@@ -1021,32 +1032,28 @@ class _WrappedPaths:
                         "static": st,
                         "cols": cols,
                         "args": {
-                            "points": P[frames][:, st.active],
+                            "points": X[frames[:, None], st.point_rows].reshape(
+                                n_fr, len(st.active), 3
+                            ),
                             "path_wraps": st.path_wraps,
                             "wrap_objects": st.objects,
-                            "wrap_body_rotations": [
-                                X[frames, b : b + 9].reshape(-1, 3, 3) for b in st.boffs
-                            ],
-                            "wrap_body_positions": [X[frames, b + 9 : b + 12] for b in st.boffs],
+                            "wrap_body_rotations": list(rots),
+                            "wrap_body_positions": list(poss),
                         },
                     }
                 )
         exact = J is not None and method != "opensim"
 
+        # J's memory: (frames, coordinates, rows of X) (compiled.evaluate's layout, rows
+        # innermost), read through one flat index per job (self._gather)
+        Jm = None if J is None else np.ascontiguousarray(J.transpose(0, 2, 1))
+
         def derivatives(job: dict[str, Any], cols: Any) -> tuple[Any, list[Any], list[Any]]:
-            assert J is not None
-            fr, npts, off = (
-                job["frames"],
-                self._layout[job["mi"]]["n"],
-                self._layout[job["mi"]]["off"],
-            )
-            dP = J[fr, off : off + 3 * npts][:, :, cols].reshape(-1, npts, 3, len(cols))
-            drots = [
-                J[fr, b : b + 9][:, :, cols].reshape(-1, 3, 3, len(cols))
-                for b in job["static"].boffs
-            ]
-            dposs = [J[fr, b + 9 : b + 12][:, :, cols] for b in job["static"].boffs]
-            return dP[:, job["static"].active], drots, dposs
+            """∂/∂q over ``cols`` of the job's points (n_frames, n_active, 3, k), and of its
+            wrap bodies' rotations (n_frames, 3, 3, k) and origins (n_frames, 3, k), one per
+            kept wrap (:meth:`_gather`)."""
+            assert Jm is not None
+            return self._gather(Jm, job["static"], job["frames"], cols)
 
         for job in jobs:
             if exact and len(job["cols"]):
@@ -1057,6 +1064,7 @@ class _WrappedPaths:
         results = W.wrapped_path_lengths([job["args"] for job in jobs])
         for job, res in zip(jobs, results, strict=True):
             mi, frames, cols = job["mi"], job["frames"], job["cols"]
+            every = frames.size == nf  # (then frames is 0 … nf − 1: slices, not indices)
             if J is not None and len(cols):
                 assert G is not None and Gv is not None
                 if exact:
@@ -1075,12 +1083,52 @@ class _WrappedPaths:
                         job["static"].point_bodies,
                         job["static"].wrap_bodies,
                     )
-                G[np.ix_(frames, np.array([mi]), cols)] = g_ma[:, None, :]
-                Gv[np.ix_(frames, np.array([mi]), cols)] = g_v[:, None, :]
-            L[frames, mi] = res.length
+                if every:
+                    G[:, mi, cols] = g_ma
+                    Gv[:, mi, cols] = g_v
+                else:
+                    G[np.ix_(frames, np.array([mi]), cols)] = g_ma[:, None, :]
+                    Gv[np.ix_(frames, np.array([mi]), cols)] = g_v[:, None, :]
+            if every:
+                L[:, mi] = res.length
+            else:
+                L[frames, mi] = res.length
         # what last_active and last_paths are made from, when asked
         self._last = (X[:, : self._n_pos].copy(), jobs, results)
         return L, G, Gv
+
+    def _gather(
+        self, Jm: FloatArray, st: _Job, frames: NDArray[np.intp], cols: NDArray[np.intp]
+    ) -> tuple[FloatArray, list[FloatArray], list[FloatArray]]:
+        """The derivatives of a job's rows of X over the coordinates ``cols`` in ``frames``,
+        from ``Jm`` (n_frames, n_coords, n_x) in one ``take`` of precomputed flat indices
+        (kept per job, frames and columns: a trial's calls repeat them): the points'
+        (n_frames, n_active, 3, k) and, per kept wrap, its body rotation's (n_frames, 3, 3, k)
+        and origin's (n_frames, 3, k). The rotations' derivatives are laid out with the
+        directions outermost and the matrix entries innermost, as slicing J (whose rows are
+        innermost) gave them: the layout decides the order in which
+        :func:`_fixed_tangent_gradient` sums their products (``einsum_inner``), so it keeps
+        the results' bits."""
+        nf_all, n, n_x = Jm.shape
+        key = (id(st), frames.tobytes(), cols.tobytes(), nf_all, n, n_x)
+        hit = self._gathers.get(key)
+        if hit is None:
+            fr = frames.astype(np.intp)
+            c = cols.astype(np.intp)
+            base = (fr[:, None] * n + c[None, :]) * n_x  # (frames, k)
+            i_p = base[:, None, :] + st.point_rows[None, :, None]  # (frames, rows, k)
+            i_r = base.T[None, :, :, None] + st.rot_rows[:, None, None, :]  # (wraps, k, fr, 9)
+            i_o = base[None, :, None, :] + st.pos_rows[:, None, :, None]  # (wraps, fr, 3, k)
+            hit = (i_p.ravel(), i_r.ravel(), i_o.ravel())
+            if len(self._gathers) >= 64:
+                self._gathers.pop(next(iter(self._gathers)))
+            self._gathers[key] = hit
+        flat = Jm.reshape(-1)
+        nfr, k, n_k = len(frames), len(cols), len(st.boffs)
+        dP = flat.take(hit[0]).reshape(nfr, len(st.active), 3, k)
+        dR = flat.take(hit[1]).reshape(n_k, k, nfr, 9)
+        dO = flat.take(hit[2]).reshape(n_k, nfr, 3, k)
+        return dP, list(np.moveaxis(dR, 1, -1).reshape(n_k, nfr, 3, 3, k)), list(dO)
 
     @property
     def last_active(self) -> NDArray[np.bool_]:
@@ -1122,7 +1170,8 @@ class _Job:
     """What a path's job over one pattern of active points needs besides the frames' values
     (:meth:`_WrappedPaths._job`): the active points, the kept wraps (indices into the path's
     wraps), their PathWraps over the active points, objects and rows of X, and the bodies
-    of the active points and of the kept wraps."""
+    of the active points and of the kept wraps; and the rows of X of the active points
+    (n_active · 3), of the kept wraps' body rotations (n_kept, 9) and origins (n_kept, 3)."""
 
     active: NDArray[np.intp]
     kept: list[int]
@@ -1131,6 +1180,9 @@ class _Job:
     boffs: list[int]
     point_bodies: list[str]
     wrap_bodies: list[str]
+    point_rows: NDArray[np.intp]
+    rot_rows: NDArray[np.intp]
+    pos_rows: NDArray[np.intp]
 
 
 @dataclass(frozen=True)
