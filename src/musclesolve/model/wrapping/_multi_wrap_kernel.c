@@ -14,6 +14,8 @@
    fused but the explicit fma). */
 
 #include <math.h>
+#include <stdlib.h>
+#include <string.h>
 
 /* the statuses of model/wrapping/objects.py */
 #define NO_WRAP_ 0
@@ -104,6 +106,16 @@ static int wrap_segment(const double *cyl, const double *R, const double *P, con
     return 0;
 }
 
+/* A segment a lane has wrapped over one of its objects (from slot a to slot b), with the
+   versions its end points had: wrap_segment of the same points gives the same result, so a
+   segment whose end points have not moved since is taken from here (path._SegmentMemo: a sixth
+   of the segments of RajagopalLaiUhlrich2023's gastrocnemii, a ninth of their wraps) */
+typedef struct {
+    long va, vb, status;
+    double r1g[3], r2g[3], surf;
+    int valid;
+} memo_entry;
+
 typedef struct {
     long n_pts, n_slots, n_w;
     double *pos, *cached, *surface;
@@ -167,7 +179,13 @@ long multi_wrap_cylinders(long n, long n_pts, long n_w, const double *pts, const
                           double *surface, long *order, double *length) {
     long n_slots = n_pts + 2 * n_w;
     if (n_slots > MAX_SLOTS_) return -1;
-    for (long f = 0; f < n; ++f) {
+    /* the lane's memo of wrapped segments (none if it cannot be had: every segment wrapped) */
+    long n_memo = n_w * n_slots * n_slots;
+    memo_entry *memo = malloc(sizeof(memo_entry) * (size_t)(n_memo > 0 ? n_memo : 1));
+    long status = 0;
+    for (long f = 0; f < n && status == 0; ++f) {
+        long version[MAX_SLOTS_] = {0}; /* bumped when a slot's location changes */
+        if (memo) memset(memo, 0, sizeof(memo_entry) * (size_t)n_memo);
         lane L = {n_pts, n_slots, n_w, pos + 3 * n_slots * f, cached + 3 * n_slots * f,
                   surface + n_w * f, order + n_slots * f, {0}};
         for (long s = 0; s < n_slots; ++s) {
@@ -207,12 +225,36 @@ long multi_wrap_cylinders(long n, long n_pts, long n_w, const double *pts, const
                     cand[c] = c >= start && c < end && !(wa >= 0 && wa == wb);
                     if (!cand[c]) continue;
                     ++n_cand;
-                    if (wrap_segment(cyl + CYL_ * lw, rots + 9 * lw, poss + 3 * lw,
-                                     L.pos + 3 * a, L.pos + 3 * b, &st[c], r1g[c], r2g[c],
-                                     &surf[c]))
-                        return 1 + f;
+                    memo_entry *me = memo ? memo + (wi * n_slots + a) * n_slots + b : 0;
+                    if (me && me->valid && me->va == version[a] && me->vb == version[b]) {
+                        st[c] = me->status;
+                        for (int q = 0; q < 3; ++q) {
+                            r1g[c][q] = me->r1g[q];
+                            r2g[c][q] = me->r2g[q];
+                        }
+                        surf[c] = me->surf;
+                    } else {
+                        if (wrap_segment(cyl + CYL_ * lw, rots + 9 * lw, poss + 3 * lw,
+                                         L.pos + 3 * a, L.pos + 3 * b, &st[c], r1g[c], r2g[c],
+                                         &surf[c])) {
+                            status = 1 + f;
+                            break;
+                        }
+                        if (me) {
+                            me->valid = 1;
+                            me->va = version[a];
+                            me->vb = version[b];
+                            me->status = st[c];
+                            for (int q = 0; q < 3; ++q) {
+                                me->r1g[q] = r1g[c][q];
+                                me->r2g[q] = r2g[c][q];
+                            }
+                            me->surf = surf[c];
+                        }
+                    }
                     if (st[c] == MANDATORY_WRAP_ && first_m == n_slots) first_m = c;
                 }
+                if (status) break;
                 if (n_cand == 0) continue;
                 for (long c = 0; c + 1 < n_slots; ++c)
                     if (cand[c] && c <= first_m) last_looked = c;
@@ -236,6 +278,11 @@ long multi_wrap_cylinders(long n, long n_pts, long n_w, const double *pts, const
                 long j = first_m < n_slots ? first_m : finite ? best : -1;
                 if (j < 0) continue;
                 long s1 = n_pts + 2 * wi;
+                /* a slot moves when its bits change (the memo's entries of its segments then
+                   no longer apply) */
+                if (memcmp(L.pos + 3 * s1, r1g[j], sizeof(double) * 3) != 0) ++version[s1];
+                if (memcmp(L.pos + 3 * (s1 + 1), r2g[j], sizeof(double) * 3) != 0)
+                    ++version[s1 + 1];
                 for (int k = 0; k < 3; ++k) {
                     L.pos[3 * s1 + k] = r1g[j][k];
                     L.pos[3 * (s1 + 1) + k] = r2g[j][k];
@@ -249,6 +296,7 @@ long multi_wrap_cylinders(long n, long n_pts, long n_w, const double *pts, const
                     L.order[p] = p == j + 1 ? s1 : p == j + 2 ? s1 + 1 : old[src];
                 }
             }
+            if (status) break;
             double length_k = path_length(&L);
             if (fabs(length_k - last_length) < 0.0005) {
                 running = 0;
@@ -262,9 +310,11 @@ long multi_wrap_cylinders(long n, long n_pts, long n_w, const double *pts, const
                 }
             }
         }
+        if (status) break;
         length[f] = path_length(&L);
     }
-    return 0;
+    free(memo);
+    return status;
 }
 
 /* A product summed over 3 terms in one of numpy's einsum orders: sequential where the
