@@ -322,7 +322,10 @@ def build_model_problem(
         bounds = activation_bounds
     act_names = tuple(a.name for a in actuators)
     problem = StaticOptimizationProblem.create(
-        R[:, idx, :],
+        # the dofs' rows by np.take, C-contiguous (R[:, idx, :] lays the dofs outermost in
+        # memory, and the solver's factored rows would copy it at every solve: 0.2 ms on
+        # rlu-run's 72 frames)
+        np.take(R, idx, axis=1),
         tau_so[:, idx],
         ms.strength,
         passive_force=ms.passive_force if muscle_mode == "rigid_tendon_passive" else None,
