@@ -273,7 +273,8 @@ def _prepare(
     positions_derivative: Sequence[Any] | None,
 ) -> WrappedPath | tuple[Any, list[_Wrap], list[Any], list[Any], Any]:
     """The checked inputs of :func:`wrapped_path_length` (points, wraps, body poses, as jets
-    when derivatives are given, and the straight length), or its result when nothing wraps."""
+    when derivatives are given, and the straight length: None for paths over several objects,
+    whose passes do not use it), or its result when nothing wraps."""
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 3 or pts.shape[2] != 3:
         raise InputError(f"points: expected shape (n_frames, n_points, 3), got {pts.shape}")
@@ -316,12 +317,14 @@ def _prepare(
     for w in wraps:
         if not isinstance(w.wrap_object, (WrapCylinder, WrapSphere, WrapEllipsoid, WrapTorus)):
             wrap_segment(w.wrap_object, np.zeros((1, 3)), np.ones((1, 3)))  # raises ModelError
+    if n_w > 1 and n_points >= 2:  # (the passes over several objects need no straight length)
+        return ptsj, wraps, rots, poss, None
     straight = sum_of(norm(ptsj[:, 1:] - ptsj[:, :-1], axis=2), axis=1)
-    active_w = np.zeros((n_frames, n_w), dtype=bool)
-    seg = np.full((n_frames, n_w), -1, dtype=np.int64)
-    r1g = np.full((n_frames, n_w, 3), np.nan)
-    r2g = np.full((n_frames, n_w, 3), np.nan)
     if n_w == 0 or n_points < 2:
+        active_w = np.zeros((n_frames, n_w), dtype=bool)
+        seg = np.full((n_frames, n_w), -1, dtype=np.int64)
+        r1g = np.full((n_frames, n_w, 3), np.nan)
+        r2g = np.full((n_frames, n_w, 3), np.nan)
         return _wrapped_path(straight, active_w, seg, r1g, r2g)
     return ptsj, wraps, rots, poss, straight
 
