@@ -1,4 +1,5 @@
-"""Read OpenSim model files (.osim, 4.x and the older 3.x ``Version="30000"`` format).
+"""Read OpenSim model files (.osim, 4.x and the older 3.x ``Version="30000"`` format; the
+muscle paths of OpenSim 1.x-2.3 files as OpenSim 4.6 updates them, see ``_Reader.path_sets``).
 
 The reader builds a :class:`musclesolve.model.Model`. What it understands:
 
@@ -12,7 +13,10 @@ The reader builds a :class:`musclesolve.model.Model`. What it understands:
 - functions: see :data:`musclesolve.model.functions.SUPPORTED_FUNCTIONS`;
 - CoordinateCouplerConstraint;
 - muscles (Millard2012EquilibriumMuscle, Thelen2003Muscle, DeGrooteFregly2016Muscle) with their
-  GeometryPath (PathPoint, ConditionalPathPoint, MovingPathPoint, PathWrap), wrap objects;
+  GeometryPath (PathPoint, ConditionalPathPoint, MovingPathPoint, PathWrap), wrap objects; in
+  1.x-2.3 files (Version ≤ 20301) also a muscle's own MusclePointSet/MuscleWrapSet, and the
+  1.x class names MusclePoint, MuscleViaPoint, MovingMusclePoint (XAttachment...), MuscleWrap,
+  natCubicSpline;
 - passive forces (:mod:`musclesolve.model.forces`, SI units): CoordinateLimitForce (its degrees
   converted), SpringGeneralizedForce, ExpressionBasedCoordinateForce (Lepton expression),
   Ligament (GeometryPath, force-length curve), BushingForce (4.x frames),
@@ -132,6 +136,26 @@ SUPPORTED_FORCES = (
 #: Read from 4.x files only (3.x contact geometry is not read): unsupported forces in 3.x.
 _CONTACT_FORCES = ("SmoothSphereHalfSpaceForce", "HuntCrossleyForce")
 SUPPORTED_PATH_POINTS = ("PathPoint", "ConditionalPathPoint", "MovingPathPoint")
+#: The OpenSim 1.x-2.3 class names of path elements → the current ones, registered by OpenSim
+#: as renamed types for documents of any version (``Object::renameType``,
+#: OpenSim/Simulation/RegisterTypes_osimSimulation.cpp:323-328 in opensim-core 0435b08).
+_PATH_TYPE_RENAMES = {
+    "MusclePoint": "PathPoint",
+    "MuscleViaPoint": "ConditionalPathPoint",
+    "MovingMusclePoint": "MovingPathPoint",
+    "MuscleWrap": "PathWrap",
+}
+#: A muscle's own path sets (no <GeometryPath>) in OpenSim 1.x-2.3 documents.
+_MUSCLE_LEVEL_PATH_SETS = ("MusclePointSet", "MuscleWrapSet")
+#: The last document version whose muscles' own <MusclePointSet>/<MuscleWrapSet> OpenSim moves
+#: into a GeometryPath (``Muscle::updateFromXMLNode``, OpenSim/Simulation/Model/Muscle.cpp:60).
+_MUSCLE_LEVEL_PATH_UNTIL = 20301
+#: ConditionalPathPoint's <coordinates> is read as <coordinate> up to this document version
+#: (ConditionalPathPoint.cpp:62).
+_VIA_COORDINATES_UNTIL = 20001
+#: MovingPathPoint's <XAttachment>/<YAttachment>/<ZAttachment> are read as <x_location>... in
+#: documents before this version (MovingPathPoint.cpp:151).
+_MOVING_ATTACHMENT_BEFORE = 30000
 
 
 class _Doc:
@@ -217,8 +241,18 @@ def _last(path: str) -> str:
 
 
 # ----------------------------------------------------------------------------- functions
+#: Function class names of older OpenSim documents → the class OpenSim 4.6 reads them as
+#: (``Object::renameType("natCubicSpline", "SimmSpline")``,
+#: OpenSim/Common/RegisterTypes_osimCommon.cpp:115 in opensim-core 0435b08; any version).
+_FUNCTION_RENAMES = {"natCubicSpline": "SimmSpline"}
+
+
+def _is_function_tag(tag: str) -> bool:
+    return tag in SUPPORTED_FUNCTIONS or tag in _FUNCTION_RENAMES
+
+
 def _parse_function(doc: _Doc, el: ET.Element) -> Function:
-    tag = el.tag
+    tag = _FUNCTION_RENAMES.get(el.tag, el.tag)
     if tag == "Constant":
         return Constant(_float(doc, el, "value", 0.0))
     if tag == "LinearFunction":
@@ -262,7 +296,7 @@ def _function_in(
 ) -> Function:
     """The function held by ``container``: a child function element, or one inside <wrapper>."""
     for c in container:
-        if c.tag in SUPPORTED_FUNCTIONS or c.get("name") == "function":
+        if _is_function_tag(c.tag) or c.get("name") == "function":
             return _parse_function(doc, c)
     if wrapper is not None:
         w = container.find(wrapper)
@@ -495,9 +529,7 @@ class _Reader:
                     raise doc.error(
                         t, f"TransformAxis with {len(crd)} coordinates {list(crd)} is not supported"
                     )
-                has_fn = any(
-                    c.tag in SUPPORTED_FUNCTIONS or c.get("name") == "function" for c in t
-                ) or (
+                has_fn = any(_is_function_tag(c.tag) or c.get("name") == "function" for c in t) or (
                     t.find("function") is not None and len(t.find("function")) > 0  # type: ignore[arg-type]
                 )
                 if has_fn:
@@ -1014,34 +1046,108 @@ class _Reader:
 
     def read_muscle(self, f: ET.Element) -> Muscle:
         props = _scalar_children(f)
+        # a muscle of an OpenSim 1.x-2.3 document may hold its path sets itself (path_sets)
+        path_tags = ("GeometryPath", *_MUSCLE_LEVEL_PATH_SETS, "VisibleObject")
         subs = {
             c.tag: {"@name": c.get("name", ""), **_scalar_children(c)}
             for c in f
-            if len(c) > 0 and c.tag != "GeometryPath"
+            if len(c) > 0 and c.tag not in path_tags
         }
         return Muscle(f.get("name", ""), f.tag, props, self.read_path(f), None, subs)
 
-    def read_path(self, f: ET.Element) -> GeometryPath:
-        """The <GeometryPath> of a muscle or ligament."""
+    def path_sets(self, f: ET.Element) -> tuple[list[ET.Element], list[ET.Element]]:
+        """The path point and path wrap elements of the muscle or ligament ``f``, as OpenSim
+        4.6 finds them when it loads the document (older layouts updated):
+
+        - ``<GeometryPath>`` holding ``<PathPointSet>`` and ``<PathWrapSet>`` (2.4 onwards), or
+          under their 1.x-2.3 names ``<MusclePointSet>`` and ``<MuscleWrapSet>``: those names
+          are registered as renamed types (``Object::renameType``,
+          OpenSim/Simulation/RegisterTypes_osimSimulation.cpp:324,328 in opensim-core 0435b08)
+          and GeometryPath's sets are unnamed object properties, which accept any tag of their
+          type or a renamed one (``ObjectProperty::isAcceptableObjectTag``,
+          OpenSim/Common/Object.h:1362), so in a document of any version;
+        - a muscle of a document of Version ≤ 20301 (OpenSim ≤ 2.3.1) without
+          ``<GeometryPath>``: its own ``<MusclePointSet>`` and ``<MuscleWrapSet>`` become
+          the path's sets (``Muscle::updateFromXMLNode``,
+          OpenSim/Simulation/Model/Muscle.cpp:60-91).
+
+        The elements of the sets may carry the 1.x class names (:data:`_PATH_TYPE_RENAMES`).
+        What OpenSim would not read as the path (muscle-level sets in a later document, or
+        beside a ``<GeometryPath>``; a set under both names) raises a ModelError.
+        """
         doc = self.doc
         gp = f.find("GeometryPath")
-        if gp is None:
-            raise doc.error(f, f"{f.tag} without <GeometryPath>")
+        level = [c for c in f if c.tag in _MUSCLE_LEVEL_PATH_SETS]
+        is_muscle = f.tag in SUPPORTED_MUSCLES
+        if level and (gp is not None or not is_muscle or self.version > _MUSCLE_LEVEL_PATH_UNTIL):
+            why = (
+                "beside its <GeometryPath>"
+                if gp is not None
+                else f"in a {f.tag}, not a muscle"
+                if not is_muscle
+                else f"in a Version {self.version} document (OpenSim moves a muscle's "
+                f"<{level[0].tag}> into its GeometryPath in documents of Version ≤ "
+                f"{_MUSCLE_LEVEL_PATH_UNTIL} only, Muscle::updateFromXMLNode)"
+            )
+            raise doc.error(
+                level[0], f"<{level[0].tag}> {why}: OpenSim 4.6 would not read it as the path"
+            )
+        container = gp if gp is not None else f if level else None
+        if container is None:
+            expected = "<GeometryPath>" + (
+                " (or, in this OpenSim 1.x-2.3 document, <MusclePointSet>)"
+                if is_muscle and self.version <= _MUSCLE_LEVEL_PATH_UNTIL
+                else ""
+            )
+            raise doc.error(f, f"{f.tag} without {expected}")
+
+        def items(tags: tuple[str, str], item_tags: tuple[str, ...]) -> list[ET.Element]:
+            sets = [c for c in container if c.tag in tags]
+            if len(sets) > 1:
+                raise doc.error(sets[1], f"a second path set (<{sets[0].tag}> and <{sets[1].tag}>)")
+            if not sets:
+                return []
+            o = sets[0].find("objects")
+            out = [] if o is None else list(o)
+            for el in out:
+                if _PATH_TYPE_RENAMES.get(el.tag, el.tag) not in item_tags:
+                    raise doc.error(
+                        el,
+                        f"<{el.tag}> in <{sets[0].tag}> is not supported; supported: "
+                        + ", ".join(item_tags)
+                        + " (OpenSim 1.x names: "
+                        + ", ".join(k for k, v in _PATH_TYPE_RENAMES.items() if v in item_tags)
+                        + ")",
+                    )
+            return out
+
+        points = items(("PathPointSet", "MusclePointSet"), SUPPORTED_PATH_POINTS)
+        if container is f and not points:
+            raise doc.error(level[0], f"{f.tag}'s <{level[0].tag}> holds no path points")
+        return points, items(("PathWrapSet", "MuscleWrapSet"), ("PathWrap",))
+
+    def read_path(self, f: ET.Element) -> GeometryPath:
+        """The path of a muscle or ligament (its <GeometryPath>, or the older layouts
+        :meth:`path_sets` reads)."""
+        doc = self.doc
+        point_els, wrap_els = self.path_sets(f)
         points: list[PathPoint | ConditionalPathPoint | MovingPathPoint] = []
         coords = {c.name for c in self.coords}
-        for pel in self.objects("PathPointSet", gp):
+        for pel in point_els:
             pname = pel.get("name", "")
-            if pel.tag not in SUPPORTED_PATH_POINTS:
-                raise doc.error(
-                    pel,
-                    f"path point {pel.tag!r} is not supported; supported: "
-                    + ", ".join(SUPPORTED_PATH_POINTS),
-                )
+            tag = _PATH_TYPE_RENAMES.get(pel.tag, pel.tag)
             body, X = self.point_body(pel)
-            if pel.tag == "PathPoint":
+            if tag == "PathPoint":
                 points.append(PathPoint(pname, body, X.R @ _floats(doc, pel, "location", 3) + X.p))
-            elif pel.tag == "ConditionalPathPoint":
+            elif tag == "ConditionalPathPoint":
                 ctag = "coordinate" if self.old else "socket_coordinate"
+                if self.version <= _VIA_COORDINATES_UNTIL and pel.find("coordinates") is not None:
+                    # ConditionalPathPoint::updateFromXMLNode renames <coordinates> to
+                    # <coordinate> in documents of Version ≤ 20001
+                    # (OpenSim/Simulation/Model/ConditionalPathPoint.cpp:62-66)
+                    if pel.find("coordinate") is not None:
+                        raise doc.error(pel, "both <coordinates> and <coordinate>")
+                    ctag = "coordinates"
                 c = _last(_text(pel, ctag, "") or "")
                 if c not in coords:
                     raise doc.error(pel, f"coordinate {c!r} not in the model")
@@ -1066,8 +1172,16 @@ class _Reader:
                     if cn is not None and cn not in coords:
                         raise doc.error(pel, f"coordinate {cn!r} not in the model")
                     loc = pel.find(f"{ax}_location")
+                    old_tag = f"{ax.upper()}Attachment"
+                    if self.version < _MOVING_ATTACHMENT_BEFORE and pel.find(old_tag) is not None:
+                        # MovingPathPoint::updateFromXMLNode renames <XAttachment> etc. to
+                        # <x_location> in documents of Version < 30000
+                        # (OpenSim/Simulation/Model/MovingPathPoint.cpp:151-157)
+                        if loc is not None:
+                            raise doc.error(pel, f"both <{old_tag}> and <{ax}_location>")
+                        loc = pel.find(old_tag)
                     if loc is None:
-                        raise doc.error(pel, f"MovingPathPoint without <{ax}_location>")
+                        raise doc.error(pel, f"{pel.tag} without <{ax}_location>")
                     fns.append(_function_in(doc, loc))
                     cns.append(cn)
                 points.append(
@@ -1075,7 +1189,7 @@ class _Reader:
                 )
         wraps = []
         wrap_names = {w.name for w in self.wraps}
-        for w in self.objects("PathWrapSet", gp):
+        for w in wrap_els:
             wo = _text(w, "wrap_object", "") or ""
             if wo in self.unsupported_wraps:
                 raise doc.error(
@@ -1092,6 +1206,14 @@ class _Reader:
         return GeometryPath(tuple(points), tuple(wraps))
 
     def read(self) -> Model:
+        for tag in ("DynamicsEngine", "ActuatorSet"):
+            el = self.m.find(tag)
+            if el is not None:  # moved/renamed by Model::updateFromXMLNode (Model.cpp:266-288)
+                raise self.doc.error(
+                    el,
+                    f"<{tag}> (the OpenSim 1.6 layout of Version 10600 documents) is not "
+                    "supported; open and save the model in OpenSim 4.x first",
+                )
         bodies_el = self.read_bodies()
         self.read_joints(bodies_el)
         joints = self.sort_joints()
