@@ -174,6 +174,18 @@ def test_legacy_muscles_are_the_46_models_muscles():
             assert abs(a - b) <= 0.5 * 10 ** (math.floor(math.log10(abs(a))) - 5), wo.name
 
 
+def test_legacy_muscles_are_those_of_the_23_file_with_geometry_paths():
+    """opensim-core's arm26_bounds.osim (Analyze tests, Version 20300: the same model written by
+    OpenSim 2.3 with <GeometryPath>s, same digits) reads as the same muscles and wrap objects."""
+    old = read_osim(shared_path(*TESTS, "arm26.osim"))
+    gp = read_osim(shared_path(*RES, "arm26_bounds.osim"))
+    assert gp.extra["osim_version"] == "20300"
+    assert old.muscle_names == gp.muscle_names
+    for mo, mg in zip(old.muscles, gp.muscles, strict=True):
+        assert mo.path == mg.path and mo.parameters == mg.parameters, mo.name
+    assert old.wrap_objects == gp.wrap_objects
+
+
 # --- 1.x names of conditional and moving points ----------------------------------------------
 
 _1X_POINTS = {
