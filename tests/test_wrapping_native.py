@@ -286,6 +286,35 @@ def test_multi_wrap_in_c_equals_the_numpy_passes_bit_for_bit(native_cache, seed,
     assert wrapped > 100 and both > 10, (wrapped, both)  # guard: the passes are exercised
 
 
+def test_the_multi_wrap_check_is_remembered_per_blas_environment(native_cache, monkeypatch):
+    """The answer of the C-equals-numpy check is kept on disk for this library, numpy and the
+    environment variables that pick numpy's or OpenBLAS's kernels (an ``OPENBLAS_CORETYPE``
+    override sums otherwise under the same numpy): the same environment reads the remembered
+    answer; another one runs the check again and remembers it apart."""
+    from musclesolve.model.wrapping import path as P
+
+    for name in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(P, "_AGREES", {})
+    runs: list[int] = []
+    check = P._check_native_multi
+    monkeypatch.setattr(P, "_check_native_multi", lambda: runs.append(1) or check())
+    folder = Path(os.environ["MUSCLESOLVE_CACHE_DIR"])
+    before = set(folder.glob("multi_wrap_agrees-*.check"))
+
+    def ask() -> bool:
+        P._AGREES.clear()  # as a new process
+        return P._native_multi_agrees()
+
+    assert ask() and ask()
+    assert len(runs) <= 1  # (0: an earlier test of this cache asked in this environment)
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Haswell")
+    runs.clear()
+    assert ask() and ask()
+    assert runs == [1]
+    assert len(set(folder.glob("multi_wrap_agrees-*.check")) - before) >= 1
+
+
 def test_multi_wrap_in_c_leaves_bad_points_to_the_numpy_code(native_cache, monkeypatch):
     """A non-finite point: the C kernel stops (its status: 1 + the lane) and the numpy code
     raises its error, which names the frame."""

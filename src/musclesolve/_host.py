@@ -24,3 +24,22 @@ def usable_cpus() -> int:
         return max(len(os.sched_getaffinity(0)), 1)
     except (AttributeError, OSError):  # not on Linux
         return max(os.cpu_count() or 1, 1)
+
+
+#: environment variables that make numpy or its BLAS pick other kernels (and so, possibly,
+#: other summation orders) under the same numpy: OpenBLAS's core type and architecture,
+#: MKL's instruction set and reproducibility mode, numpy's CPU-feature dispatch
+NUMERIC_KERNEL_VARIABLES = (
+    "OPENBLAS_CORETYPE",
+    "OPENBLAS_ARCH",
+    "MKL_ENABLE_INSTRUCTIONS",
+    "MKL_CBWR",
+    "NPY_DISABLE_CPU_FEATURES",
+    "NPY_ENABLE_CPU_FEATURES",
+)
+
+
+def numeric_kernel_environment() -> tuple[str, ...]:
+    """``NAME=value`` for each of :data:`NUMERIC_KERNEL_VARIABLES` that is set, in that order:
+    part of the key of a check whose answer depends on numpy's and its BLAS's kernels."""
+    return tuple(f"{n}={os.environ[n]}" for n in NUMERIC_KERNEL_VARIABLES if n in os.environ)

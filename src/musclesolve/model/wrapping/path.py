@@ -956,10 +956,17 @@ def _native_multi_agrees() -> bool:
     if native is None:
         return True  # nothing to check: the numpy code runs anyway
     if "multi" not in _AGREES:
+        from musclesolve._host import numeric_kernel_environment
         from musclesolve.model.compiled import remembered_check
 
-        # (~30 ms: remembered across processes for this library, numpy and its BLAS)
-        key = (str(native.library_path), np.__version__, str(Path(np.__file__).parent))
+        # (~30 ms: remembered across processes for this library, numpy and its BLAS, and the
+        # environment variables that pick other kernels under the same numpy)
+        key = (
+            str(native.library_path),
+            np.__version__,
+            str(Path(np.__file__).parent),
+            *numeric_kernel_environment(),
+        )
         _AGREES["multi"] = remembered_check("multi_wrap_agrees", key, _check_native_multi)
     return _AGREES["multi"]
 
