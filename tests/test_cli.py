@@ -3,6 +3,7 @@ no partial outputs on failure."""
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -10,6 +11,7 @@ import sys
 import numpy as np
 import pytest
 
+from musclesolve import cli
 from musclesolve.cli import EXIT_BAD_INPUT, EXIT_OK, EXIT_SOLVER, main
 from musclesolve.demo.synthetic import write_moments_trial
 
@@ -145,6 +147,43 @@ def test_the_command_ends_a_run_without_teardown_after_its_exit_functions(tmp_pa
                        capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == EXIT_OK, r.stderr[-2000:]
     assert r.stdout.rstrip().endswith("main returned\nexit functions ran")
+
+
+_BLAS_THREADS = """
+import atexit, ctypes, os, sys
+def said():  # the thread count of the OpenBLAS numpy loaded (the first such library mapped)
+    with open("/proc/self/maps") as fh:
+        libs = sorted({l.split()[-1] for l in fh if "openblas" in l.lower() and ".so" in l})
+    lib = ctypes.CDLL(libs[0])
+    get = next(getattr(lib, n) for n in ("scipy_openblas_get_num_threads64_",
+               "openblas_get_num_threads64_", "openblas_get_num_threads") if hasattr(lib, n))
+    print("blas threads", get(), os.environ.get("OPENBLAS_NUM_THREADS"))
+atexit.register(said)
+from musclesolve.cli import main
+sys.exit(main())
+"""
+
+
+@pytest.mark.skipif(
+    not sys.platform.startswith("linux") or (os.cpu_count() or 1) < 2,
+    reason="reads the OpenBLAS of numpy's wheel through /proc/self/maps; needs ≥ 2 CPUs",
+)
+def test_the_command_runs_a_trial_with_one_blas_thread_unless_told(tmp_path):
+    """``musclesolve run`` as the command sets ``OPENBLAS_NUM_THREADS=1`` before numpy is
+    imported (cli._one_blas_thread: idle OpenBLAS workers spin on the cores the figure
+    process and the geometry thread use), so numpy's OpenBLAS runs one thread; a thread count
+    the user set is kept."""
+    setup = write_moments_trial(tmp_path, "t5", seed=4)
+    env = {k: v for k, v in os.environ.items() if k not in cli.BLAS_THREAD_VARIABLES}
+    argv = [sys.executable, "-c", _BLAS_THREADS, "run", str(setup), "-o", str(tmp_path / "o")]
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == EXIT_OK, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1] == "blas threads 1 1"
+    r = subprocess.run(
+        argv, capture_output=True, text=True, timeout=600, env={**env, "OPENBLAS_NUM_THREADS": "2"}
+    )
+    assert r.returncode == EXIT_OK, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1] == "blas threads 2 2"
 
 
 def test_verbose_shows_musclesolve_stages_with_times_and_no_library_debug(tmp_path):

@@ -197,10 +197,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_BAD_INPUT
+    if argv is None and args.command == "run":
+        _one_blas_thread()
     code = _dispatch(args)
     if argv is None and args.command == "run" and not _observed():
         _end_process(code)
     return code
+
+
+#: the BLAS thread-pool variables :func:`_one_blas_thread` leaves alone when one is set
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _one_blas_thread() -> None:
+    """Before numpy is imported, when no BLAS thread count is set: ``OPENBLAS_NUM_THREADS=1``
+    for this process and the ones it starts (the figure process). A trial's matrices are
+    small (frames × muscles at most), so no call gains from BLAS threads, while OpenBLAS's
+    idle workers spin after each call on the cores the figure process and the geometry
+    thread use: gait10dof18musc's ``musclesolve run`` 0.51 → 0.48 s best and 0.58 → 0.52 s
+    median wall of 8 alternating runs, 0.93 → 0.90 s of CPU (2 cores, load ≈ 1). The batched
+    solver's threads (Numba's) are not BLAS's and stay. (No effect once numpy is imported.)"""
+    import os
+
+    if "numpy" in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 
 def _observed() -> bool:
