@@ -89,6 +89,24 @@ def test_evaluate_matches_casadi_call_dense_and_sparse():
         compiled.evaluate(f, 7, x, y[:, :, :1])
 
 
+def test_evaluate_raw_gives_the_nonzeros_in_the_order_of_sparse_pattern():
+    # raw outputs are the nonzeros themselves: scattered at sparse_pattern's rows and columns
+    # they are the dense output, bit for bit (a dense output's pattern: column-major)
+    f = _fn()
+    x, y = _inputs()
+    dense = compiled.evaluate(f, 7, x, y)
+    raw = compiled.evaluate(f, 7, x, y, raw=(1, 2))
+    assert np.array_equal(raw[0], dense[0])  # not asked for: dense as before
+    for i in (1, 2):
+        rows, cols = compiled.sparse_pattern(f, i)
+        assert raw[i].shape == (7, f.nnz_out(i)) and rows.shape == cols.shape == (f.nnz_out(i),)
+        back = np.zeros_like(dense[i])
+        back[:, rows, cols] = raw[i]
+        np.testing.assert_array_equal(back, dense[i])
+    assert compiled.sparse_pattern(f, 1)[0].tolist() == [2, 0]  # (row 2, col 0), (row 0, col 1)
+    assert compiled.sparse_pattern(f, 2)[0].tolist() == [0, 1, 0, 1]  # dense 2 × 2
+
+
 def test_compile_setting_reads_the_environment(monkeypatch):
     monkeypatch.delenv("MUSCLESOLVE_COMPILE", raising=False)
     assert compiled.compile_setting() == "auto" and not compiled.compile_requested()

@@ -1179,11 +1179,79 @@ def maybe_compile(
     return f
 
 
+@dataclasses.dataclass(frozen=True)
+class _Signature:
+    """What :func:`evaluate` reads of a function's inputs and outputs, asked of CasADi once
+    (each question is a call through its bindings: some 0.2 ms per evaluation of rlu-run's
+    geometry)."""
+
+    name: str
+    names_in: tuple[str, ...]
+    dense_in: tuple[bool, ...]
+    nnz_in: tuple[int, ...]
+    nnz_out: tuple[int, ...]
+    #: per output: rows, columns, and for a sparse one the columns and rows of its nonzeros
+    shape_out: tuple[tuple[int, int], ...]
+    triplet_out: tuple[tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]] | None, ...]
+
+
+#: the functions whose :class:`_Signature` is known, by ``id``, with a weak reference to the
+#: function (its entry goes when the function does)
+_SIGNATURES: dict[int, tuple[weakref.ref[ca.Function], _Signature]] = {}
+
+
+def _signature(f: ca.Function) -> _Signature:
+    key = id(f)
+    hit = _SIGNATURES.get(key)
+    if hit is not None and hit[0]() is f:
+        return hit[1]
+    triplets: list[tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]] | None] = []
+    for i in range(f.n_out()):
+        sp = f.sparsity_out(i)
+        if sp.is_dense():
+            triplets.append(None)
+        else:
+            ri, ci = sp.get_triplet()
+            triplets.append((np.asarray(ci, dtype=np.intp), np.asarray(ri, dtype=np.intp)))
+    sig = _Signature(
+        f.name(),
+        tuple(f.name_in(i) for i in range(f.n_in())),
+        tuple(f.sparsity_in(i).is_dense() for i in range(f.n_in())),
+        tuple(int(f.nnz_in(i)) for i in range(f.n_in())),
+        tuple(int(f.nnz_out(i)) for i in range(f.n_out())),
+        tuple((f.sparsity_out(i).size1(), f.sparsity_out(i).size2()) for i in range(f.n_out())),
+        tuple(triplets),
+    )
+
+    def forget(_: object, key: int = key) -> None:
+        _SIGNATURES.pop(key, None)
+
+    try:
+        ref = weakref.ref(f, forget)
+    except TypeError:  # (not weakly referable: asked again next time)
+        return sig
+    _SIGNATURES[key] = (ref, sig)
+    return sig
+
+
+def sparse_pattern(f: ca.Function, i: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """The rows and columns of output ``i``'s nonzeros, in the order of its nonzeros (those
+    :func:`evaluate` gives with ``raw``)."""
+    sig = _signature(f)
+    t = sig.triplet_out[i]
+    if t is None:
+        rows, cols = sig.shape_out[i]
+        c, r = np.divmod(np.arange(rows * cols, dtype=np.intp), rows)
+        return r, c
+    return t[1], t[0]
+
+
 def evaluate(
     f: ca.Function,
     n_frames: int,
     *inputs: npt.ArrayLike,
     cache: dict[tuple[int, int], tuple[ca.Function, ca.Function]] | None = None,
+    raw: Sequence[int] = (),
 ) -> tuple[npt.NDArray[np.float64], ...]:
     """Evaluate ``f`` at every frame with numpy in and numpy out, without copies through Python.
 
@@ -1205,6 +1273,9 @@ def evaluate(
     cache
         Where the mapped functions are kept (see :func:`mapped`); None: built for this call
         (cheap, tens of microseconds).
+    raw
+        Outputs returned as their nonzeros, (n_frames, nnz) in the order of
+        :func:`sparse_pattern`, instead of dense arrays (no scatter into zeros).
 
     Returns
     -------
@@ -1212,8 +1283,9 @@ def evaluate(
     (n_frames, rows, cols); sparse outputs are scattered into dense arrays (zeros elsewhere).
     """
     nf = int(n_frames)
-    if len(inputs) != f.n_in():
-        raise ValueError(f"{f.name()}: {f.n_in()} inputs expected, got {len(inputs)}")
+    sig = _signature(f)
+    if len(inputs) != len(sig.nnz_in):
+        raise ValueError(f"{sig.name}: {len(sig.nnz_in)} inputs expected, got {len(inputs)}")
     buf: Any = None
     call: Any = None
     if nf and not isinstance(f, _tape.TapeFunction):
@@ -1221,37 +1293,39 @@ def evaluate(
         buf, call = m.buffer()
     args = []
     for i, x in enumerate(inputs):
-        if not f.sparsity_in(i).is_dense():
-            raise ValueError(f"{f.name()}: input {f.name_in(i)!r} must be dense")
+        if not sig.dense_in[i]:
+            raise ValueError(f"{sig.name}: input {sig.names_in[i]!r} must be dense")
         a = np.ascontiguousarray(x, dtype=np.float64)
-        if a.size != nf * f.nnz_in(i):
+        if a.size != nf * sig.nnz_in[i]:
             raise ValueError(
-                f"{f.name()}: input {f.name_in(i)!r} needs {nf} × {f.nnz_in(i)} values, "
+                f"{sig.name}: input {sig.names_in[i]!r} needs {nf} × {sig.nnz_in[i]} values, "
                 f"got an array of shape {a.shape}"
             )
         args.append(a)  # kept alive until the call returns
         if buf is not None:
             buf.set_arg(i, a.reshape(-1).data)
     if isinstance(f, _tape.TapeFunction):
-        raw = f.run_frames(nf, [a.reshape(nf, f.nnz_in(i)) for i, a in enumerate(args)])
+        raw_out = f.run_frames(nf, [a.reshape(nf, sig.nnz_in[i]) for i, a in enumerate(args)])
     else:
-        raw = []
-        for i in range(f.n_out()):
-            r = np.empty((nf, f.nnz_out(i)))
-            raw.append(r)
+        raw_out = []
+        for i, k in enumerate(sig.nnz_out):
+            r = np.empty((nf, k))
+            raw_out.append(r)
             if buf is not None:
                 buf.set_res(i, r.reshape(-1).data)
         if call is not None:
             call()
     out: list[npt.NDArray[np.float64]] = []
-    for i, r in enumerate(raw):
-        sp = f.sparsity_out(i)
-        rows, cols = sp.size1(), sp.size2()
-        if sp.is_dense():
+    for i, r in enumerate(raw_out):
+        if i in raw:
+            out.append(r)
+            continue
+        rows, cols = sig.shape_out[i]
+        t = sig.triplet_out[i]
+        if t is None:
             d = r.reshape(nf, cols, rows)
         else:
             d = np.zeros((nf, cols, rows))
-            ri, ci = sp.get_triplet()
-            d[:, np.asarray(ci, dtype=np.intp), np.asarray(ri, dtype=np.intp)] = r
+            d[:, t[0], t[1]] = r
         out.append(d[:, 0, :] if cols == 1 else d.transpose(0, 2, 1))
     return tuple(out)

@@ -56,6 +56,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from musclesolve.errors import InputError, ModelError, MuscleSolveWarning
 from musclesolve.model.compiled import evaluate as _evaluate
+from musclesolve.model.compiled import sparse_pattern
 from musclesolve.model.functions import Function
 from musclesolve.model.skeleton import Kinematics
 from musclesolve.model.wrapping._native import einsum_inner
@@ -991,9 +992,10 @@ class _WrappedPaths:
         from musclesolve.model import wrapping as W
 
         nf, n = qa.shape
+        # J: ∂X/∂q as its nonzeros (n_frames, nnz), in the order of the rows and columns of
+        # sparse_pattern (not scattered into a dense (n_frames, n_x, n_coords), most of it zero)
         if derivative:
-            X, Am, J = _evaluate(self._fun, nf, qa, cache=self.geo._buffers)
-            J = J.reshape(nf, self.n_x, n)
+            X, Am, J = _evaluate(self._fun, nf, qa, cache=self.geo._buffers, raw=(2,))
         else:
             X, Am = _evaluate(self._fun_value, nf, qa, cache=self.geo._buffers)
             J = None
@@ -1004,7 +1006,11 @@ class _WrappedPaths:
         Gv = np.zeros((nf, len(self.muscles), n)) if derivative else None
         # the coordinates each row of X depends on in these frames (the derivative columns of
         # each path: those of its points' and wrap bodies' rows)
-        nonzero = None if J is None else np.any(J != 0.0, axis=0)
+        nonzero = None
+        if J is not None:
+            j_rows, j_cols = sparse_pattern(self._fun, 2)
+            nonzero = np.zeros((self.n_x, n), dtype=bool)
+            nonzero[j_rows, j_cols] = np.any(J != 0.0, axis=0)
         jobs: list[dict[str, Any]] = []  # one per muscle and pattern of active points
         for mi, lay in enumerate(self._layout):
             npts = lay["n"]
@@ -1044,16 +1050,16 @@ class _WrappedPaths:
                 )
         exact = J is not None and method != "opensim"
 
-        # J's memory: (frames, coordinates, rows of X) (compiled.evaluate's layout, rows
-        # innermost), read through one flat index per job (self._gather)
-        Jm = None if J is None else np.ascontiguousarray(J.transpose(0, 2, 1))
+        # J's nonzeros and a zero after them (for the entries outside its pattern), read through
+        # one flat index per job (self._gather)
+        Jz = None if J is None else np.concatenate([J.reshape(-1), np.zeros(1)])
 
         def derivatives(job: dict[str, Any], cols: Any) -> tuple[Any, list[Any], list[Any]]:
             """∂/∂q over ``cols`` of the job's points (n_frames, n_active, 3, k), and of its
             wrap bodies' rotations (n_frames, 3, 3, k) and origins (n_frames, 3, k), one per
             kept wrap (:meth:`_gather`)."""
-            assert Jm is not None
-            return self._gather(Jm, job["static"], job["frames"], cols)
+            assert Jz is not None
+            return self._gather(Jz, nf, n, job["static"], job["frames"], cols)
 
         for job in jobs:
             if exact and len(job["cols"]):
@@ -1098,36 +1104,53 @@ class _WrappedPaths:
         return L, G, Gv
 
     def _gather(
-        self, Jm: FloatArray, st: _Job, frames: NDArray[np.intp], cols: NDArray[np.intp]
+        self,
+        Jz: FloatArray,
+        nf_all: int,
+        n_coords: int,
+        st: _Job,
+        frames: NDArray[np.intp],
+        cols: NDArray[np.intp],
     ) -> tuple[FloatArray, list[FloatArray], list[FloatArray]]:
         """The derivatives of a job's rows of X over the coordinates ``cols`` in ``frames``,
-        from ``Jm`` (n_frames, n_coords, n_x) in one ``take`` of precomputed flat indices
-        (kept per job, frames and columns: a trial's calls repeat them): the points'
-        (n_frames, n_active, 3, k) and, per kept wrap, its body rotation's (n_frames, 3, 3, k)
-        and origin's (n_frames, 3, k). The rotations' derivatives are laid out with the
-        directions outermost and the matrix entries innermost, as slicing J (whose rows are
-        innermost) gave them: the layout decides the order in which
-        :func:`_fixed_tangent_gradient` sums their products (``einsum_inner``), so it keeps
-        the results' bits."""
-        nf_all, n, n_x = Jm.shape
-        key = (id(st), frames.tobytes(), cols.tobytes(), nf_all, n, n_x)
+        from ``Jz`` (J's nonzeros over ``nf_all`` frames and ``n_coords`` coordinates, frames
+        first, then a zero for the entries outside its pattern) in one ``take`` of precomputed
+        flat indices (kept per job, frames and columns: a trial's calls repeat them): the
+        points' (n_frames, n_active, 3, k) and, per kept wrap, its body rotation's
+        (n_frames, 3, 3, k) and origin's (n_frames, 3, k). The rotations'
+        derivatives are laid out with the directions outermost and the matrix entries
+        innermost, as slicing a dense J (its rows innermost) gave them: the layout decides the
+        order in which :func:`_fixed_tangent_gradient` sums their products (``einsum_inner``),
+        so it keeps the results' bits."""
+        nnz = (Jz.size - 1) // max(nf_all, 1)
+        key = (id(st), frames.tobytes(), cols.tobytes(), nf_all, n_coords, nnz)
         hit = self._gathers.get(key)
         if hit is None:
+            j_rows, j_cols = sparse_pattern(self._fun, 2)
+            lut = np.full((self.n_x, n_coords), -1, dtype=np.intp)  # each entry's nonzero
+            lut[j_rows, j_cols] = np.arange(j_rows.size)
             fr = frames.astype(np.intp)
             c = cols.astype(np.intp)
-            base = (fr[:, None] * n + c[None, :]) * n_x  # (frames, k)
-            i_p = base[:, None, :] + st.point_rows[None, :, None]  # (frames, rows, k)
-            i_r = base.T[None, :, :, None] + st.rot_rows[:, None, None, :]  # (wraps, k, fr, 9)
-            i_o = base[None, :, None, :] + st.pos_rows[:, None, :, None]  # (wraps, fr, 3, k)
+
+            def flat(rows: NDArray[np.intp], f: NDArray[np.intp], cc: NDArray[np.intp]) -> Any:
+                k = lut[rows, cc]
+                return np.where(k >= 0, f * nnz + k, nf_all * nnz)
+
+            i_p = flat(st.point_rows[None, :, None], fr[:, None, None], c[None, None, :])
+            i_r = flat(
+                st.rot_rows[:, None, None, :], fr[None, None, :, None], c[None, :, None, None]
+            )
+            i_o = flat(
+                st.pos_rows[:, None, :, None], fr[None, :, None, None], c[None, None, None, :]
+            )
             hit = (i_p.ravel(), i_r.ravel(), i_o.ravel())
             if len(self._gathers) >= 64:
                 self._gathers.pop(next(iter(self._gathers)))
             self._gathers[key] = hit
-        flat = Jm.reshape(-1)
         nfr, k, n_k = len(frames), len(cols), len(st.boffs)
-        dP = flat.take(hit[0]).reshape(nfr, len(st.active), 3, k)
-        dR = flat.take(hit[1]).reshape(n_k, k, nfr, 9)
-        dO = flat.take(hit[2]).reshape(n_k, nfr, 3, k)
+        dP = Jz.take(hit[0]).reshape(nfr, len(st.active), 3, k)
+        dR = Jz.take(hit[1]).reshape(n_k, k, nfr, 9)
+        dO = Jz.take(hit[2]).reshape(n_k, nfr, 3, k)
         return dP, list(np.moveaxis(dR, 1, -1).reshape(n_k, nfr, 3, 3, k)), list(dO)
 
     @property
