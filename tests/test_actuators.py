@@ -40,20 +40,45 @@ def test_trial_actuators_model_first_then_each_file():
     assert trial_actuators(own, [fs], include_model_actuators=False) == fs
 
 
-def test_taken_names_are_renamed_as_opensim_does():
-    """OpenSim 4.6 keeps both components of a duplicate name and renames the later one
-    '<name>_0' (Component::finalizeFromProperties), muscles included."""
+def test_a_force_set_actuator_of_a_taken_name_is_not_added_as_opensim_does():
+    """OpenSim's AnalyzeTool appends a force-set file to the model's ForceSet with
+    ForceSet::append(ForceSet&), which skips a force whose name the set already holds (a muscle,
+    a model actuator or force, an earlier file's actuator): OpenSim 4.6 optimises the ten
+    reserves of opensim-core's staticoptimization_spring_Setup.xml, held by its model and its
+    force-set file, once each (test_opensim_core_static_optimization.py). Said in a warning."""
     own = (CoordinateActuator("ankle_angle_l_coordAct", "ankle_angle_l"),)
-    with pytest.warns(
-        MuscleSolveWarning, match=r"'ankle_angle_l_coordAct' → 'ankle_angle_l_coordAct_0'"
-    ):
-        both = trial_actuators(own, [own])
-    assert [a.name for a in both] == ["ankle_angle_l_coordAct", "ankle_angle_l_coordAct_0"]
-    assert both[1] == CoordinateActuator("ankle_angle_l_coordAct_0", "ankle_angle_l")
-    with pytest.warns(MuscleSolveWarning, match=r"'soleus_r' → 'soleus_r_0'"):
+    weak = (CoordinateActuator("ankle_angle_l_coordAct", "ankle_angle_l", optimal_force=2.0),)
+    with pytest.warns(MuscleSolveWarning, match=r"not added.*'ankle_angle_l_coordAct'"):
+        both = trial_actuators(own, [weak])
+    assert both == own  # the model's own is kept, the file's is not added
+    with pytest.warns(MuscleSolveWarning, match=r"not added.*'soleus_r'"):
         r = trial_actuators(
             (), [(CoordinateActuator("soleus_r", "ankle"),)], muscle_names=["soleus_r"]
         )
+    assert r == ()
+    with pytest.warns(MuscleSolveWarning, match=r"not added.*'spring'"):
+        r = trial_actuators((), [(CoordinateActuator("spring", "ankle"),)], force_names=["spring"])
+    assert r == ()
+    twice = (CoordinateActuator("x", "knee"), CoordinateActuator("x", "hip"))
+    with pytest.warns(MuscleSolveWarning, match=r"not added.*'x'"):
+        assert trial_actuators((), [twice]) == twice[:1]  # the file's second of one name
+
+
+def test_a_model_actuator_of_a_taken_name_is_renamed_as_opensim_does():
+    """Two components of one name in the model file itself: OpenSim 4.6 keeps both and renames
+    the later '<name>_0' (Component::finalizeFromProperties), a muscle's name included."""
+    own = (
+        CoordinateActuator("ankle_angle_l_coordAct", "ankle_angle_l"),
+        CoordinateActuator("ankle_angle_l_coordAct", "ankle_angle_l"),
+    )
+    with pytest.warns(
+        MuscleSolveWarning, match=r"'ankle_angle_l_coordAct' → 'ankle_angle_l_coordAct_0'"
+    ):
+        both = trial_actuators(own)
+    assert [a.name for a in both] == ["ankle_angle_l_coordAct", "ankle_angle_l_coordAct_0"]
+    assert both[1] == CoordinateActuator("ankle_angle_l_coordAct_0", "ankle_angle_l")
+    with pytest.warns(MuscleSolveWarning, match=r"'soleus_r' → 'soleus_r_0'"):
+        r = trial_actuators((CoordinateActuator("soleus_r", "ankle"),), muscle_names=["soleus_r"])
     assert r[0].name == "soleus_r_0"
 
 
@@ -116,8 +141,9 @@ def test_model_actuators_with_a_force_set_and_contact_count_once(tmp_path):
     )
     a, b = split.contact["knee_r"].to_pandas(), both.contact["knee_r"].to_pandas()
     np.testing.assert_allclose(a.to_numpy(), b[a.columns].to_numpy(), atol=1e-6)
-    # the same actuator in both places: both kept, the file's renamed (as OpenSim does)
-    with pytest.warns(MuscleSolveWarning, match="'lumbar_extension_reserve_0'"):
+    # the same actuator in both places: the model's kept, the file's not added (as OpenSim's
+    # ForceSet::append): the same problem as with the actuator in one place
+    with pytest.warns(MuscleSolveWarning, match="not added.*'lumbar_extension_reserve'"):
         twice = run(_g10_toml(tmp_path, tmp_path / "model.osim", d / "reserve_actuators.xml"))
-    names = twice.solution.actuator_names
-    assert "lumbar_extension_reserve" in names and "lumbar_extension_reserve_0" in names
+    assert sorted(twice.solution.actuator_names) == sorted(both.solution.actuator_names)
+    np.testing.assert_allclose(twice.solution.activations, both.solution.activations, atol=1e-9)

@@ -1115,8 +1115,11 @@ class JointReactionRun:
         return "\n".join(lines)
 
 
-def _setup_coordinates(setup: Any, mdl: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """(time, q, u) as the AnalyzeTool gives them, over the union of the analyses' ranges."""
+def _setup_coordinates(
+    setup: Any, mdl: Any
+) -> tuple[FloatArray, FloatArray, FloatArray, int]:
+    """(time, q, u) as the AnalyzeTool gives them, over the union of the analyses' ranges, and
+    the row of the first in the AnalyzeTool's states storage (for ``step_interval``)."""
     from musclesolve.io.storage import read_storage
 
     names = tuple(mdl.coordinate_names)
@@ -1131,7 +1134,7 @@ def _setup_coordinates(setup: Any, mdl: Any) -> tuple[FloatArray, FloatArray, Fl
             k = [i for i, c in enumerate(names) if c in rot]
             q[:, k] = np.deg2rad(q[:, k])
             u[:, k] = np.deg2rad(u[:, k])
-        return st.time, q, u  # the analyses pick their rows (_analysis_rows)
+        return st.time, q, u, 0  # the analyses pick their rows (_analysis_rows)
     if setup.coordinates_file is not None:
         from musclesolve.trial.kinematics import model_kinematics
 
@@ -1143,7 +1146,7 @@ def _setup_coordinates(setup: Any, mdl: Any) -> tuple[FloatArray, FloatArray, Fl
             time_range=(t0, t1),
             missing_columns="zero",  # AnalyzeTool: SimbodyEngine::formCompleteStorages
         )
-        return kin.time, kin.q, kin.u
+        return kin.time, kin.q, kin.u, kin.first_row
     raise InputError(f"{setup.path}: neither a states_file nor a coordinates_file is given")
 
 
@@ -1163,19 +1166,20 @@ def _state_label(labels: Sequence[str], coordinate: str, kind: str, path: Any) -
     return found[0]
 
 
-def _analysis_rows(t: FloatArray, analysis: Any) -> npt.NDArray[np.intp]:
+def _analysis_rows(t: FloatArray, analysis: Any, first_row: int = 0) -> npt.NDArray[np.intp]:
     """Rows of ``t`` an analysis records: from the last row at or before its ``start_time`` to
     the last row at or before its ``end_time`` (``Storage::findIndex``, as the AnalyzeTool
-    picks its first and last states: rlu-run's 0.832 s starts at the 0.83 s row), then the
-    first row, every ``step_interval``-th and the last one."""
+    picks its first and last states: rlu-run's 0.832 s starts at the 0.83 s row), then of
+    those the first, the ones whose row of the states storage (``first_row`` + the row of
+    ``t``) is a multiple of ``step_interval``, and the last
+    (:func:`musclesolve.signal.opensim.analysis_rows`)."""
+    from musclesolve.signal.opensim import analysis_rows
+
     t0, t1 = analysis.time_range
     i0 = max(int(np.searchsorted(t, t0 + _TIME_TOLERANCE, side="right")) - 1, 0)
     i1 = max(int(np.searchsorted(t, t1 + _TIME_TOLERANCE, side="right")) - 1, 0)
     rows = np.arange(i0, i1 + 1)
-    if analysis.step_interval > 1 and rows.size > 2:
-        keep = np.unique(np.r_[np.arange(0, rows.size, analysis.step_interval), rows.size - 1])
-        rows = rows[keep]
-    return rows
+    return rows[analysis_rows(rows.size, first_row + i0, analysis.step_interval)]
 
 
 def forces_from_file(
@@ -1297,12 +1301,13 @@ def run_joint_reaction_analyses(
         mdl.actuators,
         [read_force_set(f, defaults=defaults) for f in setup.force_set_files],
         muscle_names=mdl.muscle_names,
+        force_names=[f.name for f in mdl.forces],
         where=str(setup.path),
     )
     order = jointset_order(setup.model_file) if setup.model_file.exists() else None
     ana = JointReactionAnalysis(dataclasses.replace(mdl, actuators=tuple(acts)), joint_order=order)
     known = (*mdl.muscle_names, *(a.name for a in ana.actuators))
-    t_all, q_all, u_all = _setup_coordinates(setup, mdl)
+    t_all, q_all, u_all, first_row = _setup_coordinates(setup, mdl)
     ext = None
     loads_all: list[Any] = []
     if setup.external_loads_file is not None:
@@ -1316,7 +1321,7 @@ def run_joint_reaction_analyses(
     files: dict[str, str] = {}
     tables: dict[Any, ActuatorForces] = {}
     for a in setup.analyses:
-        rows = _analysis_rows(t_all, a)
+        rows = _analysis_rows(t_all, a, first_row)
         t, q, u = t_all[rows], q_all[rows], u_all[rows]
         if isinstance(forces, ActuatorForces):
             fz = forces

@@ -700,6 +700,18 @@ class _Reader:
         except ImportError:
             muscle_parameters_from_element = None  # type: ignore[assignment]
         for f in self.objects("ForceSet"):
+            disabled = not _bool(f, "appliesForce", True) or _bool(f, "isDisabled", False)
+            if disabled and f.tag in (*SUPPORTED_MUSCLES, *SUPPORTED_ACTUATORS):
+                # OpenSim's tools leave out a muscle or actuator that applies no force (its
+                # StaticOptimization optimises, and writes, only the ones that do: opensim-core
+                # testStaticOptimization "testArm26DisabledMuscles")
+                log.info(
+                    "%s: %s %r applies no force (disabled): left out",
+                    self.path,
+                    f.tag,
+                    f.get("name"),
+                )
+                continue
             if f.tag in SUPPORTED_MUSCLES:
                 m = self.read_muscle(f)
                 if muscle_parameters_from_element is not None:
@@ -1518,5 +1530,8 @@ def read_force_set(
                 f"force {f.tag!r} is not supported in a force set; supported: "
                 + ", ".join(SUPPORTED_ACTUATORS),
             )
+        if not _bool(f, "appliesForce", True) or _bool(f, "isDisabled", False):
+            log.info("%s: %s %r applies no force (disabled): left out", p, f.tag, f.get("name"))
+            continue
         out.append(_read_actuator(doc, f, chain))
     return tuple(out)

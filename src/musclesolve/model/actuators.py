@@ -109,6 +109,7 @@ def trial_actuators(
     *,
     include_model_actuators: bool = True,
     muscle_names: Sequence[str] = (),
+    force_names: Sequence[str] = (),
     where: str = "",
 ) -> tuple[Actuator, ...]:
     """The non-muscle actuators of a trial, combined as OpenSim's tools combine them.
@@ -121,11 +122,18 @@ def trial_actuators(
     drive its arms and lumbar joint) come first, then each file's, in order — each actuator
     once.
 
-    A name that is already taken (by a muscle or an earlier actuator) is what OpenSim 4.6
-    renames rather than refuses (``Component::finalizeFromProperties``, OpenSim/Common/
-    Component.cpp: "has subcomponents with duplicate name … The duplicate is being renamed to
-    '<name>_0'"): both actuators stay in the problem. The same is done here, with a
-    :class:`~musclesolve.errors.MuscleSolveWarning` naming each renamed actuator.
+    Names already taken:
+
+    - a force-set file's actuator whose name the ForceSet already holds (a muscle, a model
+      force or actuator, an earlier file's actuator) is not added: ``ForceSet::append(ForceSet&,
+      aAllowDuplicateNames = false)`` skips it (OpenSim/Simulation/Model/ForceSet.cpp:165-183
+      in opensim-core 0435b08; OpenSim 4.6 on opensim-core's testStaticOptimization
+      "testModelWithPassiveForces", whose model and force-set file both hold FX … the
+      reserves, optimises each once). OpenSim says nothing; here a
+      :class:`~musclesolve.errors.MuscleSolveWarning` names each one;
+    - among the model's own (its file holding two components of one name), the later is
+      renamed ``<name>_0`` and both are kept, as ``Component::finalizeFromProperties``
+      renames duplicate subcomponents (OpenSim/Common/Component.cpp), with a warning.
 
     Parameters
     ----------
@@ -136,18 +144,17 @@ def trial_actuators(
     include_model_actuators
         False leaves the model's own actuators out (a musclesolve option; OpenSim's tools
         always keep them unless ``replace_force_set`` is true).
-    muscle_names
-        The model's muscles (they precede the actuators in OpenSim's ForceSet).
+    muscle_names, force_names
+        The model's muscles (they precede the actuators in OpenSim's ForceSet) and its other
+        forces (``Model.forces``: springs, limit forces …), whose names a file's actuator
+        cannot take either.
     where
-        Prefix of the warning (e.g. the trial's name).
+        Prefix of the warnings (e.g. the trial's name).
     """
     out: list[Actuator] = []
-    taken = set(muscle_names)
+    taken = {*muscle_names, *force_names}
     renamed: list[str] = []
-    for a in [
-        *(model_actuators if include_model_actuators else ()),
-        *(x for fs in force_sets for x in fs),
-    ]:
+    for a in model_actuators if include_model_actuators else ():
         name, count = a.name, 0
         while name in taken:
             name = f"{a.name}_{count}"
@@ -157,11 +164,28 @@ def trial_actuators(
             a = replace(a, name=name)
         taken.add(name)
         out.append(a)
+    skipped: list[str] = []
+    for a in (x for fs in force_sets for x in fs):
+        if a.name in taken:
+            skipped.append(repr(a.name))
+            continue
+        taken.add(a.name)
+        out.append(a)
+    head = f"{where}: " if where else ""
     if renamed:
         warnings.warn(
-            (f"{where}: " if where else "")
-            + "actuators with a name already taken (by a muscle or another actuator) renamed, "
-            "as OpenSim renames duplicate components (both are kept): " + ", ".join(renamed),
+            head + "model actuators with a name already taken (by a muscle, a force or another "
+            "of its actuators) renamed, as OpenSim renames duplicate components (both are "
+            "kept): " + ", ".join(renamed),
+            MuscleSolveWarning,
+            stacklevel=2,
+        )
+    if skipped:
+        warnings.warn(
+            head + "force-set actuators not added, their names already taken in the model's "
+            "ForceSet (by a muscle, a force, a model actuator or an earlier force-set "
+            "actuator; OpenSim's ForceSet::append skips them too, silently): "
+            + ", ".join(skipped),
             MuscleSolveWarning,
             stacklevel=2,
         )

@@ -48,6 +48,7 @@ __all__ = [
     "METHODS",
     "TOOLS",
     "ProcessedCoordinates",
+    "analysis_rows",
     "analyze_tool_coordinates",
     "butterworth_coordinates",
     "lowpass_iir",
@@ -76,6 +77,11 @@ class ProcessedCoordinates:
         Column names (coordinate names), in the order of the input columns.
     q, u, udot
         (n_frames, n_columns) values [rad or m], speeds [/s] and accelerations [/s²].
+    first_row
+        The row of the first frame in the processed table (OpenSim's states storage: the
+        file's rows, padded by half their number before and after and re-sampled when
+        low-pass filtered), which OpenSim's analyses count for their ``step_interval``
+        (:func:`analysis_rows`).
     """
 
     time: FloatArray
@@ -83,6 +89,26 @@ class ProcessedCoordinates:
     q: FloatArray
     u: FloatArray
     udot: FloatArray
+    first_row: int = 0
+
+
+def analysis_rows(n_rows: int, first_row: int, step_interval: int) -> npt.NDArray[np.intp]:
+    """The rows (0 … n_rows − 1) of a tool's run over the states-storage rows
+    ``first_row`` … ``first_row + n_rows − 1`` at which an OpenSim analysis records: the
+    first (``Analysis::begin``), those between whose storage row is a multiple of
+    ``step_interval`` (``AnalysisSet::step(s, i)`` with the row ``i``;
+    ``Analysis::proceed``: ``i % step_interval == 0``) and the last (``Analysis::end``) —
+    AnalyzeTool::run, OpenSim/Tools/AnalyzeTool.cpp:666-706 (opensim-core 0435b08). So the
+    frames are not every ``step_interval``-th one from the first unless the first row is a
+    multiple of it (opensim-core's testStaticOptimization "testModelWithPassiveForces":
+    its standard's rows 507, 510, 520, …, 1320, 1326)."""
+    if step_interval < 1:
+        raise InputError(f"step_interval must be a whole number ≥ 1, got {step_interval}")
+    rows = np.arange(n_rows, dtype=np.intp)
+    if step_interval == 1 or n_rows <= 2:
+        return rows
+    keep = (rows == 0) | (rows == n_rows - 1) | ((first_row + rows) % step_interval == 0)
+    return rows[keep]
 
 
 def pad(time: npt.ArrayLike, data: npt.ArrayLike, n_pad: int) -> tuple[FloatArray, FloatArray]:
@@ -315,7 +341,12 @@ def opensim_coordinates(
     i0, i1 = time_window(t, time_range)
     tw = t[i0 : i1 + 1].copy()
     return ProcessedCoordinates(
-        time=tw, labels=tuple(labels), q=spline(tw, 0), u=spline(tw, 1), udot=spline(tw, 2)
+        time=tw,
+        labels=tuple(labels),
+        q=spline(tw, 0),
+        u=spline(tw, 1),
+        udot=spline(tw, 2),
+        first_row=i0,
     )
 
 
@@ -390,6 +421,7 @@ def analyze_tool_coordinates(
         q=x[i0 : i1 + 1].copy(),
         u=u_all[i0 : i1 + 1].copy(),
         udot=spline_u(tw, 1),
+        first_row=i0,
     )
 
 
@@ -428,6 +460,7 @@ def butterworth_coordinates(
         q=np.asarray(sm.value[sl]),
         u=np.asarray(sm.velocity[sl]),
         udot=np.asarray(sm.acceleration[sl]),
+        first_row=i0,
     )
 
 

@@ -1062,6 +1062,7 @@ def _setup_actuators(setup: Setup, model: Any) -> tuple[Actuator, ...]:
         force_sets,
         include_model_actuators=setup.model_actuators,
         muscle_names=model.muscle_names,
+        force_names=[f.name for f in model.forces],
         where=f"trial {setup.name}",
     )
 
@@ -1085,11 +1086,11 @@ def solve_model_trial(setup: Setup) -> TrialResults:
             missing_coordinates=setup.missing_coordinates,
         )
         if setup.step_interval > 1:
-            # Every Nth frame, and the last one: OpenSim's analyses record at every
-            # step_interval-th step and once more at the end of the run (Analysis::end).
-            rows = np.arange(0, kin.time.size, setup.step_interval)
-            if rows[-1] != kin.time.size - 1:
-                rows = np.append(rows, kin.time.size - 1)
+            # the frames OpenSim's analyses record: the first, those whose row of the states
+            # storage is a multiple of step_interval, and the last (analysis_rows)
+            from musclesolve.signal.opensim import analysis_rows
+
+            rows = analysis_rows(kin.time.size, kin.first_row, setup.step_interval)
             kin = dataclasses.replace(
                 kin, time=kin.time[rows], q=kin.q[rows], u=kin.u[rows], udot=kin.udot[rows]
             )
