@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -69,6 +71,25 @@ def test_read_single_pin_setup():
     assert s.express_in_frame == ("rod1", "pin1/rod1_offset", "ground")
     assert s.time_range == (0.0, 3.0) and s.step_interval == 1
     assert s.lowpass_cutoff == -1.0
+
+
+def test_an_analysis_runs_over_the_tools_time_range(tmp_path, caplog):
+    """OpenSim's AnalyzeTool runs its analyses from the tool's initial_time to final_time;
+    a JointReaction's own start_time/end_time are not used (io.xmlsetup.tool_time_range;
+    OpenSim 4.6 on opensim-core's arm26_Setup_StaticOptimization.xml, whose analysis says
+    0-1 s, writes the tool's 0.25-0.75 s). Said at INFO."""
+    import logging
+
+    text = shared_path(*ANALYZE, "SinglePin_Setup_JointReaction.xml").read_text()
+    text, n = re.subn(r"<start_time>[^<]*</start_time>", "<start_time>1</start_time>", text)
+    assert n == 1
+    text = re.sub(r"<end_time>[^<]*</end_time>", "<end_time>2</end_time>", text)
+    p = tmp_path / "setup.xml"
+    p.write_text(text)
+    with caplog.at_level(logging.INFO, logger="musclesolve"):
+        s = read_joint_reaction_setup(p)
+    assert s.time_range == (0.0, 3.0)
+    assert "start_time-end_time 1-2 s not used" in caplog.text
 
 
 def test_read_tutorial_setup_windows_paths():

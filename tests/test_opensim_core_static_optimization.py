@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import re
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,16 +29,21 @@ RES = ("data", "opensim-core-tests", "Applications", "Analyze", "tests", "resour
 
 
 def _column_rms(table, std) -> dict[str, float]:
-    """``Storage::compareColumnRMS`` of each column of ``std`` (a Storage) that ``table`` has,
-    on the same rows (asserted: the rows must be the standard's)."""
+    """``Storage::compareColumnRMS`` of each column of ``std`` (a Storage) that ``table`` has:
+    over the rows of ``table`` inside both time ranges, the differences to ``std`` at the same
+    times (OpenSim interpolates ``std`` with a GCV spline through its rows: at a row of ``std``
+    that is the row's value; asserted here: every such time is a row of ``std``), their sum of
+    squares over the number of rows less one."""
     t = np.asarray(table.index, dtype=float)
-    assert t.shape == std.time.shape and np.abs(t - std.time).max() <= 1e-9
+    inside = (t >= max(t[0], std.time[0])) & (t <= min(t[-1], std.time[-1]))
+    k = np.searchsorted(std.time, t[inside] - 1e-9)
+    assert np.abs(std.time[k] - t[inside]).max() <= 1e-9  # the standard's own rows
     cols = [str(c) for c in table.columns]
-    m = table.matrix()
+    m = table.matrix()[inside]
     out = {}
     for j, label in enumerate(std.labels):
         if label in cols:
-            d = m[:, cols.index(label)] - std.data[:, j]
+            d = m[:, cols.index(label)] - std.data[k, j]
             out[label] = float(np.sqrt(np.sum(d * d) / (d.size - 1)))
     return out
 
@@ -61,10 +67,14 @@ def _solve_spy(monkeypatch) -> dict:
 def test_arm26_thelen2003_within_opensims_bars(setup):
     """testArm26("Thelen2003Muscle", 0.025, 4.0): activations within 0.025 and forces within
     4.0 N (RMS per column) of std_Thelen2003Muscle_<setup>_StaticOptimization_*.sto, on the
-    standard's 121 rows. Measured: activations ≤ 0.0018, forces ≤ 1.62 N (BRA, arm26)."""
+    rows of the run: the tool's initial_time-final_time (0.25-0.75 s, 0.4-0.9 s; 61 rows, as
+    OpenSim 4.6 runs it: the analysis' own 0-1 s is not used), which the standard (written
+    over 0-1 s by an older OpenSim) covers. Measured: activations ≤ 0.0017, forces ≤ 1.08 N
+    (BRA, arm26)."""
     res = run(
         read_any_setup(shared_path(*RES, f"{setup}_Setup_StaticOptimization.xml")), write=False
     )
+    assert res.time.size == 61
     std = f"std_Thelen2003Muscle_{setup}_StaticOptimization"
     act = _column_rms(
         res.labelled.activation_file, read_storage(shared_path(*RES, f"{std}_activation.sto"))
@@ -75,6 +85,37 @@ def test_arm26_thelen2003_within_opensims_bars(setup):
     assert len(act) == len(force) == 6  # the six muscles, every column of the standards
     assert max(act.values()) < 0.025, act
     assert max(force.values()) < 4.0, force
+
+
+@pytest.mark.parametrize("setup", ["arm26", "arm26_bounds"])
+def test_arm26_millard2012_within_opensims_bars(setup, tmp_path):
+    """testArm26("Millard2012EquilibriumMuscle", 0.04, 5.0): the same models read as
+    Millard2012EquilibriumMuscle (the class renamed in a copy in tmp_path, as
+    Object::renameType reads them). Against OpenSim 4.6's own result on the same input
+    (tests/data/opensim-4.6-arm26-millard-so, tools/make_millard_arm26_so_reference.py):
+    activations within 0.04 and forces within 5 N (measured 0.0016 and 0.94 N). Against the
+    test's std_Millard2012EquilibriumMuscle standards (an older OpenSim): activations within
+    0.04 (measured 0.025); their forces are not asserted: OpenSim 4.6 itself is 4.91 N from
+    them on arm26 (measured, one column, BICshort), ours 5.03 N (3.37 N with bounds)."""
+    model = tmp_path / f"{setup}.osim"
+    text = shared_path(*RES, f"{setup}.osim").read_text()
+    model.write_text(text.replace("Thelen2003Muscle", "Millard2012EquilibriumMuscle"))
+    s = read_any_setup(shared_path(*RES, f"{setup}_Setup_StaticOptimization.xml"))
+    res = run(dataclasses.replace(s, model=model), write=False)
+    ours = {"activation": res.labelled.activation_file, "force": res.labelled.force_file}
+    here = Path(__file__).parent / "data" / "opensim-4.6-arm26-millard-so"
+    for kind, bar in (("activation", 0.04), ("force", 5.0)):
+        osim46 = read_storage(here / f"{setup}_StaticOptimization_{kind}.sto")
+        assert osim46.time.size == 61  # the tool's 0.25-0.75 s / 0.4-0.9 s at 120 Hz
+        d = _column_rms(ours[kind], osim46)
+        assert len(d) == 6 and max(d.values()) < bar, (kind, d)
+    std = read_storage(
+        shared_path(
+            *RES, f"std_Millard2012EquilibriumMuscle_{setup}_StaticOptimization_activation.sto"
+        )
+    )
+    d = _column_rms(ours["activation"], std)
+    assert len(d) == 6 and max(d.values()) < 0.04, d
 
 
 def test_arm26_disabled_muscles_leave_the_outputs(tmp_path):
@@ -122,7 +163,10 @@ def test_passive_forces_model_rows_columns_and_activations():
     std_force = read_storage(shared_path(*RES, f"{std}_force.sto"))
     assert [str(c) for c in res.labelled.activation_file.columns] == list(std_act.labels)
     assert [str(c) for c in res.labelled.force_file.columns] == list(std_force.labels)
-    act = _column_rms(res.labelled.activation_file, std_act)  # (asserts the rows)
+    for table in (res.labelled.activation_file, res.labelled.force_file):
+        t = np.asarray(table.index, dtype=float)
+        assert t.shape == std_act.time.shape and np.abs(t - std_act.time).max() <= 1e-9
+    act = _column_rms(res.labelled.activation_file, std_act)
     assert len(act) == 28 and max(act.values()) < 0.025, act
 
 

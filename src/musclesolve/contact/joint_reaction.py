@@ -1115,9 +1115,7 @@ class JointReactionRun:
         return "\n".join(lines)
 
 
-def _setup_coordinates(
-    setup: Any, mdl: Any
-) -> tuple[FloatArray, FloatArray, FloatArray, int]:
+def _setup_coordinates(setup: Any, mdl: Any) -> tuple[FloatArray, FloatArray, FloatArray, int]:
     """(time, q, u) as the AnalyzeTool gives them, over the union of the analyses' ranges, and
     the row of the first in the AnalyzeTool's states storage (for ``step_interval``)."""
     from musclesolve.io.storage import read_storage

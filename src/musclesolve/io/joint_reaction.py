@@ -22,6 +22,7 @@ from musclesolve.io.xmlsetup import (
     parse_bool,
     parse_xml,
     setup_file_path,
+    tool_time_range,
     upgrade_abstract_tool,
 )
 
@@ -62,7 +63,9 @@ class JointReactionAnalysisSetup:
         Resolved path (None when empty). A path that does not exist is looked up by name in
         the setup's folder (as OpenSim resolves it relative to the working directory).
     time_range
-        (start, end) of the analysis [s] (its ``start_time``/``end_time``, else the tool's).
+        (start, end) of the analysis [s]: the tool's ``initial_time``/``final_time``, over which
+        OpenSim runs it (its own ``start_time``/``end_time`` only where the tool has none;
+        :func:`~musclesolve.io.xmlsetup.tool_time_range`).
     joint_names, apply_on_bodies, express_in_frame
         As in the file.
     step_interval
@@ -194,8 +197,15 @@ def read_joint_reaction_setup(path: str | os.PathLike[str]) -> JointReactionSetu
     try:
         cutoff = float(text(tool, "lowpass_cutoff_frequency_for_coordinates") or -1.0)
         for jr in elements:
-            t0 = float(text(jr, "start_time") or text(tool, "initial_time") or "-inf")
-            t1 = float(text(jr, "end_time") or text(tool, "final_time") or "inf")
+            # the tool's initial_time-final_time: OpenSim's AnalyzeTool runs its analyses over
+            # those, not their own start_time-end_time (tool_time_range)
+            t0, t1 = tool_time_range(
+                text(tool, "initial_time"),
+                text(tool, "final_time"),
+                text(jr, "start_time"),
+                text(jr, "end_time"),
+                f"{p}: {jr.get('name') or 'JointReaction'}",
+            )
             step = int(text(jr, "step_interval") or 1)
             analyses.append(
                 JointReactionAnalysisSetup(

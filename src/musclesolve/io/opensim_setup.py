@@ -22,6 +22,7 @@ it raises an :class:`~musclesolve.errors.InputError` naming the setting.
 
 from __future__ import annotations
 
+import math
 import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -32,6 +33,7 @@ from musclesolve.io.xmlsetup import (
     parse_bool,
     parse_xml,
     setup_file_path,
+    tool_time_range,
     upgrade_abstract_tool,
 )
 from musclesolve.trial.setup import Setup
@@ -162,9 +164,14 @@ def read_opensim_setup(path: str | os.PathLike[str]) -> Setup:
         raise InputError(f"{where}: more than one force set file is not supported: {force_files}")
     ana = so if so is not None else jr
     if ana is not None:
-        t0 = _float(ana, "start_time", t0, where)
-        t1 = _float(ana, "end_time", t1, where)
-    time_range = (t0, t1) if t0 == t0 and t1 == t1 else None
+        t0, t1 = tool_time_range(
+            child_text(tool, "initial_time"),
+            child_text(tool, "final_time"),
+            child_text(ana, "start_time"),
+            child_text(ana, "end_time"),
+            f"{where}: {ana.tag}",
+        )
+    time_range = (t0, t1) if math.isfinite(t0) and math.isfinite(t1) else None
     if time_range is not None and not t0 < t1:
         raise InputError(f"{where}: the time range {t0:g}–{t1:g} s is empty")
     if so is not None and not _bool(so, "use_model_force_set", True):

@@ -99,6 +99,49 @@ def child_text(el: ET.Element | None, tag: str, default: str = "") -> str:
     return child.text.strip()
 
 
+def tool_time_range(
+    initial: str, final: str, start: str, end: str, where: str
+) -> tuple[float, float]:
+    """The time range [s] an AnalyzeTool runs an analysis over, from the texts of the tool's
+    ``initial_time``/``final_time`` and the analysis' ``start_time``/``end_time`` ("" when
+    absent): the tool's. OpenSim's AnalyzeTool::run goes from the tool's initial to final
+    time, and neither StaticOptimization nor JointReaction looks at its own start and end
+    (their begin/step/end ask ``Analysis::proceed`` only: on, step interval; opensim-core
+    0435b08). Measured with OpenSim 4.6: opensim-core's arm26_Setup_StaticOptimization.xml
+    (tool 0.25-0.75 s, analysis 0-1 s) gives 61 rows from 0.25 to 0.75 s. Where the tool has
+    no time the analysis' is used (OpenSim would take its defaults, 0 and 1 s), else ±inf (the
+    whole file); a differing analysis range is said at INFO.
+
+    Raises
+    ------
+    InputError
+        A time that is not a number."""
+
+    def num(text: str, tag: str, default: float) -> float:
+        if text.strip() == "":
+            return default
+        try:
+            return float(text)
+        except ValueError:
+            raise InputError(f"{where}: <{tag}> must be a number, got {text!r}") from None
+
+    a0 = num(start, "start_time", float("-inf"))
+    a1 = num(end, "end_time", float("inf"))
+    t0 = num(initial, "initial_time", a0)
+    t1 = num(final, "final_time", a1)
+    if start.strip() and end.strip() and (a0, a1) != (t0, t1):
+        _LOG.info(
+            "%s: start_time-end_time %g-%g s not used: OpenSim's AnalyzeTool runs its analyses "
+            "over the tool's initial_time-final_time, %g-%g s",
+            where,
+            a0,
+            a1,
+            t0,
+            t1,
+        )
+    return t0, t1
+
+
 def parse_bool(value: str, default: bool) -> bool:
     """OpenSim's boolean text (``true``/``false``, also ``1``/``yes``); ``default`` when empty."""
     v = value.strip().lower()

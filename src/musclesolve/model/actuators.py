@@ -184,8 +184,7 @@ def trial_actuators(
         warnings.warn(
             head + "force-set actuators not added, their names already taken in the model's "
             "ForceSet (by a muscle, a force, a model actuator or an earlier force-set "
-            "actuator; OpenSim's ForceSet::append skips them too, silently): "
-            + ", ".join(skipped),
+            "actuator; OpenSim's ForceSet::append skips them too, silently): " + ", ".join(skipped),
             MuscleSolveWarning,
             stacklevel=2,
         )
