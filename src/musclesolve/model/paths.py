@@ -1026,8 +1026,10 @@ class _WrappedPaths:
                 frames = np.flatnonzero(inverse.ravel() == pi)
                 st = self._job(mi, pattern)
                 # X's rows of the job, gathered in one indexing each: the active points
-                # (n_frames, n_active, 3); each kept wrap's body rotation and origin, stacked
-                # over the wraps (n_kept, n_frames, 3, 3) and (n_kept, n_frames, 3)
+                # (n_frames, n_active, 3; the points outermost in memory, as P[frames][:,
+                # active] laid them out: the sums over the points, such as the straight length,
+                # depend on it); each kept wrap's body rotation and origin, stacked over the
+                # wraps (n_kept, n_frames, 3, 3) and (n_kept, n_frames, 3)
                 n_k, n_fr = len(st.boffs), len(frames)
                 rots = X[frames[None, :, None], st.rot_rows[:, None, :]].reshape(n_k, n_fr, 3, 3)
                 poss = X[frames[None, :, None], st.pos_rows[:, None, :]]
@@ -1038,9 +1040,9 @@ class _WrappedPaths:
                         "static": st,
                         "cols": cols,
                         "args": {
-                            "points": X[frames[:, None], st.point_rows].reshape(
-                                n_fr, len(st.active), 3
-                            ),
+                            "points": X[
+                                frames[None, :, None], st.point_rows.reshape(-1, 1, 3)
+                            ].transpose(1, 0, 2),
                             "path_wraps": st.path_wraps,
                             "wrap_objects": st.objects,
                             "wrap_body_rotations": list(rots),
@@ -1117,11 +1119,11 @@ class _WrappedPaths:
         first, then a zero for the entries outside its pattern) in one ``take`` of precomputed
         flat indices (kept per job, frames and columns: a trial's calls repeat them): the
         points' (n_frames, n_active, 3, k) and, per kept wrap, its body rotation's
-        (n_frames, 3, 3, k) and origin's (n_frames, 3, k). The rotations'
-        derivatives are laid out with the directions outermost and the matrix entries
-        innermost, as slicing a dense J (its rows innermost) gave them: the layout decides the
-        order in which :func:`_fixed_tangent_gradient` sums their products (``einsum_inner``),
-        so it keeps the results' bits."""
+        (n_frames, 3, 3, k) and origin's (n_frames, 3, k). Each is laid out in memory as
+        indexing a dense J (its rows innermost) laid it out: points (active, k, frames, 3),
+        rotations (k, frames, 9), origins (k, frames, 3). The layout decides the order of
+        some sums over them (:func:`_fixed_tangent_gradient`'s ``einsum_inner``, the jets'
+        products), so it keeps the results' bits."""
         nnz = (Jz.size - 1) // max(nf_all, 1)
         key = (id(st), frames.tobytes(), cols.tobytes(), nf_all, n_coords, nnz)
         hit = self._gathers.get(key)
@@ -1136,21 +1138,25 @@ class _WrappedPaths:
                 k = lut[rows, cc]
                 return np.where(k >= 0, f * nnz + k, nf_all * nnz)
 
-            i_p = flat(st.point_rows[None, :, None], fr[:, None, None], c[None, None, :])
+            # in memory: points (active, k, frames, 3); rotations (wraps, k, frames, 9);
+            # origins (wraps, k, frames, 3)
+            i_p = flat(
+                st.point_rows.reshape(-1, 1, 1, 3), fr[None, None, :, None], c[None, :, None, None]
+            )
             i_r = flat(
                 st.rot_rows[:, None, None, :], fr[None, None, :, None], c[None, :, None, None]
             )
             i_o = flat(
-                st.pos_rows[:, None, :, None], fr[None, :, None, None], c[None, None, None, :]
+                st.pos_rows[:, None, None, :], fr[None, None, :, None], c[None, :, None, None]
             )
             hit = (i_p.ravel(), i_r.ravel(), i_o.ravel())
             if len(self._gathers) >= 64:
                 self._gathers.pop(next(iter(self._gathers)))
             self._gathers[key] = hit
         nfr, k, n_k = len(frames), len(cols), len(st.boffs)
-        dP = Jz.take(hit[0]).reshape(nfr, len(st.active), 3, k)
+        dP = Jz.take(hit[0]).reshape(len(st.active), k, nfr, 3).transpose(2, 0, 3, 1)
         dR = Jz.take(hit[1]).reshape(n_k, k, nfr, 9)
-        dO = Jz.take(hit[2]).reshape(n_k, nfr, 3, k)
+        dO = Jz.take(hit[2]).reshape(n_k, k, nfr, 3).transpose(0, 2, 3, 1)
         return dP, list(np.moveaxis(dR, 1, -1).reshape(n_k, nfr, 3, 3, k)), list(dO)
 
     @property
