@@ -79,6 +79,14 @@ def test_old_format_and_curve_class_defaults():
     )
     p = muscle_parameters_from_element(el)
     assert p.pennation_angle_at_optimal == 0.2  # pre-3.0 name
+    # renamed by OpenSim in documents up to Version 20301 only (Muscle::updateFromXMLNode);
+    # in a later one an unknown property, ignored: the default 0
+    assert (
+        muscle_parameters_from_element(el, document_version=20301).pennation_angle_at_optimal == 0.2
+    )
+    assert (
+        muscle_parameters_from_element(el, document_version=30000).pennation_angle_at_optimal == 0.0
+    )
     assert p.optimal_fiber_length == 0.1 and p.tendon_slack_length == 0.2
     assert p.millard is not None
     # A curve element that is present but omits minimum_value gets the class default 0.1;

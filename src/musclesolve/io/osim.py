@@ -720,7 +720,7 @@ class _Reader:
                         m.class_name,
                         m.properties,
                         m.path,
-                        muscle_parameters_from_element(f),
+                        muscle_parameters_from_element(f, document_version=self.version),
                         m.sub_elements,
                     )
                 muscles.append(m)
@@ -805,7 +805,7 @@ class _Reader:
                     m.class_name,
                     m.properties,
                     m.path,
-                    muscle_parameters_from_element(c),
+                    muscle_parameters_from_element(c, document_version=self.version),
                     m.sub_elements,
                 )
                 out.append(

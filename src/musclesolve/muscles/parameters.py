@@ -240,23 +240,30 @@ def millard_effective_curves(p: MuscleParameters) -> MillardCurveParameters:
 # XML parsing
 # --------------------------------------------------------------------------------------------
 
-_RENAMED = {"pennation_angle_at_optimal": ("pennation_angle",)}  # OpenSim < 3.0 name
+#: OpenSim ≤ 2.3 names of muscle properties, renamed by ``Muscle::updateFromXMLNode`` in
+#: documents of Version ≤ :data:`RENAMED_UNTIL` only (OpenSim/Simulation/Model/Muscle.cpp:94 in
+#: opensim-core 0435b08); in a later document the old name is an unknown property, which
+#: OpenSim ignores
+_RENAMED = {"pennation_angle_at_optimal": ("pennation_angle",)}
+RENAMED_UNTIL = 20301
 
 
 def _where(element: ET.Element) -> str:
     return f"<{element.tag} name={element.get('name', '?')!r}>"
 
 
-def _child(element: ET.Element, tag: str) -> ET.Element | None:
-    for name in (tag, *_RENAMED.get(tag, ())):
+def _child(element: ET.Element, tag: str, renamed: bool = True) -> ET.Element | None:
+    for name in (tag, *(_RENAMED.get(tag, ()) if renamed else ())):
         c = element.find(name)
         if c is not None:
             return c
     return None
 
 
-def _float(element: ET.Element, tag: str, default: float, muscle: str) -> float:
-    c = _child(element, tag)
+def _float(
+    element: ET.Element, tag: str, default: float, muscle: str, renamed: bool = True
+) -> float:
+    c = _child(element, tag, renamed)
     if c is None or c.text is None or not c.text.strip():
         return default
     text = c.text.strip()
@@ -393,13 +400,19 @@ def _parse_millard(el: ET.Element, name: str) -> MillardCurveParameters:
     return MillardCurveParameters(fal, fv, fpe, fse)
 
 
-def muscle_parameters_from_element(element: ET.Element) -> MuscleParameters:
+def muscle_parameters_from_element(
+    element: ET.Element, *, document_version: int | None = None
+) -> MuscleParameters:
     """Parse one muscle element of an .osim file.
 
     Parameters
     ----------
     element
         The muscle's XML element (tag = its OpenSim class, attribute ``name``).
+    document_version
+        The file's ``<OpenSimDocument Version>``: the OpenSim ≤ 2.3 name ``pennation_angle``
+        is read (as ``pennation_angle_at_optimal``) only up to Version
+        :data:`RENAMED_UNTIL`, as OpenSim does; None: in any document.
 
     Returns
     -------
@@ -414,6 +427,7 @@ def muscle_parameters_from_element(element: ET.Element) -> MuscleParameters:
     """
     cls = element.tag
     name = element.get("name", "")
+    legacy = document_version is None or document_version <= RENAMED_UNTIL
     if cls not in SUPPORTED_MUSCLE_CLASSES:
         raise ModelError(
             f"muscle {name!r} is a {cls}, which is not supported; supported muscle classes: "
@@ -423,7 +437,9 @@ def muscle_parameters_from_element(element: ET.Element) -> MuscleParameters:
         "max_isometric_force": _float(element, "max_isometric_force", 1000.0, name),
         "optimal_fiber_length": _float(element, "optimal_fiber_length", 0.1, name),
         "tendon_slack_length": _float(element, "tendon_slack_length", 0.2, name),
-        "pennation_angle_at_optimal": _float(element, "pennation_angle_at_optimal", 0.0, name),
+        "pennation_angle_at_optimal": _float(
+            element, "pennation_angle_at_optimal", 0.0, name, renamed=legacy
+        ),
         "max_contraction_velocity": _float(element, "max_contraction_velocity", 10.0, name),
         "ignore_tendon_compliance": _bool(element, "ignore_tendon_compliance", False, name),
     }
