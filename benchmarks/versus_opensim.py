@@ -436,7 +436,14 @@ def main() -> None:
     ap.add_argument(
         "--whole-repeat", type=int, default=2, help="rounds of the fresh-process whole trials"
     )
-    ap.add_argument("--repeat", type=int, default=7, help="best of N for the marginal timings")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=20,
+        help="best of N for the marginal timings (20: on the shared 2-core machine a best of 7 "
+        "was at times caught whole by a slow spell, e.g. g10's SO step 0.0127 against 0.0082-"
+        "0.0091 ms/frame in the runs around it; a repeat costs ~10 ms)",
+    )
     ap.add_argument("--no-compile", action="store_true", help="skip the compiled variant")
     ap.add_argument("--opensim-python", help="a Python that can import opensim")
     ap.add_argument(
