@@ -26,6 +26,7 @@ from musclesolve.io.storage import read_storage
 from musclesolve.model import ConditionalPathPoint, MovingPathPoint, PathGeometry
 from musclesolve.trial.inverse_dynamics import run_id_setup
 from tests.conftest import shared_path
+from tests.geometry_refs import moment_arm_errors
 
 pytestmark = pytest.mark.shared
 
@@ -96,19 +97,6 @@ def legacy():
     return model, exact.evaluate(q, u), opensim.evaluate(q, u)
 
 
-def _moment_arm_errors(model, R, ref: pd.DataFrame) -> dict[str, float]:
-    """max |R - ref| per muscle@coordinate column; max |R| where the file has no column."""
-    out = {}
-    for i, c in enumerate(model.coordinate_names):
-        for j, m in enumerate(model.muscle_names):
-            col = f"{m}@{c}"
-            r = R[:, i, j]
-            out[col] = float(
-                np.abs(r - ref[col].to_numpy()).max() if col in ref else np.abs(r).max()
-            )
-    return out
-
-
 def test_legacy_paths_match_opensim_46_loading_the_same_file(legacy):
     """Lengths, speeds and computeMomentArm of OpenSim 4.6 on the Version 10901 file itself."""
     model, (L, _, _), (Lo, Vo, Ro) = legacy
@@ -123,7 +111,7 @@ def test_legacy_paths_match_opensim_46_loading_the_same_file(legacy):
     assert np.abs(L - ref_L).max() < 1e-12
     np.testing.assert_allclose(Lo, L, rtol=0, atol=1e-15)
     assert np.abs(Vo - ref_V).max() < 1e-12
-    err = _moment_arm_errors(model, Ro, ref_R)
+    err = moment_arm_errors(model, Ro, ref_R)
     assert max(err.values()) < 1e-12, err
 
 
@@ -136,7 +124,7 @@ def test_legacy_paths_match_the_46_model_to_its_rounding(legacy):
     # test_paths.py's bars (issue 4): 1e-7 m lengths, 1e-6 m moment arms; measured 7.4e-9 m and
     # 2.8e-9 m, the effect of the rotations' rounding (<= 5.5e-7 rad)
     assert np.abs(L - ref_L).max() < 1e-7
-    err = _moment_arm_errors(model, Ro, pd.read_csv(shared_path(*REF, "moment_arms_m.csv")))
+    err = moment_arm_errors(model, Ro, pd.read_csv(shared_path(*REF, "moment_arms_m.csv")))
     assert max(err.values()) < 1e-6, err
 
 

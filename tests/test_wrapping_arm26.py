@@ -19,6 +19,7 @@ import pytest
 
 from musclesolve.model import wrapping as W
 from tests.conftest import shared_path
+from tests.geometry_refs import moment_arm_errors
 
 COORDS = ["r_shoulder_elev", "r_elbow_flex"]
 
@@ -262,19 +263,6 @@ def pipeline():
     return model, q, u, exact, exact.evaluate(q, u), opensim.evaluate(q, u)
 
 
-def _pairs(model, R, ref: pd.DataFrame) -> dict[str, float]:
-    """max |R - ref| per muscle@coordinate column; max |R| where the file has no column."""
-    out = {}
-    for i, c in enumerate(model.coordinate_names):
-        for j, m in enumerate(model.muscle_names):
-            col = f"{m}@{c}"
-            r = R[:, i, j]
-            out[col] = float(
-                np.abs(r - ref[col].to_numpy()).max() if col in ref else np.abs(r).max()
-            )
-    return out
-
-
 @pytest.mark.shared
 def test_pipeline_lengths_match_opensim(pipeline):
     model, q, _, exact, (L, _, _), (Lo, _, _) = pipeline
@@ -294,7 +282,7 @@ def test_pipeline_lengths_match_opensim(pipeline):
 def test_pipeline_exact_moment_arms_match_central_differences(pipeline):
     """−∂L/∂q by forward-mode AD through the wrapping vs OpenSim's −dL/dq (h = 1e-6)."""
     model, _, _, _, (_, _, R), _ = pipeline
-    err = _pairs(model, R, pd.read_csv(_ref("moment_arms_fd_m.csv")))
+    err = moment_arm_errors(model, R, pd.read_csv(_ref("moment_arms_fd_m.csv")))
     # issue bar 1e-5 m. Measured: <= 1.4e-10 m for every pair, the central differences' own
     # noise (lengths agree to 3e-16 m, / 1e-6 rad, times a few): the derivative runs through
     # every step of OpenSim's iterations (ellipsoid Gauss-Newton included). 1e-9 m fails on
@@ -310,10 +298,10 @@ def test_pipeline_opensim_method_reproduces_compute_moment_arm(pipeline):
     computeMomentArm and getLengtheningSpeed; the exact method differs by up to 2.6e-4 m."""
     model, _, u, _, (_, V, R), (_, Vo, Ro) = pipeline
     ref = pd.read_csv(_ref("moment_arms_m.csv"))
-    err = _pairs(model, Ro, ref)
+    err = moment_arm_errors(model, Ro, ref)
     # the same geometry and the same chain rule: round-off, measured 1.4e-15 m
     assert max(err.values()) < 1e-12, err
-    diff = _pairs(model, R, ref)
+    diff = moment_arm_errors(model, R, ref)
     assert 2e-4 < diff["BIClong@r_shoulder_elev"] < 3e-4  # README: 0.000263 m
     mus = list(model.muscle_names)
     vref = pd.read_csv(_ref("mtu_lengthening_speed_mps.csv"))[mus].to_numpy()
