@@ -179,6 +179,28 @@ def _with_repeated_row(src, dst, row: int, change: float | None = None) -> None:
     dst.write_text("\n".join(out) + "\n")
 
 
+def test_a_repeated_label_is_read_as_its_first_column_and_said(tmp_path):
+    """Two columns of one label (OpenSim writes two ``PotentialEnergy`` columns for a model
+    with two CoordinateLimitForces): reading that label takes the first, as OpenSim's
+    Storage::getStateIndex does, with a warning naming it and the file; other labels read
+    without one."""
+    p = tmp_path / "twice.sto"
+    data = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    write_storage(p, [0.0, 0.01], ["PotentialEnergy", "x", "PotentialEnergy"], data)
+    st = read_storage(p)
+    with pytest.warns(MuscleSolveWarning, match=r"'PotentialEnergy' appears 2 times.*twice\.sto"):
+        np.testing.assert_array_equal(st.column("PotentialEnergy"), [1.0, 4.0])
+    with pytest.warns(MuscleSolveWarning, match="'PotentialEnergy' appears 2 times"):
+        np.testing.assert_array_equal(
+            st.columns(["x", "PotentialEnergy"]), [[2.0, 1.0], [5.0, 4.0]]
+        )
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(st.column("x"), [2.0, 5.0])
+
+
 def test_repeated_time_rows_are_read_as_opensim_storage_does(tmp_path):
     """A row at the previous row's time replaces it (Storage::append): the last is kept. Checked
     with OpenSim 4.6 (oracle): Storage reads g10's motion.mot with row 50 written twice as 151

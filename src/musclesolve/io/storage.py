@@ -84,7 +84,26 @@ class Storage:
             raise InputError(
                 f"column {label!r} not found{where}; columns are: {', '.join(self.labels)}"
             ) from None
+        self._say_repeated([label])
         return self.data[:, j]
+
+    def _say_repeated(self, labels: Sequence[str]) -> None:
+        """A warning for each of ``labels`` the file has more than once: the first such column
+        is the one read, as OpenSim's ``Storage::getStateIndex`` takes the first label that
+        matches (``TableUtilities::findStateLabelIndex``) — say, the two ``PotentialEnergy``
+        columns of a model with two CoordinateLimitForces."""
+        if len(set(self.labels)) == len(self.labels):
+            return
+        for lab in dict.fromkeys(labels):
+            n = self.labels.count(lab)
+            if n > 1:
+                where = f" of {self.path}" if self.path else ""
+                warnings.warn(
+                    f"column {lab!r} appears {n} times in the labels{where}: the first is read "
+                    "(as OpenSim's Storage reads it)",
+                    MuscleSolveWarning,
+                    stacklevel=3,
+                )
 
     def columns(self, labels: Sequence[str]) -> npt.NDArray[np.float64]:
         """Several columns as an (n_rows, len(labels)) array, in the order asked for."""
@@ -95,6 +114,7 @@ class Storage:
                 f"column(s) {', '.join(map(repr, missing))} not found{where}; "
                 f"columns are: {', '.join(self.labels)}"
             )
+        self._say_repeated(labels)
         idx = [self.labels.index(lab) for lab in labels]
         return self.data[:, idx]
 
