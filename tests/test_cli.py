@@ -186,6 +186,28 @@ def test_the_command_runs_a_trial_with_one_blas_thread_unless_told(tmp_path):
     assert r.stdout.strip().splitlines()[-1] == "blas threads 2 2"
 
 
+def test_the_command_says_musclesolve_warnings_on_one_line(tmp_path, shared):
+    """As the command, musclesolve's warnings are said as its errors are, ``musclesolve:
+    warning: …`` on one line each, without Python's file, line and source line; under -q
+    too (they are not progress). opensim-core's staticoptimization_spring_Setup.xml warns
+    twice: its coordinates file's repeated row, and the force-set reserves its model holds."""
+    setup = shared(
+        "data", "opensim-core-tests", "Applications", "Analyze", "tests", "resources",
+        "staticoptimization_spring_Setup.xml",
+    )  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-c", "from musclesolve.cli import main; main()", "-q", "run",
+         str(setup), "-o", str(tmp_path / "out")],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert r.returncode == EXIT_OK, r.stderr[-2000:]
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 2, lines
+    assert all(line.startswith("musclesolve: warning: ") for line in lines), lines
+    assert "the same time as the next row" in lines[0]
+    assert "force-set actuators not added" in lines[1] and "'lumbar_extension_reserve'" in lines[1]
+
+
 def test_verbose_shows_musclesolve_stages_with_times_and_no_library_debug(tmp_path):
     """-vv: musclesolve's INFO (each stage's time) and DEBUG lines; matplotlib's and other
     libraries' debug output (findfont …) stays off."""

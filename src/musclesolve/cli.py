@@ -12,7 +12,7 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import NoReturn, TextIO
 
 from musclesolve.errors import InputError, ModelError, MuscleSolveError, SolverError
 
@@ -37,7 +37,7 @@ def _parser() -> argparse.ArgumentParser:
             "static optimisation and joint contact forces."
         ),
     )
-    p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only errors and warnings")
     p.add_argument(
         "-v",
         "--verbose",
@@ -174,7 +174,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return run_many_cli(args)
 
 
-def _one_line(exc: BaseException) -> str:
+def _one_line(exc: BaseException | str) -> str:
     """The message on one line (a multi-line message's lines joined by "; ")."""
     return "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
 
@@ -199,10 +199,43 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     if argv is None and args.command == "run":
         _one_blas_thread()
+    if argv is None:
+        _say_warnings_on_one_line()
     code = _dispatch(args)
     if argv is None and args.command == "run" and not _observed():
         _end_process(code)
     return code
+
+
+def _say_warnings_on_one_line() -> None:
+    """musclesolve's own warnings (:class:`~musclesolve.errors.MuscleSolveWarning` and its
+    kinds) said as its errors are: ``musclesolve: warning: …`` on one line of stderr, without
+    Python's file, line number and source line (which name our code, not the user's input);
+    other libraries' warnings as Python shows them."""
+    import warnings
+
+    from musclesolve.errors import MuscleSolveWarning
+
+    shown = warnings.showwarning
+
+    def show(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: TextIO | None = None,
+        line: str | None = None,
+    ) -> None:
+        if isinstance(category, type) and issubclass(category, MuscleSolveWarning):
+            out = sys.stderr if file is None else file
+            try:
+                print(f"musclesolve: warning: {_one_line(message)}", file=out)
+            except (OSError, ValueError):  # a closed stream, as Python's own display
+                pass
+            return
+        shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
 
 
 #: the BLAS thread-pool variables :func:`_one_blas_thread` leaves alone when one is set
