@@ -280,47 +280,28 @@ def _ours_fresh(case: str) -> tuple[float, list[str]]:
 
 # ------------------------------------------------------------------------------- ours
 def _ours(case: str, repeat: int, compile_: bool) -> dict[str, Any]:
-    from musclesolve.io.osim import ActuatorDefaults, read_force_set, read_osim
-    from musclesolve.model.actuators import trial_actuators
+    from _trial import so_trial
+
     from musclesolve.model.compiled import compile_requested
     from musclesolve.model.dynamics import InverseDynamics
     from musclesolve.model.paths import PathGeometry
     from musclesolve.muscles.strength import muscle_strength
     from musclesolve.staticopt import solve
     from musclesolve.trial.inverse_dynamics import body_loads
-    from musclesolve.trial.run import read_any_setup
     from musclesolve.trial.setup import make_criterion
     from musclesolve.trial.static_optimization import (
+        _setup_actuators,
         actuator_matrix,
         build_model_problem,
-        trial_kinematics,
     )
 
-    setup_path = REF / case / "setup_so_physiology_true.xml"
     out: dict[str, Any] = {}
 
     def whole() -> Any:
-        setup = read_any_setup(setup_path)
-        model = read_osim(setup.model)
-        kin = trial_kinematics(
-            model,
-            setup.coordinates,
-            lowpass_hz=setup.lowpass_hz,
-            time_range=setup.time_range,
-            method=setup.processing_method,
-        )
-        # the actuators as the trial combines them: the model's own, then the force set's
-        force_sets = []
-        if setup.actuators is not None:
-            defaults = ActuatorDefaults.of(setup.source, setup.model)
-            force_sets.append(read_force_set(setup.actuators, defaults=defaults))
-        acts = trial_actuators(
-            model.actuators,
-            force_sets,
-            include_model_actuators=setup.model_actuators,
-            muscle_names=model.muscle_names,
-            where=case,
-        )
+        # the setup, model and kinematics, and the actuators as the trial combines them (the
+        # model's own, then the force set's: trial.static_optimization._setup_actuators)
+        setup, model, kin = so_trial(case)
+        acts = _setup_actuators(setup, model)
         prob, data = build_model_problem(
             model,
             kin,
