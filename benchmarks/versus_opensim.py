@@ -26,7 +26,11 @@ CasADi functions, kinematics, ID, geometry, strength, solve; no outputs) and as 
 the label says which) and, labelled as an option, compiled to C (``compile = true``:
 musclesolve.model.compiled, cached on disk; the compile time of the first build is printed
 separately). The static optimisation step is geometry + strength + actuator matrix + solve;
-OpenSim's per-frame SO is its AnalyzeTool ``run()`` (inside the fresh process) / frames.
+OpenSim's per-frame SO is its AnalyzeTool ``run()`` (inside the fresh process) / frames. The
+marginal steps are timed in every ``--whole-repeat`` round, after that round's OpenSim run,
+and each step's best of all rounds is reported, as OpenSim's best round is: both sides are
+then measured across the same stretch of time (one window of ours alone could be caught whole
+by a slow spell of a shared machine).
 
 OpenSim's pip wheel bundles its own CasADi library (for Moco), which cannot be loaded into the
 same process as the ``casadi`` package; so the OpenSim part runs in a child process of this run
@@ -320,6 +324,7 @@ def _ours(case: str, repeat: int, compile_: bool) -> dict[str, Any]:
     out["whole_trial_s"] = time.perf_counter() - t0
     nf = kin.time.size
     out["n_frames"] = nf
+    out["rounds"] = 1
     out["solution"] = sol
     crit = make_criterion(setup.criterion)
 
@@ -348,9 +353,8 @@ def _ours(case: str, repeat: int, compile_: bool) -> dict[str, Any]:
         "actuators": lambda: actuator_matrix(model, acts, kin.q, idyn),
         "solve": lambda: solve(prob, crit),
     }
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        out["default"] = {k: _best(fn, repeat) / nf for k, fn in steps.items()}
+    out["steps"] = {"default": steps}
+    out["default"] = _time_steps(steps, repeat, nf)
     if compile_ and not compile_requested(None) and not all_compiled:
         try:
             _compiled_steps(out, model, geo, kin, loads, steps, acts, nf, repeat)
@@ -394,9 +398,8 @@ def _compiled_steps(
     csteps["id"] = lambda: cid.generalized_forces(kin.q, kin.u, kin.udot, loads)
     csteps["geometry"] = lambda: evaluate(g_c, nf, kin.q, kin.u, cache=maps)
     csteps["actuators"] = lambda: actuator_matrix(model, acts, kin.q, cid)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        out["compiled"] = {k: _best(fn, repeat) / nf for k, fn in csteps.items()}
+    out["steps"]["compiled"] = csteps
+    out["compiled"] = _time_steps(csteps, repeat, nf)
 
 
 # ------------------------------------------------------------------------------- report
@@ -405,6 +408,23 @@ def _fmt_ratio(r: float | None) -> str:
     if r is None:
         return ""
     return f"{r:.2g}×" if r < 10 else f"{r:.0f}×"
+
+
+def _time_steps(steps: dict[str, Callable[[], Any]], repeat: int, nf: int) -> dict[str, float]:
+    """Each step's best of ``repeat`` [s per frame]."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {k: _best(fn, repeat) / nf for k, fn in steps.items()}
+
+
+def _time_again(ours: dict[str, Any], repeat: int) -> None:
+    """Time the prebuilt steps once more and keep each step's best of all the rounds, so that
+    the marginal rows are measured in every round, between the OpenSim runs of that round
+    (a slow spell of the machine then meets both sides, not ours alone)."""
+    for label, steps in ours["steps"].items():
+        again = _time_steps(steps, repeat, ours["n_frames"])
+        ours[label] = {k: min(v, again[k]) for k, v in ours[label].items()}
+    ours["rounds"] += 1
 
 
 def _fmt_ms(x: float | None) -> str:
@@ -449,7 +469,8 @@ def main() -> None:
         files: list[str] = []
         f_os = a_os = None
         ours_failed = False
-        for _ in range(args.whole_repeat):
+        ours: dict[str, Any] | None = None
+        for k in range(max(1, args.whole_repeat)):
             if not ours_failed:
                 try:
                     w, files = _ours_fresh(case)
@@ -461,11 +482,14 @@ def main() -> None:
                 w, run_s, f_os, a_os = _opensim_so_fresh(osim, case)
                 os_walls.append(w)
                 os_runs.append(run_s)
-        try:
-            ours: dict[str, Any] | None = _ours(case, args.repeat, not args.no_compile)
-        except Exception as exc:  # e.g. a model this version cannot run yet
-            ours = None
-            notes.append(f"{case}: in-process steps failed: {type(exc).__name__}: {exc}")
+            # the in-process steps, timed in every round, after its OpenSim run
+            if k == 0:
+                try:
+                    ours = _ours(case, args.repeat, not args.no_compile)
+                except Exception as exc:  # e.g. a model this version cannot run yet
+                    notes.append(f"{case}: in-process steps failed: {type(exc).__name__}: {exc}")
+            elif ours is not None:
+                _time_again(ours, args.repeat)
         if ours is not None:
             nf = ours["n_frames"]
         elif f_os is not None:
@@ -604,7 +628,8 @@ def main() -> None:
         "fresh process of the whole-trial row, best of --whole-repeat); whole SO trial = wall "
         "time of a fresh `python -c 'import opensim; AnalyzeTool(setup).run()'`. Ours: whole SO "
         "trial = wall time of a fresh `musclesolve run setup -o DIR` (no options); 'prebuilt' "
-        f"rows = marginal cost per frame with the functions built (best of --repeat), "
+        "rows = marginal cost per frame with the functions built (best of --repeat in each "
+        "of the --whole-repeat rounds, timed after that round's OpenSim run), "
         f"'{_default_label()}' = what `musclesolve run` does without options; 'compile=true' "
         "geometry = the compiled geometry function called through buffers, 'compile=true' "
         "strength/solve = the same code as the default."
