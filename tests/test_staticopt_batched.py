@@ -683,3 +683,34 @@ def test_auto_engine_loads_the_kernels_only_when_that_pays(monkeypatch):
     again = bm.batched_solve_problem(fp)
     assert again.settings["engine"] == "compiled"
     assert _accel.use_compiled(1) is True
+
+
+def test_run_blocks_runs_the_last_block_in_the_calling_thread_and_raises_errors():
+    # the blocks' results come back in order; the last block runs in the calling thread (one
+    # hand-off fewer: the caller would otherwise only wait), the others on the pool; an error
+    # in any block is raised in the caller
+    import threading
+
+    where: dict[tuple[int, int], int] = {}
+
+    def block(a: int, b: int) -> tuple[int, int]:
+        where[(a, b)] = threading.get_ident()
+        return a, b
+
+    out = _accel.run_blocks(block, 10, 3)
+    assert out == [(0, 3), (3, 6), (6, 10)]
+    assert where[(6, 10)] == threading.get_ident()
+    assert where[(0, 3)] != threading.get_ident() and where[(3, 6)] != threading.get_ident()
+    assert _accel.run_blocks(block, 10, 1) == [(0, 10)]
+
+    def failing(at: int) -> object:
+        def fn(a: int, b: int) -> tuple[int, int]:
+            if a == at:
+                raise ValueError(f"block {a}")
+            return a, b
+
+        return fn
+
+    for at in (0, 6):  # a pool block, the caller's block
+        with pytest.raises(ValueError, match=f"block {at}"):
+            _accel.run_blocks(failing(at), 10, 3)

@@ -17,9 +17,12 @@ frames failed.
 
 Scaling (:func:`scaling`): time per frame of each backend against the number of frames (the
 gait10dof18musc shape, 6 dofs × 18 muscles) and the number of muscles (n_dofs = n_muscles / 4,
-fixed frames), Σ a², musclesolve's settings, the best of up to three timed runs per size while
+fixed frames), Σ a², musclesolve's settings, the best of up to ten timed runs per size while
 they take less than a quarter of the budget (the batched solver after an untimed one on the same
-problem); a size whose predicted time exceeds the budget is not run
+problem; the same rule for every backend: a run of a few milliseconds is more often stretched by
+one preemption of a shared machine than a run of tens, and a best of three let that decide the
+batched solver's ratio at 1000 frames, 19.6× against 23× in the next run); a size whose
+predicted time exceeds the budget is not run
 for that backend (the qpsolvers and CasADi backends loop over frames: their time per
 frame no longer changes with the frames).
 """
@@ -313,7 +316,7 @@ def scaling(
                 if s == "batched":  # its kernels specialise on the structure: an untimed run
                     get_backend(s).solve(fp)
                 wall, spent, runs = np.inf, 0.0, 0
-                while runs < 3 and (runs == 0 or spent < budget_s / 4):  # best of ≤ 3 if cheap
+                while runs < 10 and (runs == 0 or spent < budget_s / 4):  # best of ≤ 10 if cheap
                     t0 = time.perf_counter()
                     res = get_backend(s).solve(fp)
                     w = time.perf_counter() - t0

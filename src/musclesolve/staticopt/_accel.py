@@ -192,13 +192,21 @@ def cores() -> int:
 
 
 def run_blocks(fn: Callable[[int, int], Any], n_frames: int, n_threads: int) -> list[Any]:
-    """fn(f0, f1) on ``n_threads`` contiguous blocks of the frames (in this thread when 1);
-    the blocks' results in order. An exception in a block is raised here."""
+    """fn(f0, f1) on ``n_threads`` contiguous blocks of the frames: the last in this thread,
+    the others on the pool (all in this thread when 1); the blocks' results in order. An
+    exception in a block is raised here once every block has ended (when several fail, the
+    first failing pool block's)."""
     global _POOL
     if n_threads <= 1 or n_frames <= 1:
         return [fn(0, n_frames)]
     if _POOL is None or _POOL._max_workers < n_threads:
         _POOL = ThreadPoolExecutor(max_workers=max(n_threads, cores()))
-    edges = np.linspace(0, n_frames, n_threads + 1).astype(int)
-    futures = [_POOL.submit(fn, int(a), int(b)) for a, b in itertools.pairwise(edges)]
-    return [f.result() for f in futures]
+    edges = [int(e) for e in np.linspace(0, n_frames, n_threads + 1).astype(int)]
+    blocks = list(itertools.pairwise(edges))
+    # the last block in this thread, which would otherwise only wait: one hand-off fewer
+    futures = [_POOL.submit(fn, a, b) for a, b in blocks[:-1]]
+    try:
+        last = fn(*blocks[-1])
+    finally:
+        done = [f.result() for f in futures]  # (an error in a pool block raised here first)
+    return [*done, last]
