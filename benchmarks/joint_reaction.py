@@ -90,14 +90,8 @@ def main() -> int:
     from musclesolve.contact import run_joint_reaction_analyses
     from musclesolve.contact.joint_reaction import (
         JointReactionAnalysis,
-        _analysis_rows,
-        _external_body_loads,
-        _setup_coordinates,
-        forces_from_file,
+        prepare_joint_reaction_analyses,
     )
-    from musclesolve.io.external_loads import read_external_loads
-    from musclesolve.io.joint_reaction import read_joint_reaction_setup
-    from musclesolve.io.osim import jointset_order, read_force_set, read_osim
     from musclesolve.io.storage import read_storage
 
     print(
@@ -117,37 +111,19 @@ def main() -> int:
             )
             for a in ("child", "ground")
         )
-        # the same analysis, functions prebuilt
-        setup = read_joint_reaction_setup(setup_path)
-        model = read_osim(setup.model_file)
-        acts = [a for f in setup.force_set_files for a in read_force_set(f)]
-        t, q, u = _setup_coordinates(setup, model)
-        a0 = setup.analyses[0]
-        rows = _analysis_rows(t, a0)
-        known = (*model.muscle_names, *(m.name for m in model.actuators), *(a.name for a in acts))
-        ext = read_external_loads(setup.external_loads_file) if setup.external_loads_file else None
-        forces = forces_from_file(a0.forces_file, known, ext)
-        loads = _external_body_loads(setup.external_loads_file, t[rows], model)
+        # the first analysis again, its inputs read and the functions prebuilt (what the
+        # whole run computes from: contact.joint_reaction.prepare_joint_reaction_analyses)
+        _, ana, jobs = prepare_joint_reaction_analyses(setup_path)
+        job = jobs[0]
         best = {}
         for compiled in (False, True):
-            ana = JointReactionAnalysis(
-                model, acts, joint_order=jointset_order(setup.model_file), compile=compiled
+            this = (
+                JointReactionAnalysis(ana.model, joint_order=ana.joint_order, compile=True)
+                if compiled
+                else ana
             )
-
-            def one(ana=ana, rows=rows, q=q, u=u, t=t, forces=forces, loads=loads, a0=a0) -> None:  # type: ignore[no-untyped-def]
-                ana.compute(
-                    q[rows],
-                    u[rows],
-                    forces,
-                    time=t[rows],
-                    external_loads=loads,
-                    joints=a0.joint_names,
-                    on=a0.apply_on_bodies,
-                    in_frame=a0.express_in_frame,
-                )
-
-            one()
-            best[compiled] = min(_timed(one) for _ in range(3))
+            job.compute(this)  # builds (or loads) the functions
+            best[compiled] = min(_timed(lambda a=this, j=job: j.compute(a)) for _ in range(3))
         n = next(iter(run.results.values())).time.size
         print(
             f"| {case} | {n} | {t_os:.2f} | {t_whole:.2f} | {best[False]:.3f} "

@@ -66,11 +66,13 @@ __all__ = [
     "JointReactionResult",
     "JointReactionRun",
     "LinearReactions",
+    "PreparedJointReaction",
     "ReactionSpec",
     "body_weight",
     "forces_from_file",
     "joint_reactions",
     "linear_reactions",
+    "prepare_joint_reaction_analyses",
     "run_joint_reaction_analyses",
     "run_joint_reaction_setup",
 ]
@@ -1250,6 +1252,41 @@ def forces_from_file(
     return ActuatorForces(time=st.time, names=tuple(names), values=st.columns(names))
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class PreparedJointReaction:
+    """One JointReaction analysis of a setup with its inputs read and processed
+    (:func:`prepare_joint_reaction_analyses`): :meth:`compute` runs it."""
+
+    name: str
+    file_name: str
+    q: FloatArray
+    u: FloatArray
+    forces: ActuatorForces
+    time: FloatArray
+    external_loads: list[Any]
+    joints: Any
+    on: Any
+    in_frame: Any
+
+    def compute(
+        self, analysis: JointReactionAnalysis, accelerations: str = "forward"
+    ) -> JointReactionResult:
+        """The analysis' reactions, by ``analysis`` (the setup's, or another one of the same
+        model and actuators: say, with its functions compiled)."""
+        return analysis.compute(
+            self.q,
+            self.u,
+            self.forces,
+            time=self.time,
+            external_loads=self.external_loads,
+            joints=self.joints,
+            on=self.on,
+            in_frame=self.in_frame,
+            accelerations=accelerations,
+            udot=None,
+        )
+
+
 def run_joint_reaction_analyses(
     path: str | os.PathLike[str],
     *,
@@ -1274,6 +1311,23 @@ def run_joint_reaction_analyses(
         muscles and no forces file (OpenSim would compute muscle forces from the states; not
         supported).
     """
+    name, ana, jobs = prepare_joint_reaction_analyses(path, forces=forces, model=model)
+    return JointReactionRun(
+        name=name,
+        results={j.name: j.compute(ana, accelerations) for j in jobs},
+        file_names={j.name: j.file_name for j in jobs},
+    )
+
+
+def prepare_joint_reaction_analyses(
+    path: str | os.PathLike[str],
+    *,
+    forces: ActuatorForces | str | os.PathLike[str] | None = None,
+    model: Any | None = None,
+) -> tuple[str, JointReactionAnalysis, list[PreparedJointReaction]]:
+    """What :func:`run_joint_reaction_analyses` computes from, read and processed: the tool's
+    name, the :class:`JointReactionAnalysis` of the setup's model and actuators, and each
+    analysis' inputs, in file order (the same errors, raised here)."""
     from musclesolve.io.external_loads import read_external_loads
     from musclesolve.io.joint_reaction import read_joint_reaction_setup
     from musclesolve.io.osim import ActuatorDefaults, jointset_order, read_force_set, read_osim
@@ -1315,8 +1369,7 @@ def run_joint_reaction_analyses(
         from musclesolve.trial.inverse_dynamics import body_loads
 
         loads_all = body_loads(mdl, ext, t_all)
-    results: dict[str, JointReactionResult] = {}
-    files: dict[str, str] = {}
+    jobs: list[PreparedJointReaction] = []
     tables: dict[Any, ActuatorForces] = {}
     for a in setup.analyses:
         rows = _analysis_rows(t_all, a, first_row)
@@ -1345,21 +1398,21 @@ def run_joint_reaction_analyses(
                 names=known,
                 values=np.zeros((2 if t.size > 1 else 1, len(known))),
             )
-        loads = [_rows_of_load(ld, rows) for ld in loads_all]
-        results[a.name] = ana.compute(
-            q,
-            u,
-            fz,
-            time=t,
-            external_loads=loads,
-            joints=a.joint_names,
-            on=a.apply_on_bodies,
-            in_frame=a.express_in_frame,
-            accelerations=accelerations,
-            udot=None,
+        jobs.append(
+            PreparedJointReaction(
+                name=a.name,
+                file_name=setup.output_file_name(a),
+                q=q,
+                u=u,
+                forces=fz,
+                time=t,
+                external_loads=[_rows_of_load(ld, rows) for ld in loads_all],
+                joints=a.joint_names,
+                on=a.apply_on_bodies,
+                in_frame=a.express_in_frame,
+            )
         )
-        files[a.name] = setup.output_file_name(a)
-    return JointReactionRun(name=setup.name, results=results, file_names=files)
+    return setup.name, ana, jobs
 
 
 def _rows_of_load(load: Any, rows: npt.NDArray[np.intp]) -> Any:
