@@ -8,10 +8,13 @@ For each case of ../shared/reference/opensim-4.6 (g10, g2392, rlu-run) its ``set
   temporary copy of the case folder;
 - ours, **whole run**: :func:`musclesolve.contact.run_joint_reaction_analyses` (reading the
   files, building the CasADi functions, kinematics, both analyses);
-- ours, **per analysis, prebuilt**: :meth:`JointReactionAnalysis.compute` for one analysis
-  with the functions built (best of 3), interpreted (CasADi VM) and compiled to C
-  (``compile=True``, musclesolve.model.compiled; cached on disk), and the ratio to OpenSim's
-  time per analysis (its run time / 2, an upper bound on what one analysis costs it).
+- ours, **per analysis, prebuilt**: the first analysis computed again from the inputs the run
+  computes from (:func:`musclesolve.contact.joint_reaction.prepare_joint_reaction_analyses`)
+  with the functions built (best of 3), with the defaults (``compile="auto"``: a function's
+  compiled library from the cache when it has one, as a run uses it; else interpreted, or on
+  the tape) and compiled to C (``compile=True``, musclesolve.model.compiled; cached on disk),
+  and the ratio to OpenSim's time per analysis (its run time / 2, an upper bound on what one
+  analysis costs it).
 
 The largest difference between the two results of this run (ours against OpenSim's), as a
 fraction of each column's peak, is printed beside the times.

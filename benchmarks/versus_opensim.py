@@ -324,7 +324,6 @@ def _ours(case: str, repeat: int, compile_: bool) -> dict[str, Any]:
     out["whole_trial_s"] = time.perf_counter() - t0
     nf = kin.time.size
     out["n_frames"] = nf
-    out["rounds"] = 1
     out["solution"] = sol
     crit = make_criterion(setup.criterion)
 
@@ -424,7 +423,6 @@ def _time_again(ours: dict[str, Any], repeat: int) -> None:
     for label, steps in ours["steps"].items():
         again = _time_steps(steps, repeat, ours["n_frames"])
         ours[label] = {k: min(v, again[k]) for k, v in ours[label].items()}
-    ours["rounds"] += 1
 
 
 def _fmt_ms(x: float | None) -> str:

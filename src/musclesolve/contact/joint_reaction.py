@@ -1347,7 +1347,8 @@ def prepare_joint_reaction_analyses(
         )
         mdl = without_model_forces(mdl, str(setup.path))
     # the model's own actuators, then each force set's, as OpenSim's AnalyzeTool combines them
-    # (a name already taken renamed <name>_0, as OpenSim 4.6 does)
+    # (a file's actuator whose name the model already holds is skipped, as OpenSim 4.6's
+    # ForceSet::append skips it: model.actuators.trial_actuators)
     defaults = ActuatorDefaults.of(setup.path, setup.model_file)
     acts = trial_actuators(
         mdl.actuators,
