@@ -714,3 +714,30 @@ def test_run_blocks_runs_the_last_block_in_the_calling_thread_and_raises_errors(
     for at in (0, 6):  # a pool block, the caller's block
         with pytest.raises(ValueError, match=f"block {at}"):
             _accel.run_blocks(failing(at), 10, 3)
+
+
+def test_the_numpy_engine_keeps_the_kernels_constants():
+    from musclesolve.staticopt import _kernels as K
+
+    assert (bm.DRIFT_TOL, bm.SHRINK, bm.GAP_TOL_POWER) == (K.DRIFT_TOL, K.SHRINK, K.GAP_TOL_POWER)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_looser_tolerance_does_not_stop_at_a_large_duality_gap(engine):
+    # the shipped test set's nearly dependent moment arms (rows 1e-8 apart), under the bench's
+    # high-accuracy tolerance (1e-9 absolute: tol 2.4e-12, looser than the default 1e-13): the
+    # residual test alone stopped every frame with a duality gap of 5.6e-5 and a cost 1.3e-5 off
+    # the stored optimum, reported optimal; with the gap test the frames go on to the optimum
+    # (measured: cost error 5.1e-9 numpy, 0 compiled; the stored optimum's own gap is ~1e-7)
+    from musclesolve.bench import load_test_set
+    from musclesolve.bench.metrics import frame_metrics
+
+    case = next(c for c in load_test_set() if c.name == "hard-near-dependent-arms")
+    fp = case.frame_problem()
+    tol = 1e-9 / (1.0 + float(np.abs(fp.b).max()))
+    res = bm.batched_solve_problem(fp, {"engine": engine, "tol": tol})
+    opt = case.optimum
+    assert opt is not None and np.all(opt.feasible)
+    m = frame_metrics(fp, res.z, opt.objective, opt.z, multipliers=res.lam)
+    assert np.all(res.status == OPTIMAL)
+    assert m.cost_error.max() <= 1e-8

@@ -58,6 +58,17 @@ DRIFT_TOL = 1e-10
 # Σ_j |A_jv|·max_k |λ_j^(k)|/P_v, so after at most 100 steps (max_iter) the drift is below
 # 100·ε·(a few)·SHRINK ≈ 1e-11 of the terms Σ_j |A_jv λ_j|/P_v: the test would find no drift
 SHRINK = 100.0
+#: the stopping test's second half: a frame whose ‖A z − b‖∞ meets ``tol`` stops once its
+#: duality gap |λᵀ(b − A z)| is at most tol ** GAP_TOL_POWER · (1 + |f(z)|) too (3.2e-7 at the
+#: default tol 1e-13). On ordinary frames the gap is far below that when the residual test
+#: passes (|λ| ~ 1e-2, a residual ~ 1e-10): the same iterations, the same bits on the four
+#: reference trials with both engines. On nearly dependent moment-arm rows (their multipliers
+#: large along the near-null direction) a looser ``tol`` stopped with a gap of 5.6e-5 and a cost
+#: 1.3e-5 off the optimum (the bench's high accuracy, tol 2.4e-12), now 5e-9 or less. The gap
+#: is a lower bound of the distance to the optimum, not an upper one: under the bench's mid and
+#: low accuracy (tol 2.4e-9, 2.4e-6) that case still stops 0.03 and 0.11 off, its gap within
+#: this bound (a Newton-decrement test, rᵀH⁻¹r, would bound it; not done).
+GAP_TOL_POWER = 0.5
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
@@ -311,6 +322,30 @@ def _refresh_lane(
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _gap_small_lane(
+    lam: np.ndarray,
+    r: np.ndarray,
+    z: np.ndarray,
+    Pf: np.ndarray,
+    qf: np.ndarray,
+    ne: int,
+    nv: int,
+    l: int,
+    gtol: float,
+) -> bool:
+    """Whether lane ``l``'s duality gap |λᵀ(b − A z)| is at most ``gtol``·(1 + |f(z)|), f the
+    criterion ½ Σ P z² + q z: the second half of the stopping test (:data:`GAP_TOL_POWER`)."""
+    gap = 0.0
+    for j in range(ne):
+        gap += lam[j, l] * r[j, l]
+    f = 0.0
+    for v in range(nv):
+        zv = z[v, l]
+        f += zv * (0.5 * Pf[v, l] * zv + qf[v, l])
+    return abs(gap) <= gtol * (1.0 + abs(f))
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def _curvature_floor_lane(
     val: np.ndarray,
     inv_p: np.ndarray,
@@ -511,6 +546,7 @@ def solve_frames(
         return
     n_nz = nz_row.size
     n_pair = pair_a.size
+    gtol = tol**GAP_TOL_POWER
     # lanes of at least 8 frames (each lane's first frame starts cold) down to 16 lanes;
     # below 16 frames one lane per frame (then the arithmetic is not in vector instructions)
     L = lanes
@@ -736,7 +772,7 @@ def solve_frames(
                             nv,
                             l,
                         )
-                    if rn[l] <= tolf[l]:
+                    if rn[l] <= tolf[l] and _gap_small_lane(lam, r, z, Pf, qf, ne, nv, l, gtol):
                         done[l] = True
                         going[l] = False
                     elif it[l] == max_iter:

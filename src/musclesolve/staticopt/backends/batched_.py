@@ -26,8 +26,10 @@ multiplier of the problem without bounds (its z(λ) is the unconstrained solutio
 Once the active set is right the full Newton step solves the reduced equality-constrained QP
 exactly (the active-set finish), so the iteration ends with KKT residuals at rounding level.
 Stationarity and complementarity hold by construction at every iterate; the stopping test is
-‖A z − b‖∞ ≤ ``tol``·(1 + ‖b‖∞). Frames that have not converged after ``max_iter`` iterations
-(typically infeasible ones, whose dual is unbounded) are returned with status FAILED;
+‖A z − b‖∞ ≤ ``tol``·(1 + ‖b‖∞) and a duality gap |λᵀ(b − A z)| ≤ √tol·(1 + |f(z)|), which
+on ordinary frames holds with the first (``_kernels.GAP_TOL_POWER``). Frames that have not
+converged after ``max_iter`` iterations (typically infeasible ones, whose dual is unbounded) are
+returned with status FAILED;
 :func:`musclesolve.staticopt.solve` then tells infeasible frames from failures.
 
 Two engines run this method (setting ``engine``):
@@ -391,10 +393,11 @@ def _hessian_pattern(
     return nz, nz & (scaled > drop_tol * top)
 
 
-#: see musclesolve.staticopt._kernels.DRIFT_TOL and SHRINK (the same values: this module
-#: imports no Numba)
+#: see musclesolve.staticopt._kernels.DRIFT_TOL, SHRINK and GAP_TOL_POWER (the same values:
+#: this module imports no Numba)
 DRIFT_TOL = 1e-10
 SHRINK = 100.0
+GAP_TOL_POWER = 0.5
 _MAX_BLOCK = 12  # largest independent block solved densely (else the sparse Cholesky)
 # up to this many frames (and 2300/n_eq) a Hessian without independent blocks is solved by LAPACK,
 # frame by frame (measured crossover with the column sweeps: ~150 frames at n_eq = 6, ~100 at
@@ -853,6 +856,16 @@ def solve_separable_qp(
     return z, lam, conv, iters
 
 
+def _gap_small(
+    inv_p: np.ndarray, q: np.ndarray, lam: np.ndarray, r: np.ndarray, z: np.ndarray, gtol: float
+) -> np.ndarray:
+    """Per frame (the last axis): whether the duality gap |λᵀ(b − A z)| is at most
+    ``gtol``·(1 + |f(z)|), f = ½ Σ P z² + q z (as ``_kernels._gap_small_lane``)."""
+    gap = np.abs(np.einsum("jn,jn->n", lam, r))
+    f = np.einsum("vn,vn->n", z, 0.5 * z / inv_p + q)
+    return np.asarray(gap <= gtol * (1.0 + np.abs(f)))
+
+
 def _solve_core(
     P: np.ndarray,
     q: np.ndarray,
@@ -954,8 +967,12 @@ def _solve_core(
     gone = np.zeros(nf, dtype=bool)
     rn = np.abs(r).max(axis=0)  # ‖b − A z‖∞ per frame
     lmx = np.abs(lam)  # the largest |λ_j| of each frame's iterates (u is exact here)
+    gtol = tol**GAP_TOL_POWER
     for it in range(max_iter + 1):
         done = rn <= B.tol
+        if done.any():  # the test's second half, the duality gap (see _kernels.GAP_TOL_POWER)
+            k = np.flatnonzero(done)
+            done[k] = _gap_small(B.inv_p[:, k], B.q[:, k], lam[:, k], r[:, k], z[:, k], gtol)
         new = done & ~gone
         # tested again at the exact u = (Aᵀλ − q)/P where the steps' update u + t·w may have
         # drifted from it: where a multiplier has shrunk by more than SHRINK from its largest
@@ -975,7 +992,7 @@ def _solve_core(
                 rd = Bd.b - ops.a_z(Bd, zd)
                 z[:, nd], free[:, nd], r[:, nd], u[:, nd] = zd, zd == ud, rd, ud
                 rn[nd] = np.abs(rd).max(axis=0, initial=0.0)
-                new[nd] = rn[nd] <= Bd.tol
+                new[nd] = (rn[nd] <= Bd.tol) & _gap_small(Bd.inv_p, Bd.q, lam[:, nd], rd, zd, gtol)
         if new.any():
             fin = idx[new]
             z_out[fin] = z.T[new]
