@@ -17,14 +17,15 @@ frames failed.
 
 Scaling (:func:`scaling`): time per frame of each backend against the number of frames (the
 gait10dof18musc shape, 6 dofs × 18 muscles) and the number of muscles (n_dofs = n_muscles / 4,
-fixed frames), Σ a², musclesolve's settings, the best of up to ten timed runs per size while
-they take less than a quarter of the budget (the batched solver after an untimed one on the same
-problem; the same rule for every backend: a run of a few milliseconds is more often stretched by
-one preemption of a shared machine than a run of tens, and a best of three let that decide the
-batched solver's ratio at 1000 frames, 19.6× against 23× in the next run); a size whose
-predicted time exceeds the budget is not run
-for that backend (the qpsolvers and CasADi backends loop over frames: their time per
-frame no longer changes with the frames).
+fixed frames), Σ a², musclesolve's settings, the best of the timed runs per size: up to ten
+while they take less than an eighth of the budget, and as many again after every other
+backend's runs at that size unless the first ones took a quarter of it (the batched solver
+after an untimed one on the same problem). The same rule for every backend: a run of a few
+milliseconds is more often stretched by a slow spell of a shared machine than a run of tens — a
+best of three let one decide the batched solver's ratio at 1000 frames (19.6× against 23× in the
+next run), and a best of ten in one stretch gave 19.0× against 26× in the run before. A size
+whose predicted time exceeds the budget is not run for that backend (the qpsolvers and CasADi
+backends loop over frames: their time per frame no longer changes with the frames).
 """
 
 from __future__ import annotations
@@ -301,10 +302,10 @@ def scaling(
             p = gait_like_problem(nd, nm, nf, seed)
             fp = SumSquares().build(p)
             built = False
+            timed: dict[str, tuple[float, float, Any]] = {}  # solver → (best wall, spent, result)
             for s in solvers:
                 if applicable(s, fp) is not None:
                     continue
-                size = nf if scan == "frames" else nm
                 if s in last:
                     wall, prev = last[s]
                     grow = nf / prev if scan == "frames" else (nm / prev) ** 2
@@ -315,12 +316,17 @@ def scaling(
                     built = True
                 if s == "batched":  # its kernels specialise on the structure: an untimed run
                     get_backend(s).solve(fp)
-                wall, spent, runs = np.inf, 0.0, 0
-                while runs < 10 and (runs == 0 or spent < budget_s / 4):  # best of ≤ 10 if cheap
-                    t0 = time.perf_counter()
-                    res = get_backend(s).solve(fp)
-                    w = time.perf_counter() - t0
-                    wall, spent, runs = min(wall, w), spent + w, runs + 1
+                timed[s] = _best_wall(s, fp, budget_s / 8)
+            # the second half of each solver's time, after every other solver's runs at this
+            # size: its best then comes from two stretches of time, not one (a run of a few ms,
+            # ten of which fit in one slow spell of a shared machine, is otherwise more exposed
+            # to it than one of tens of ms); not for a solver whose first runs took the quarter
+            for s, (wall, spent, _res) in list(timed.items()):
+                if spent < budget_s / 4:
+                    w2, _, res2 = _best_wall(s, fp, budget_s / 8)
+                    if w2 < wall:
+                        timed[s] = (w2, spent, res2)
+            for s, (wall, _, res) in timed.items():
                 last[s] = (wall, nf if scan == "frames" else nm)
                 rows.append(
                     {
@@ -329,7 +335,7 @@ def scaling(
                         "frames": nf,
                         "dofs": nd,
                         "muscles": nm,
-                        "size": size,
+                        "size": nf if scan == "frames" else nm,
                         "us_per_frame": wall / nf * 1e6,
                         "frames_not_optimal": int((res.status != OPTIMAL).sum()),
                     }
@@ -337,6 +343,18 @@ def scaling(
             if progress is not None:
                 progress(f"scaling {scan}: {nd} dofs × {nm} muscles × {nf} frames")
     return pd.DataFrame(rows)
+
+
+def _best_wall(name: str, fp: FrameProblem, within_s: float) -> tuple[float, float, Any]:
+    """(best wall time [s], time spent [s], last result) of up to 10 timed solves of ``fp`` by
+    backend ``name``, while they take less than ``within_s`` (at least one)."""
+    wall, spent, runs, res = np.inf, 0.0, 0, None
+    while runs < 10 and (runs == 0 or spent < within_s):
+        t0 = time.perf_counter()
+        res = get_backend(name).solve(fp)
+        w = time.perf_counter() - t0
+        wall, spent, runs = min(wall, w), spent + w, runs + 1
+    return wall, spent, res
 
 
 def targets(runs: pd.DataFrame, scal: pd.DataFrame) -> list[Target]:
