@@ -728,7 +728,8 @@ def test_a_looser_tolerance_does_not_stop_at_a_large_duality_gap(engine):
     # high-accuracy tolerance (1e-9 absolute: tol 2.4e-12, looser than the default 1e-13): the
     # residual test alone stopped every frame with a duality gap of 5.6e-5 and a cost 1.3e-5 off
     # the stored optimum, reported optimal; with the gap test the frames go on to the optimum
-    # (measured: cost error 5.1e-9 numpy, 0 compiled; the stored optimum's own gap is ~1e-7)
+    # (measured: cost error 5.1e-9 numpy, 0 compiled; the stored optimum's own gap is ~1e-7).
+    # Bar 1e-8: twice the numpy engine's, three orders of magnitude below the old stop's
     from musclesolve.bench import load_test_set
     from musclesolve.bench.metrics import frame_metrics
 
